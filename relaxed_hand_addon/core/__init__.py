@@ -1,0 +1,100 @@
+"""Relaxed Hand core: Neff & Seidel 2006 on numpy and MuJoCo, with no Blender import.
+
+Public API (angles in radians, SI units)::
+
+    hand = default_hand(side="right")           # HandGeometry
+    model = tune(hand)                          # TunedHand (stiffness, damping, report)
+    q = steady_state(model, inclination, rotation)      # (23,) DOF_NAMES order
+    Q = simulate(model, times, forearm_positions, forearm_quaternions)  # (T, 23)
+    inclination, rotation = orientation(R)      # forearm world rotation -> angles
+    km = sample(model, method="static", rotation_step_deg=2)
+    km.lookup(inclination, rotation); km.lookup_many(incs, rots)
+    km.save(path); km = load_model(path)
+"""
+
+import numpy as np
+
+from .dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
+from .dynamics import simulate
+from .errors import (
+    GeometryError,
+    ModelFileError,
+    RelaxedHandError,
+    SimulationError,
+    TrajectoryError,
+    TuningError,
+)
+from .geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand, mirrored
+from .kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
+from .forearm import forearm_rotation, gravity_vector, orientation
+from .sampling import sample
+from .statics import equilibrium, relaxed_poses
+from .tuning import TunedHand, scaled_stiffness, tune
+
+
+def steady_state(model, inclination, rotation):
+    """Relaxed pose of a tuned hand: 23 angles (radians, DOF_NAMES order).
+
+    The free static equilibrium under gravity.  Where the tuned hand is
+    bistable (raised forearm, palm up), the one reached along the paper's
+    sweep: from hanging, raising the forearm at this rotation
+    (statics.relaxed_poses).
+
+    ``inclination``/``rotation`` in radians as in DESIGN.md 1 (rotation 0 = palm
+    down at a horizontal forearm, positive right-handed about the distal axis).
+    """
+    return steady_states(model, [inclination], [rotation])[0]
+
+
+def steady_states(model, inclinations, rotations):
+    """Vectorised :func:`steady_state`: (N,) and (N,) radians -> (N, 23)."""
+    q, ok = relaxed_poses(
+        model.tree,
+        inclinations,
+        rotations,
+        model.set_points,
+        model.stiffness,
+        model.ranges,
+        model.limit_mode,
+        model.limit_stiffness,
+    )
+    if not ok.all() or not np.all(np.isfinite(q)):
+        raise SimulationError("The static equilibrium did not converge for this orientation.")
+    return q
+
+
+__all__ = [
+    "DOF_NAMES",
+    "FINGERS",
+    "GROUPS",
+    "N_DOF",
+    "FORMAT_VERSION",
+    "FingerGeometry",
+    "GeometryError",
+    "HandGeometry",
+    "KinematicModel",
+    "ModelFileError",
+    "RelaxedHandError",
+    "SimulationError",
+    "ThumbGeometry",
+    "TrajectoryError",
+    "TunedHand",
+    "TuningError",
+    "default_hand",
+    "equilibrium",
+    "relaxed_poses",
+    "forearm_rotation",
+    "gravity_vector",
+    "joint_range",
+    "joint_ranges",
+    "load_model",
+    "mirrored",
+    "model_from_bytes",
+    "orientation",
+    "sample",
+    "scaled_stiffness",
+    "simulate",
+    "steady_state",
+    "steady_states",
+    "tune",
+]

@@ -1,0 +1,246 @@
+"""Forward dynamics of the tuned hand in MuJoCo: releases, sweeps and forearm-driven runs.
+
+The forearm is a heavy free "drive" body (see mjcf.DRIVE_MASS) pushed by a
+computed force that makes it follow the prescribed trajectory (feed-forward
+acceleration plus a stiff PD correction).  Unlike a mocap body, it transmits
+its accelerations to the hand, so a sudden stop swings the fingers.  The
+internal timestep is fixed (mjcf.TIMESTEP) whatever the frame rate of the
+input; outputs are interpolated back to the requested times.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from . import mjcf
+from .dofs import N_DOF
+from .errors import SimulationError, TrajectoryError
+from .rotations import matrix_to_quat, quat_to_matrix, rotation_log
+from .spline import CubicSpline
+
+# Tracking bandwidth of the drive (rad/s): critically damped, well inside the
+# 1 ms step's stability (omega * dt = 0.3) and far above arm motion.
+DRIVE_BANDWIDTH = 300.0
+
+_WARNING_NAMES = {
+    int(mujoco.mjtWarning.mjWARN_INERTIA): "bad inertia",
+    int(mujoco.mjtWarning.mjWARN_CONTACTFULL): "contact buffer full",
+    int(mujoco.mjtWarning.mjWARN_CNSTRFULL): "constraint buffer full",
+    int(mujoco.mjtWarning.mjWARN_BADQPOS): "diverged joint positions",
+    int(mujoco.mjtWarning.mjWARN_BADQVEL): "diverged joint velocities",
+    int(mujoco.mjtWarning.mjWARN_BADQACC): "diverged joint accelerations",
+    int(mujoco.mjtWarning.mjWARN_BADCTRL): "bad controls",
+}
+
+
+def check_warnings(data, what="The simulation"):
+    """Raise SimulationError if MuJoCo raised any warning (it resets diverged runs silently)."""
+    for i, name in _WARNING_NAMES.items():
+        n = int(data.warning[i].number)
+        if n:
+            raise SimulationError(
+                f"{what} became unstable: MuJoCo reported {name} {n} time(s); "
+                "lower the stiffness scale or slow the motion."
+            )
+
+
+class HandSim:
+    """A MuJoCo hand (fixed or driven forearm) with the DOFs addressed in DOF_NAMES order."""
+
+    def __init__(self, hand, forearm="fixed"):
+        self.hand = hand
+        self.model = mjcf.compile_model(hand.mjcf(forearm=forearm))
+        self.data = mujoco.MjData(self.model)
+        self.qadr = mjcf.dof_qpos_addresses(self.model)
+        self.vadr = mjcf.dof_qvel_addresses(self.model)
+        self.free = forearm == "free"
+        ranges = np.asarray(hand.ranges)
+        self._lo, self._hi = ranges[:, 0], ranges[:, 1]
+        self._k_lim = hand.limit_stiffness if hand.limit_mode == "penalty" else None
+
+    def set_gravity(self, gravity):
+        self.model.opt.gravity[:] = gravity
+
+    def set_state(self, q, qdot=None):
+        self.data.qpos[self.qadr] = q
+        self.data.qvel[self.vadr] = 0.0 if qdot is None else qdot
+        mujoco.mj_forward(self.model, self.data)
+
+    def q(self):
+        return self.data.qpos[self.qadr].copy()
+
+    def apply_penalty(self):
+        """The paper's limit springs (eq. 2-3) as applied joint torques."""
+        if self._k_lim is None:
+            return
+        q = self.data.qpos[self.qadr]
+        tau = self._k_lim * (np.minimum(q - self._lo, 0.0) * -1.0 - np.maximum(q - self._hi, 0.0))
+        self.data.qfrc_applied[self.vadr] = tau
+
+    def step(self, n):
+        """Advance n internal steps (the penalty limits need one step at a time)."""
+        if self._k_lim is None:
+            mujoco.mj_step(self.model, self.data, nstep=n)
+            return
+        for _ in range(n):
+            self.apply_penalty()
+            mujoco.mj_step(self.model, self.data)
+
+    def run_released(self, duration, record_every=2, stop=None):
+        """Step a fixed-forearm hand for up to ``duration`` s from its current state.
+
+        Returns (times, q (T,23)).  ``stop(times, q)`` may end the run early; it
+        is asked every 50 ms of simulated time.
+        """
+        n = int(round(duration / (mjcf.TIMESTEP * record_every)))
+        out = np.empty((n + 1, N_DOF))
+        out[0] = self.q()
+        check_every = max(1, int(round(0.05 / (mjcf.TIMESTEP * record_every))))
+        k = 0
+        for k in range(1, n + 1):
+            self.step(record_every)
+            out[k] = self.data.qpos[self.qadr]
+            if k % check_every == 0:
+                if not np.all(np.isfinite(out[k])):
+                    break
+                if stop is not None and stop(k, out[: k + 1]):
+                    break
+        check_warnings(self.data)
+        if not np.all(np.isfinite(out[: k + 1])):
+            raise SimulationError("The simulation produced non-finite joint angles.")
+        return np.arange(k + 1) * mjcf.TIMESTEP * record_every, out[: k + 1]
+
+
+def _validate_trajectory(times, positions, quaternions):
+    try:
+        t = np.asarray(times, dtype=float)
+        p = np.asarray(positions, dtype=float)
+        qt = np.asarray(quaternions, dtype=float)
+    except (TypeError, ValueError):
+        raise TrajectoryError("The forearm trajectory must be numeric arrays.") from None
+    if t.ndim != 1 or len(t) < 2:
+        raise TrajectoryError("The forearm trajectory needs at least two times.")
+    if p.shape != (len(t), 3) or qt.shape != (len(t), 4):
+        raise TrajectoryError(
+            f"The forearm trajectory needs positions of shape ({len(t)}, 3) and quaternions of shape ({len(t)}, 4)."
+        )
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p)) and np.all(np.isfinite(qt))):
+        raise TrajectoryError("The forearm trajectory contains NaN or infinite values.")
+    if np.any(np.diff(t) <= 0):
+        raise TrajectoryError("The forearm trajectory's times must be strictly increasing.")
+    norms = np.linalg.norm(qt, axis=1)
+    if np.any(norms < 1e-6):
+        raise TrajectoryError("The forearm trajectory contains a zero quaternion.")
+    qt = qt / norms[:, None]
+    # Same hemisphere as the previous key, so the spline takes the short way.
+    for i in range(1, len(qt)):
+        if np.dot(qt[i], qt[i - 1]) < 0:
+            qt[i] = -qt[i]
+    return t, p, qt
+
+
+def drive_targets(times, positions, quaternions, step_times):
+    """Dense forearm targets at ``step_times``: position, velocity, acceleration,
+    rotation matrices, angular velocity and acceleration (world frame)."""
+    t, p, qt = _validate_trajectory(times, positions, quaternions)
+    ts = np.clip(step_times, t[0], t[-1])
+    ps = CubicSpline(t, p)
+    qs = CubicSpline(t, qt)
+    pos, vel, acc = ps(ts), ps(ts, 1), ps(ts, 2)
+    R = quat_to_matrix(qs(ts))
+    dt = mjcf.TIMESTEP
+    # Angular velocity from consecutive dense rotations (the spline is C2, so
+    # these differences are smooth); acceleration by central differences.
+    if len(ts) > 1:
+        rel = R[1:] @ np.swapaxes(R[:-1], 1, 2)
+        w_mid = rotation_log(rel) / np.diff(ts)[:, None].clip(min=1e-12)
+        omega = np.empty((len(ts), 3))
+        omega[1:-1] = 0.5 * (w_mid[1:] + w_mid[:-1])
+        omega[0], omega[-1] = w_mid[0], w_mid[-1]
+        alpha = np.gradient(omega, dt, axis=0)
+    else:
+        omega = np.zeros((1, 3))
+        alpha = np.zeros((1, 3))
+    return pos, vel, acc, R, omega, alpha
+
+
+def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None, record_frames=False):
+    """Simulate the hand with the forearm on a prescribed trajectory.
+
+    Returns (q at ``times`` (T,23), forearm rotations at ``times`` (T,3,3)).
+    The run starts at ``times[0] - preroll`` (holding the first pose during the
+    pre-roll) from the static equilibrium of the first pose, or ``initial_q``.
+    """
+    from .statics import equilibrium  # local: statics does not need dynamics
+    from .forearm import orientation, gravity_vector
+
+    t, p, qt = _validate_trajectory(times, positions, quaternions)
+    dt = mjcf.TIMESTEP
+    t0 = t[0] - max(float(preroll), 0.0)
+    n = int(math.ceil((t[-1] - t0) / dt - 1e-9))
+    step_times = t0 + dt * np.arange(n + 1)
+    pos, vel, acc, R, omega, alpha = drive_targets(t, p, qt, step_times)
+
+    sim = HandSim(hand, forearm="free")
+    m, d = sim.model, sim.data
+    body = m.body("forearm").id
+    if initial_q is None:
+        inc, rot = orientation(R[0])
+        G = gravity_vector(inc, rot) * abs(m.opt.gravity[2])
+        initial_q = equilibrium(
+            hand.tree, G, hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness
+        )[0][0]
+    d.qpos[0:3] = pos[0]
+    d.qpos[3:7] = matrix_to_quat(R[0])
+    d.qvel[0:3] = vel[0]
+    d.qvel[3:6] = R[0].T @ omega[0]  # free-joint angular velocity is in the body frame
+    d.qpos[sim.qadr] = initial_q
+    mujoco.mj_forward(m, d)
+
+    mass = mjcf.DRIVE_MASS
+    inertia = mjcf.DRIVE_INERTIA
+    kp = DRIVE_BANDWIDTH**2
+    kv = 2.0 * DRIVE_BANDWIDTH
+    q_hist = np.empty((n + 1, N_DOF))
+    R_hist = np.empty((n + 1, 3, 3))
+    q_hist[0] = d.qpos[sim.qadr]
+    R_hist[0] = d.xmat[body].reshape(3, 3)
+    xfrc = d.xfrc_applied
+    qpos, qvel = d.qpos, d.qvel
+    for k in range(n):
+        Rc = d.xmat[body].reshape(3, 3)
+        w = Rc @ qvel[3:6]
+        lin = acc[k] + kp * (pos[k] - qpos[0:3]) + kv * (vel[k] - qvel[0:3])
+        rot_err = rotation_log(R[k] @ Rc.T)
+        ang = alpha[k] + kp * rot_err + kv * (omega[k] - w)
+        xfrc[body, 0:3] = mass * lin
+        xfrc[body, 3:6] = inertia * ang
+        sim.apply_penalty()
+        mujoco.mj_step(m, d)
+        q_hist[k + 1] = qpos[sim.qadr]
+        R_hist[k + 1] = d.xmat[body].reshape(3, 3)
+        if k % 500 == 0 and not np.all(np.isfinite(q_hist[k + 1])):
+            break
+    check_warnings(d)
+    if not np.all(np.isfinite(q_hist)):
+        raise SimulationError("The simulation produced non-finite joint angles.")
+    if record_frames:
+        return step_times, q_hist, R_hist
+    out = np.empty((len(t), N_DOF))
+    for j in range(N_DOF):
+        out[:, j] = np.interp(t, step_times, q_hist[:, j])
+    idx = np.clip(np.searchsorted(step_times, t - 1e-12), 0, n)
+    return out, R_hist[idx]
+
+
+def simulate(model, times, forearm_positions, forearm_quaternions, preroll=0.0):
+    """Dynamic relaxed hand: DOF angles (len(times), 23) in radians.
+
+    times in seconds (strictly increasing); forearm_positions (T,3) in metres,
+    the wrist joint centre; forearm_quaternions (T,4) (w, x, y, z) of the
+    forearm frame whose columns are its distal, lateral = dorsal x distal and
+    dorsal axes in world space, Z up.  Starts from the static equilibrium of
+    the first pose, after ``preroll`` seconds holding it.
+    """
+    return run_driven(model, times, forearm_positions, forearm_quaternions, preroll=preroll)[0]

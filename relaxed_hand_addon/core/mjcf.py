@@ -1,0 +1,215 @@
+"""Hand geometry + PD parameters -> MJCF text and a compiled MuJoCo model.
+
+One body per segment (palm, thumb metacarpal/proximal/distal, and proximal,
+middle, distal phalanx of each finger), one hinge joint per DOF named as in
+``DOF_NAMES``; each body frame has x along its segment and z on its dorsal
+side, so flexion is always +y.  Joint ``stiffness``/``springref``/``damping``
+are exactly the PD terms of the paper's eq. 1.  Self-contact is off: the
+paper's model has none and the joint limits keep fingers apart.
+"""
+
+import mujoco
+import numpy as np
+
+from . import paper_data
+from .dofs import DOF_NAMES, FINGERS, N_DOF, joint_ranges
+from .errors import GeometryError
+from .geometry import validate
+from .rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
+
+TIMESTEP = 0.001  # s; implicitfast at 1 ms is stable for this hand (measured)
+
+LIMIT_MODES = ("mujoco", "penalty")
+
+# MuJoCo joint limits: the stiffest constraint the 1 ms step allows (time
+# constant 2 dt, critically damped) and near-rigid impedance, so a finger
+# resting on its limit under gravity overshoots it by under 0.1 degree.
+LIMIT_SOLREF = (2 * TIMESTEP, 1.0)
+LIMIT_SOLIMP = (0.99, 0.999, 0.0001, 0.5, 2.0)
+
+# The "drive" body that carries the hand in dynamic runs: heavy enough that the
+# hand's reaction does not disturb the prescribed motion (ratio ~1e-5) and
+# spherical so its own gyroscopic terms vanish.
+DRIVE_MASS = 1.0e4
+DRIVE_INERTIA = 1.0e2
+
+# Body of each DOF, in the order MuJoCo applies joints within a body.
+BODY_JOINTS = {
+    "palm": ("wrist_flexion", "wrist_deviation"),
+    "thumb_metacarpal": ("thumb_cmc_abduction", "thumb_cmc_flexion", "thumb_cmc_rotation"),
+    "thumb_proximal": ("thumb_mcp_flexion",),
+    "thumb_distal": ("thumb_ip_flexion",),
+}
+for _f in FINGERS:
+    # Abduction before flexion: the flexion axis turns with the spread finger.
+    BODY_JOINTS[f"{_f}_proximal"] = (f"{_f}_mcp_abduction", f"{_f}_mcp_flexion")
+    BODY_JOINTS[f"{_f}_middle"] = (f"{_f}_pip_flexion",)
+    BODY_JOINTS[f"{_f}_distal"] = (f"{_f}_dip_flexion",)
+
+
+def _fmt(v):
+    return " ".join(f"{float(x):.9g}" for x in np.ravel(v))
+
+
+def joint_axes(side):
+    """Hinge axis of every DOF in its body's frame, for the given side."""
+    s = 1.0 if side == "right" else -1.0
+    axes = {
+        "wrist_flexion": (0, 1, 0),
+        "wrist_deviation": (0, 0, -s),  # positive toward the little finger
+        "thumb_cmc_abduction": (0, 0, s),  # positive away from the index, in the palm plane
+        "thumb_cmc_flexion": (0, 1, 0),  # positive toward the palm
+        "thumb_cmc_rotation": (s, 0, 0),  # positive turns the thumb nail dorsally
+        "thumb_mcp_flexion": (0, 1, 0),
+        "thumb_ip_flexion": (0, 1, 0),
+    }
+    for f in FINGERS:
+        axes[f"{f}_mcp_abduction"] = (0, 0, s)  # positive toward the thumb
+        for j in ("mcp", "pip", "dip"):
+            axes[f"{f}_{j}_flexion"] = (0, 1, 0)
+    return axes
+
+
+def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None):
+    """MJCF text of the hand.
+
+    ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
+    is turned instead of the arm).  ``forearm="free"``: a heavy free "drive"
+    body carries the hand so that the arm's accelerations reach it.
+    """
+    validate(geometry)
+    if limit_mode not in LIMIT_MODES:
+        raise ValueError(f"limit_mode must be one of {LIMIT_MODES}, not {limit_mode!r}")
+    set_points = np.asarray(set_points, dtype=float)
+    stiffness = np.asarray(stiffness, dtype=float)
+    damping = np.asarray(damping, dtype=float)
+    for name, arr in (("set points", set_points), ("stiffness", stiffness), ("damping", damping)):
+        if arr.shape != (N_DOF,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be {N_DOF} finite numbers")
+    if np.any(stiffness < 0) or np.any(damping < 0):
+        raise ValueError("stiffness and damping must be non-negative")
+    ranges = joint_ranges() if ranges is None else ranges
+    g = geometry
+    s = g.thumb_sign
+    axes = joint_axes(g.side)
+    idx = {n: i for i, n in enumerate(DOF_NAMES)}
+    dorsal = np.array([0.0, 0.0, 1.0])
+
+    def joint(name):
+        i = idx[name]
+        lo, hi = ranges[i]
+        limited = "true" if limit_mode == "mujoco" else "false"
+        return (
+            f'<joint name="{name}" axis="{_fmt(axes[name])}" range="{lo:.9g} {hi:.9g}" limited="{limited}" '
+            f'stiffness="{stiffness[i]:.9g}" springref="{set_points[i]:.9g}" damping="{damping[i]:.9g}"/>'
+        )
+
+    def capsule(name, length, radius):
+        return f'<geom name="{name}" class="segment" fromto="0 0 0 {length:.9g} 0 0" size="{radius:.9g}"/>'
+
+    lines = []
+    # Fingers 2-5.
+    for f in FINGERS:
+        fg = g.fingers[f]
+        frame = orthonormal_frame(fg.direction, dorsal)
+        quat = matrix_to_quat(frame)
+        L, r = fg.lengths, fg.radii
+        lines += [
+            f'<body name="{f}_proximal" pos="{_fmt(fg.mcp)}" quat="{_fmt(quat)}">',
+            *[joint(n) for n in BODY_JOINTS[f"{f}_proximal"]],
+            capsule(f"{f}_proximal", L[0], r[0]),
+            f'<body name="{f}_middle" pos="{L[0]:.9g} 0 0">',
+            *[joint(n) for n in BODY_JOINTS[f"{f}_middle"]],
+            capsule(f"{f}_middle", L[1], r[1]),
+            f'<body name="{f}_distal" pos="{L[1]:.9g} 0 0">',
+            *[joint(n) for n in BODY_JOINTS[f"{f}_distal"]],
+            capsule(f"{f}_distal", L[2], r[2]),
+            f'<site name="{f}_tip" pos="{L[2]:.9g} 0 0"/>',
+            "</body></body></body>",
+        ]
+    # Thumb: the phalanges turn about their axis by the nail angle, so their
+    # flexion (+y of their frames) curls across the palm.
+    tg = g.thumb
+    tframe = orthonormal_frame(tg.direction, dorsal)
+    nail = matrix_to_quat(axis_angle_matrix((1, 0, 0), -s * tg.nail_angle))
+    L, r = tg.lengths, tg.radii
+    lines += [
+        f'<body name="thumb_metacarpal" pos="{_fmt(tg.cmc)}" quat="{_fmt(matrix_to_quat(tframe))}">',
+        *[joint(n) for n in BODY_JOINTS["thumb_metacarpal"]],
+        capsule("thumb_metacarpal", L[0], r[0]),
+        f'<body name="thumb_proximal" pos="{L[0]:.9g} 0 0" quat="{_fmt(nail)}">',
+        *[joint(n) for n in BODY_JOINTS["thumb_proximal"]],
+        capsule("thumb_proximal", L[1], r[1]),
+        f'<body name="thumb_distal" pos="{L[1]:.9g} 0 0">',
+        *[joint(n) for n in BODY_JOINTS["thumb_distal"]],
+        capsule("thumb_distal", L[2], r[2]),
+        f'<site name="thumb_tip" pos="{L[2]:.9g} 0 0"/>',
+        "</body></body></body>",
+    ]
+    ys = [g.fingers[f].mcp[1] for f in FINGERS]
+    palm_center = (g.palm_length / 2, (max(ys) + min(ys)) / 2, 0.0)
+    palm_half = (g.palm_length / 2, g.palm_breadth / 2, g.palm_thickness / 2)
+    palm = [
+        '<body name="palm" pos="0 0 0">',
+        *[joint(n) for n in BODY_JOINTS["palm"]],
+        f'<geom name="palm" class="segment" type="box" pos="{_fmt(palm_center)}" size="{_fmt(palm_half)}"/>',
+        *lines,
+        "</body>",
+    ]
+    if forearm == "fixed":
+        world = ['<body name="forearm" pos="0 0 0">', *palm, "</body>"]
+    elif forearm == "free":
+        world = [
+            '<body name="forearm" pos="0 0 0" gravcomp="1">',
+            '<freejoint name="forearm_drive"/>',
+            f'<inertial pos="0 0 0" mass="{DRIVE_MASS:.9g}" diaginertia="{_fmt([DRIVE_INERTIA] * 3)}"/>',
+            *palm,
+            "</body>",
+        ]
+    else:
+        raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
+    return "\n".join(
+        [
+            f'<mujoco model="relaxed_hand_{g.side}">',
+            '<compiler angle="radian" autolimits="true"/>',
+            f'<option timestep="{TIMESTEP}" integrator="implicitfast" '
+            f'gravity="0 0 {-paper_data.GRAVITY_M_S2}">',
+            '<flag contact="disable"/>',
+            "</option>",
+            "<default>",
+            f'<joint type="hinge" solreflimit="{_fmt(LIMIT_SOLREF)}" solimplimit="{_fmt(LIMIT_SOLIMP)}"/>',
+            '<default class="segment">',
+            f'<geom type="capsule" density="{g.density:.9g}" contype="0" conaffinity="0" rgba="0.85 0.7 0.6 1"/>',
+            "</default>",
+            "</default>",
+            "<worldbody>",
+            *world,
+            "</worldbody>",
+            "</mujoco>",
+        ]
+    )
+
+
+def compile_model(xml):
+    """Compile MJCF text; a compiler error becomes a GeometryError sentence."""
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+        raise GeometryError(f"MuJoCo could not build the hand model: {msg}.") from None
+
+
+def dof_qpos_addresses(model):
+    """qpos index of every DOF (DOF_NAMES order) in a compiled hand model."""
+    return np.array([model.jnt_qposadr[model.joint(n).id] for n in DOF_NAMES])
+
+
+def dof_qvel_addresses(model):
+    """qvel index of every DOF (DOF_NAMES order) in a compiled hand model."""
+    return np.array([model.jnt_dofadr[model.joint(n).id] for n in DOF_NAMES])
+
+
+def hand_mass(model):
+    """Total mass of the hand bodies (kg), excluding any drive body."""
+    return float(sum(model.body_mass[model.body(n).id] for n in BODY_JOINTS))
+

@@ -1,0 +1,133 @@
+"""Every number taken from the literature, in one cited table.
+
+Sources
+-------
+[NS06]  M. Neff, H.-P. Seidel, "Modeling Relaxed Hand Shape for Character
+        Animation", AMDO 2006.  Table 1 (relaxation times), Table 2 (rest angles
+        and deviations, the "Appendix"), section 3.1 (calibration orientations).
+[AAOS]  American Academy of Orthopaedic Surgeons, "Joint Motion: Method of
+        Measuring and Recording" (1965), as tabulated by Greene & Heckman, "The
+        Clinical Measurement of Joint Motion", AAOS 1994: average active ranges of
+        motion of the wrist, thumb and fingers.
+[BAG92] B. Buchholz, T. J. Armstrong, S. A. Goldstein, "Anthropometric data for
+        describing the kinematics of the human hand", Ergonomics 35(3), 1992:
+        segment lengths as fractions of hand length.
+[deL96] P. de Leva, "Adjustments to Zatsiorsky-Seluyanov's segment inertia
+        parameters", J. Biomechanics 29(9), 1996: hand mass 0.61 % of body mass.
+[Dem55] W. T. Dempster, "Space requirements of the seated operator", WADC TR
+        55-159, 1955: segment tissue density about 1.1 g/cm^3.
+
+Values are in degrees and seconds here, as printed in the sources; the code
+converts to radians where it uses them.
+"""
+
+# [NS06] Table 2: rest angle ("Angle", the set point without gravity) and the
+# deviation from it observed in the DOF's calibration orientation.  ``None``
+# deviation = "N/A" in the paper: the DOF was not tuned.
+TABLE2_DEG = {
+    "thumb_cmc_abduction": (42.0, -2.0),
+    "thumb_cmc_flexion": (28.0, +6.0),
+    "thumb_mcp_flexion": (36.0, +2.0),
+    "thumb_ip_flexion": (24.0, +2.0),
+    "index_mcp_abduction": (1.0, None),
+    "index_mcp_flexion": (40.0, -21.0),
+    "index_pip_flexion": (50.0, -30.0),
+    "index_dip_flexion": (35.0, -34.0),
+    "middle_mcp_abduction": (0.0, None),
+    "middle_mcp_flexion": (42.0, -21.0),
+    "middle_pip_flexion": (50.0, -25.0),
+    "middle_dip_flexion": (38.0, -35.0),
+    "ring_mcp_abduction": (-1.5, None),
+    "ring_mcp_flexion": (42.0, -21.0),
+    "ring_pip_flexion": (50.0, -25.0),
+    "ring_dip_flexion": (38.0, -35.0),
+    "little_mcp_abduction": (-6.0, None),
+    "little_mcp_flexion": (29.0, -14.0),
+    "little_pip_flexion": (42.0, -24.0),
+    "little_dip_flexion": (40.0, -28.0),
+    "wrist_deviation": (0.0, +29.0),  # "Wrist Side"
+    "wrist_flexion": (0.0, +22.0),  # "Wrist Forward"
+}
+
+# Thumb CMC axial rotation is not in Table 2 (not tuned, [NS06] 3.1).
+UNTUNED_REST_DEG = {"thumb_cmc_rotation": 0.0}
+
+# [NS06] 3.1: the three calibration orientations, as (inclination, rotation) of
+# the forearm in degrees (DESIGN.md section 1 conventions, right hand; a left
+# hand uses -rotation).  "hanging": hand straight down; "palm_down": forearm
+# horizontal, palm down; "thumb_up": forearm horizontal, palm vertical, thumb up.
+CALIBRATION_ORIENTATIONS_DEG = {
+    "hanging": (-90.0, 0.0),
+    "palm_down": (0.0, 0.0),
+    "thumb_up": (0.0, 90.0),
+}
+
+# [NS06] 3.1: which DOFs are tuned in which orientation.
+TUNED_IN = {
+    "hanging": tuple(
+        f"{f}_{j}_flexion" for f in ("index", "middle", "ring", "little") for j in ("mcp", "pip", "dip")
+    ),
+    "palm_down": ("wrist_flexion", "thumb_cmc_flexion"),
+    "thumb_up": ("wrist_deviation", "thumb_cmc_abduction", "thumb_mcp_flexion", "thumb_ip_flexion"),
+}
+
+# [NS06] Table 1: mean time to relaxed pose and its standard deviation (s).
+TABLE1_RELAXATION_S = {
+    "wrist_flexion": (0.48, 0.06),  # "Wrist Y"
+    "wrist_deviation": (0.41, 0.06),  # "Wrist Z"
+    "fingers": (0.38, 0.13),
+}
+
+# [NS06] 3.1: damping was found as 5-7 x stiffness *in SD/Fast's units*.  Kept
+# for reference only: the factors used here are fitted to Table 1 (tuning.py).
+PAPER_DAMPING_FACTOR_RANGE = (5.0, 7.0)
+
+# [AAOS] active ranges of motion, (low, high) in degrees, in this project's sign
+# conventions (flexion +, ulnar deviation +, abduction toward the thumb +).
+# Wrist: flexion 80, extension 70, radial 20, ulnar 30.  Finger MCP: flexion
+# 90, hyperextension 45; PIP 0-100; DIP: flexion 90, hyperextension 10; MCP
+# abduction about 20 either way.  Thumb: MCP 0-50, IP flexion 80 with 20
+# hyperextension, CMC abduction 0-70.  AAOS gives CMC flexion 15 / extension 20
+# about its own axes; our "CMC flexion" is the paper's palmar ("downward")
+# swing of the metacarpal, so its range (-20..50) spans AAOS palmar abduction
+# (0-70 from a neutral 20 degrees forward).  CMC axial rotation (opposition) is
+# bounded at +-25 degrees, the pronation measured during opposition by
+# Cooney et al. 1981 (J Bone Joint Surg 63-A).
+JOINT_RANGES_DEG = {
+    "wrist_flexion": (-70.0, 80.0),
+    "wrist_deviation": (-20.0, 30.0),
+    "thumb_cmc_abduction": (0.0, 70.0),
+    "thumb_cmc_flexion": (-20.0, 50.0),
+    "thumb_cmc_rotation": (-25.0, 25.0),
+    "thumb_mcp_flexion": (0.0, 50.0),
+    "thumb_ip_flexion": (-20.0, 80.0),
+    "mcp_flexion": (-45.0, 90.0),
+    "mcp_abduction": (-20.0, 20.0),
+    "pip_flexion": (0.0, 100.0),
+    "dip_flexion": (-10.0, 90.0),
+}
+
+# [BAG92] Table 2: segment lengths / hand length (wrist crease to the tip of
+# the middle finger).  Order: metacarpal, proximal, middle, distal phalanx; the
+# thumb has metacarpal, proximal and distal only.
+SEGMENT_LENGTH_RATIOS = {
+    "thumb": (0.251, 0.196, 0.158),
+    "index": (0.374, 0.265, 0.143, 0.097),
+    "middle": (0.373, 0.277, 0.170, 0.108),
+    "ring": (0.336, 0.259, 0.165, 0.107),
+    "little": (0.295, 0.206, 0.117, 0.093),
+}
+
+# Adult hand length (m) and hand breadth / hand length, 50th percentile adult
+# (ANSUR II 2012 pooled means: hand length 189 mm, breadth 86 mm).
+DEFAULT_HAND_LENGTH_M = 0.189
+HAND_BREADTH_RATIO = 0.455
+
+# [deL96] hand mass fraction of body mass, and a reference body mass (kg).
+HAND_MASS_FRACTION = 0.0061
+REFERENCE_BODY_MASS_KG = 73.0
+
+# [Dem55] hand tissue density (kg/m^3).
+TISSUE_DENSITY_KG_M3 = 1100.0
+
+GRAVITY_M_S2 = 9.81

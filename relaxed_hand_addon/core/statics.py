@@ -1,0 +1,209 @@
+"""Static equilibrium of the PD hand under gravity: the relaxed pose itself.
+
+At rest the PD torque balances gravity (paper eq. 1 with zero velocity):
+    ks (qd - q) + tau_g(q) + tau_lim(q) = 0.
+The system is conservative, so the equilibrium MuJoCo settles to is a minimum
+of the potential V(q) = U_gravity(q) + 1/2 sum ks (q - qd)^2 (+ the paper's
+penalty springs, or hard bounds for MuJoCo limits).  It is found here by
+projected Newton on V with an Armijo line search, for many configurations at
+once, with the exact gravity Hessian from :mod:`tree`.
+"""
+
+import math
+
+import numpy as np
+
+from .dofs import N_DOF
+from .forearm import gravity_vectors
+from .paper_data import GRAVITY_M_S2
+
+MAX_ITERATIONS = 60
+STEP_TOLERANCE = 1e-11  # rad
+GRADIENT_TOLERANCE = 1e-10  # N m
+
+
+def _penalty(q, lo, hi, k_lim):
+    below = q < lo
+    above = q > hi
+    grad = np.where(below, k_lim * (q - lo), 0.0) + np.where(above, k_lim * (q - hi), 0.0)
+    hess = np.where(below | above, k_lim, 0.0)
+    energy = 0.5 * np.sum(np.where(below, k_lim * (q - lo) ** 2, 0.0) + np.where(above, k_lim * (q - hi) ** 2, 0.0), axis=-1)
+    return energy, grad, hess
+
+
+def potential(tree, q, gravity, set_points, stiffness, ranges, limit_mode="mujoco", limit_stiffness=None):
+    """Potential energy V (N,) of configurations q (N,23): gravity + PD springs (+ penalty)."""
+    q = np.atleast_2d(q)
+    qd = np.asarray(set_points, dtype=float)
+    ks = np.asarray(stiffness, dtype=float)
+    V = tree.energy(q, gravity) + 0.5 * np.sum(ks * (q - qd) ** 2, axis=-1)
+    if limit_mode != "mujoco":
+        rng = np.asarray(ranges, dtype=float)
+        V = V + _penalty(q, rng[:, 0], rng[:, 1], np.asarray(limit_stiffness, dtype=float))[0]
+    return V
+
+
+def equilibrium(
+    tree,
+    gravity,
+    set_points,
+    stiffness,
+    ranges,
+    limit_mode="mujoco",
+    limit_stiffness=None,
+    q0=None,
+    fixed=None,
+):
+    """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
+
+    gravity: (N,3) or (3,) in the forearm frame (m/s^2).  set_points,
+    stiffness: (23,).  ranges: (23,2).  fixed: optional (23,) bool mask of DOFs
+    held at their ``q0`` value (used by the tuning).  q0: (N,23) or (23,) start.
+    Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque).
+    """
+    G_all = np.atleast_2d(np.asarray(gravity, dtype=float))
+    N = max(G_all.shape[0], 1 if q0 is None else np.atleast_2d(q0).shape[0])
+    G_all = np.broadcast_to(G_all, (N, 3))
+    qd = np.asarray(set_points, dtype=float)
+    ks = np.asarray(stiffness, dtype=float)
+    rng = np.asarray(ranges, dtype=float)
+    lo, hi = rng[:, 0], rng[:, 1]
+    fixed = np.zeros(N_DOF, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+    q_all = np.broadcast_to(qd if q0 is None else np.asarray(q0, dtype=float), (N, N_DOF)).copy()
+    hard = limit_mode == "mujoco"
+    k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
+    if hard:
+        q_all = np.where(fixed, q_all, np.clip(q_all, lo, hi))
+
+    def V_of(qq, U):
+        V = U + 0.5 * np.sum(ks * (qq - qd) ** 2, axis=-1)
+        if not hard:
+            V = V + _penalty(qq, lo, hi, k_lim)[0]
+        return V
+
+    eye = np.eye(N_DOF)
+    todo = np.arange(N)  # samples still iterating
+    for _ in range(MAX_ITERATIONS):
+        if len(todo) == 0:
+            break
+        q, G = q_all[todo], G_all[todo]
+        n = len(todo)
+        tau, J, U = tree.statics(q, G)
+        grad = -tau + ks * (q - qd)
+        H = -J + np.diag(ks)
+        if not hard:
+            _, pg, ph = _penalty(q, lo, hi, k_lim)
+            grad = grad + pg
+            H = H + ph[:, :, None] * eye
+        active = np.broadcast_to(fixed, (n, N_DOF)).copy()
+        if hard:
+            active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
+        g = np.where(active, 0.0, grad)
+        done = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
+        mask = active[:, :, None] | active[:, None, :]
+        Hf = np.where(mask, 0.0, H) + active[:, :, None] * eye
+        step = np.where(active, 0.0, _newton_step(Hf, g))
+        V0 = V_of(q, U)
+        slope = np.sum(g * step, axis=1)
+        alpha = np.ones(n)
+        q_new = q.copy()
+        pending = ~done
+        for _ls in range(40):
+            idx = np.nonzero(pending)[0]
+            if len(idx) == 0:
+                break
+            trial = q[idx] + alpha[idx, None] * step[idx]
+            if hard:
+                trial = np.where(fixed, trial, np.clip(trial, lo, hi))
+            V1 = V_of(trial, tree.energy(trial, G[idx]))
+            ok = V1 <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
+            q_new[idx[ok]] = trial[ok]
+            pending[idx[ok]] = False
+            alpha[idx[~ok]] *= 0.5
+        moved = np.max(np.abs(q_new - q), axis=1)
+        q_all[todo] = q_new
+        done |= moved < STEP_TOLERANCE
+        todo = todo[~done]
+    tau = tree.gravity_torques(q_all, G_all)
+    grad = -tau + ks * (q_all - qd)
+    if not hard:
+        grad = grad + _penalty(q_all, lo, hi, k_lim)[1]
+    free = ~np.broadcast_to(fixed, (N, N_DOF))
+    if hard:
+        free = free & ~(((q_all <= lo + 1e-12) & (grad > 0)) | ((q_all >= hi - 1e-12) & (grad < 0)))
+    residual = np.max(np.abs(np.where(free, grad, 0.0)), axis=1)
+    converged = residual < 1e-8
+    return q_all, converged, residual
+
+
+# The relaxed pose of an orientation is reached along the paper's sweep:
+# from the hanging hand, raising the forearm at constant rotation, through
+# inclinations at this spacing.  The tuned PD hand of the paper is bistable
+# for a raised, palm-up forearm (the fingers either rest fallen back on their
+# limits or flop forward, curled), so "the" steady state depends on the path;
+# this one is the paper's, and the sweep sampler's.
+CONTINUATION_STEP = math.radians(2.0)
+
+
+def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
+                  limit_stiffness=None):
+    """Steady states (N,23) at N orientations, by continuation from hanging along the sweep path.
+
+    Every point climbs from inclination -90 degrees through the multiples of
+    CONTINUATION_STEP below its own inclination (at its own rotation), each
+    solve warm-started from the last.  Returns (q, converged).
+    """
+    inc = np.atleast_1d(np.asarray(inclinations, dtype=float))
+    rot = np.atleast_1d(np.asarray(rotations, dtype=float))
+    inc, rot = np.broadcast_arrays(inc, rot)
+    inc, rot = inc.ravel(), rot.ravel()
+    args = (tree,)
+    params = (set_points, stiffness, ranges, limit_mode, limit_stiffness)
+    n_steps = int(round(math.pi / CONTINUATION_STEP))
+    q = np.broadcast_to(np.asarray(set_points, dtype=float), (len(inc), N_DOF)).copy()
+    converged = np.ones(len(inc), dtype=bool)
+    for k in range(n_steps + 1):
+        level = -0.5 * math.pi + k * CONTINUATION_STEP
+        if k > 0:
+            previous = level - CONTINUATION_STEP
+            moving = inc > previous + 1e-12
+        else:
+            moving = np.ones(len(inc), dtype=bool)
+        if not moving.any():
+            break
+        target = np.minimum(inc[moving], level)
+        G = gravity_vectors(target, rot[moving]) * GRAVITY_M_S2
+        qm, ok, _ = equilibrium(*args, G, *params, q0=q[moving])
+        q[moving] = qm
+        converged[moving] &= ok
+    return q, converged
+
+
+def _newton_step(H, g):
+    """Descent direction: Newton where H is positive definite, else a regularised one."""
+    N = H.shape[0]
+    step = np.empty_like(g)
+    try:
+        L = np.linalg.cholesky(H)
+        ok = np.ones(N, dtype=bool)
+    except np.linalg.LinAlgError:
+        ok = np.array([_is_pd(h) for h in H])
+        L = None
+    if L is not None:
+        step = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+        return step
+    if ok.any():
+        step[ok] = -np.linalg.solve(H[ok], g[ok][:, :, None])[:, :, 0]
+    for n in np.nonzero(~ok)[0]:
+        w, V = np.linalg.eigh(H[n])
+        w = np.maximum(np.abs(w), 1e-6 * max(np.max(np.abs(w)), 1e-12))
+        step[n] = -V @ ((V.T @ g[n]) / w)
+    return step
+
+
+def _is_pd(h):
+    try:
+        np.linalg.cholesky(h)
+        return True
+    except np.linalg.LinAlgError:
+        return False

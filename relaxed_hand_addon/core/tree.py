@@ -1,0 +1,160 @@
+"""Batched kinematics and gravity statics of the hand tree, read off a compiled MuJoCo model.
+
+MuJoCo computes one configuration per call; the static solver and the grid
+sampler need thousands at once.  This module takes the very same tree
+(``body_pos``, ``body_quat``, ``jnt_axis``, masses and centres of mass) out of
+the compiled fixed-forearm model and evaluates, for N configurations at once:
+gravity torques (identical to MuJoCo's ``qfrc_bias`` at zero velocity; a test
+checks it), their exact Jacobian, and the gravitational potential energy.
+
+With ``a_j`` the world axis of joint j, ``r_j = sum_b m_b (c_b - p_j)`` over the
+bodies it moves, ``u_j = a_j x r_j`` and gravity ``G``:
+    tau_j = u_j . G
+    d tau_j / d q_k = (a_k x u_j) . G   if k is j or moves j (an ancestor)
+    d tau_j / d q_k = (a_j x u_k) . G   if j moves k (a descendant)
+which is symmetric, as the Hessian of a potential must be.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dofs import DOF_NAMES, N_DOF
+from .rotations import quat_to_matrix
+
+
+@dataclass(frozen=True)
+class Tree:
+    """The hand's kinematic tree in DOF_NAMES joint order (see module doc)."""
+
+    parent: np.ndarray  # body -> parent body (index into these arrays, -1 for the forearm/world)
+    body_R0: np.ndarray  # (B, 3, 3) rest rotation of each body in its parent
+    body_p0: np.ndarray  # (B, 3) position of each body in its parent
+    body_com: np.ndarray  # (B, 3) centre of mass in the body frame
+    body_mass: np.ndarray  # (B,)
+    body_joints: tuple  # per body, the DOF indices it carries in application order
+    joint_axis: np.ndarray  # (23, 3) axis in its body's frame
+    ancestor: np.ndarray  # (23, 23) bool: ancestor[j, k] = joint k is j or moves j
+    subtree: np.ndarray  # (23, B) bool: bodies moved by joint j
+
+    @staticmethod
+    def from_model(model):
+        """Read the tree out of a compiled *fixed-forearm* hand model."""
+        jid = [model.joint(n).id for n in DOF_NAMES]
+        if any(np.any(model.jnt_pos[j] != 0) for j in jid):
+            raise ValueError("hand joints must sit at their body origins")
+        bodies = list(range(1, model.nbody))  # skip the world body
+        index = {b: i for i, b in enumerate(bodies)}
+        parent = np.array([index.get(int(model.body_parentid[b]), -1) for b in bodies])
+        dof_of_joint = {j: k for k, j in enumerate(jid)}
+        body_joints = []
+        for b in bodies:
+            js = [dof_of_joint[j] for j in range(model.njnt) if model.jnt_bodyid[j] == b and j in dof_of_joint]
+            js.sort(key=lambda k: jid[k])
+            body_joints.append(tuple(js))
+        B = len(bodies)
+        # Ancestry, following bodies and the joint order inside each body.
+        chain = {}
+        for i in range(B):
+            up = list(chain[parent[i]]) if parent[i] >= 0 else []
+            chain[i] = up
+            for k in body_joints[i]:
+                chain[i] = chain[i] + [k]
+        ancestor = np.zeros((N_DOF, N_DOF), dtype=bool)
+        subtree = np.zeros((N_DOF, B), dtype=bool)
+        for i in range(B):
+            up = chain[parent[i]] if parent[i] >= 0 else []
+            for pos, k in enumerate(body_joints[i]):
+                ancestor[k, up + list(body_joints[i][: pos + 1])] = True
+            for k in chain[i]:
+                subtree[k, i] = True
+        return Tree(
+            parent=parent,
+            body_R0=quat_to_matrix(model.body_quat[bodies]),
+            body_p0=np.array(model.body_pos[bodies]),
+            body_com=np.array(model.body_ipos[bodies]),
+            body_mass=np.array(model.body_mass[bodies]),
+            body_joints=tuple(body_joints),
+            joint_axis=np.array([model.jnt_axis[j] for j in jid]),
+            ancestor=ancestor,
+            subtree=subtree,
+        )
+
+    def forward(self, q):
+        """World joint axes (N,23,3), anchors (N,23,3) and body COMs (N,B,3) for q (N,23)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        N = q.shape[0]
+        B = len(self.parent)
+        Rb = [None] * B
+        pb = [None] * B
+        axes = np.empty((N, N_DOF, 3))
+        anchors = np.empty((N, N_DOF, 3))
+        sin, cos = np.sin(q), np.cos(q)
+        K, K2 = self._axis_matrices
+        for i in range(B):
+            p = self.parent[i]
+            if p < 0:
+                R = np.broadcast_to(self.body_R0[i], (N, 3, 3))
+                pos = np.broadcast_to(self.body_p0[i], (N, 3))
+            else:
+                R = Rb[p] @ self.body_R0[i]
+                pos = pb[p] + Rb[p] @ self.body_p0[i]
+            for k in self.body_joints[i]:
+                axes[:, k] = R @ self.joint_axis[k]
+                anchors[:, k] = pos
+                # Rodrigues about the joint's fixed local axis, applied on the right
+                # (MuJoCo's order: body frame first, then each joint in turn).
+                local = self._eye + sin[:, k, None, None] * K[k] + (1.0 - cos[:, k])[:, None, None] * K2[k]
+                R = R @ local
+            Rb[i] = R
+            pb[i] = pos
+        Rs = np.stack(Rb, axis=1)
+        com = np.stack(pb, axis=1) + np.einsum("nbij,bj->nbi", Rs, self.body_com)
+        return axes, anchors, com
+
+    @property
+    def _axis_matrices(self):
+        cached = self.__dict__.get("_K")
+        if cached is None:
+            K = np.zeros((N_DOF, 3, 3))
+            for k, (x, y, z) in enumerate(self.joint_axis):
+                K[k] = [[0, -z, y], [z, 0, -x], [-y, x, 0]]
+            cached = (K, K @ K)
+            object.__setattr__(self, "_K", cached)
+            object.__setattr__(self, "_eye", np.eye(3))
+        return cached
+
+    def _moments(self, anchors, com):
+        # r_j = sum over moved bodies of m_b (c_b - p_j)
+        weighted = com * self.body_mass[None, :, None]
+        mass_moved = self.subtree @ self.body_mass  # (23,)
+        return np.matmul(self.subtree.astype(float), weighted) - mass_moved[None, :, None] * anchors
+
+    def gravity_torques(self, q, gravity):
+        """Joint torques of gravity (N,23) for configurations q and gravity vectors (N,3) or (3,)."""
+        axes, anchors, com = self.forward(q)
+        G = np.broadcast_to(np.asarray(gravity, dtype=float), (axes.shape[0], 3))
+        u = np.cross(axes, self._moments(anchors, com))
+        return np.einsum("nji,ni->nj", u, G)
+
+    def statics(self, q, gravity):
+        """(torques (N,23), Jacobian d torque / d q (N,23,23), potential energy (N,))."""
+        axes, anchors, com = self.forward(q)
+        N = axes.shape[0]
+        G = np.broadcast_to(np.asarray(gravity, dtype=float), (N, 3))
+        u = np.cross(axes, self._moments(anchors, com))
+        tau = np.einsum("nji,ni->nj", u, G)
+        w = np.cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
+        T = np.einsum("nji,nki->njk", u, w) * self.ancestor[None]
+        J = T + np.swapaxes(T, 1, 2)
+        diag = np.arange(N_DOF)
+        J[:, diag, diag] -= T[:, diag, diag]
+        energy = -np.einsum("b,nbi,ni->n", self.body_mass, com, G)
+        return tau, J, energy
+
+    def energy(self, q, gravity):
+        """Gravitational potential energy (N,) of configurations q."""
+        _, _, com = self.forward(q)
+        G = np.broadcast_to(np.asarray(gravity, dtype=float), (com.shape[0], 3))
+        return -np.einsum("b,nbi,ni->n", self.body_mass, com, G)
+
