@@ -7,7 +7,7 @@ fill the same grid:
 * ``static``: the exact static equilibrium at each grid point (statics.py;
   along the paper's sweep path where the hand is bistable), row by row up
   from the hanging pole, each row warm-started from the one below.  Cells across which
-  the pose snaps between branches are resampled 16 x 16 times finer.
+  the pose snaps between branches are resampled 8 x 8 times finer.
 * ``sweep``: the paper's procedure: for each rotation column an 8 s simulated
   sweep of the forearm from hanging down (slightly behind the body) to
   pointing up (leaning back), the axial rotation adjusted every step to hold
@@ -43,9 +43,10 @@ def grid_axes(step_deg):
 
 # A cell whose corner poses differ by more than this in any DOF holds a snap
 # between the two branches of a bistable region (smooth cells change by a few
-# degrees at most); such cells are resampled REFINE x REFINE times finer.
+# degrees at most); such cells are resampled REFINE x REFINE times finer,
+# continued upward like the coarse columns so they follow the same branches.
 JUMP_RAD = math.radians(8.0)
-REFINE = 16
+REFINE = 8
 
 
 def _march_rows(hand, incs, rots, progress=None, share=1.0):
@@ -84,39 +85,53 @@ def jump_cells(Q):
     return np.argwhere(spread > JUMP_RAD)
 
 
-def _refine(hand, Q, inc, rot, cells, progress=None):
-    """Sub-grids of the cells in ``cells``, continued upward like the coarse columns."""
+def _refine(hand, Q, inc, rot, cells):
+    """Sub-grids of the cells in ``cells``: (M, S+1, S+1, 23), nominal coordinates.
+
+    Refined cells stack into vertical runs (one grid column, consecutive rows).
+    Each run's fine rotations start from the coarse corner poses at its bottom
+    row and march upward in steps of a sub-cell, as the coarse columns do, so
+    the sub-grid follows the same branches as steady_state.  All runs march
+    together, one batched solve per step.
+    """
     params = (hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness)
     step = inc[1] - inc[0]
     frac = np.linspace(0.0, 1.0, REFINE + 1)
     n_r = len(rot)
     sub = np.empty((len(cells), REFINE + 1, REFINE + 1, N_DOF))
     index = {(int(a), int(b)): m for m, (a, b) in enumerate(cells)}
-    for row in sorted(set(int(a) for a in cells[:, 0])):
-        ms = [m for (a, b), m in index.items() if a == row]
-        # Fine columns of the cell's bottom row: from the refined cell below when
-        # there is one (same branch history), else from the nearer coarse corner.
-        start, r_fine = [], []
-        for m in ms:
-            col = int(cells[m, 1])
-            below = index.get((row - 1, col))
-            if below is not None:
-                start.append(sub[below, -1])
-            else:
-                left, right = Q[row, col], Q[row, (col + 1) % n_r]
-                start.append(np.where((frac <= 0.5)[:, None], left, right))
-            r_fine.append(rot[col] + step * frac)
-        q = np.concatenate(start)
-        r_all = np.concatenate(r_fine)
-        for j, f in enumerate(frac):
-            G = gravity_vectors(np.full(len(r_all), inc[row] + step * f), r_all) * GRAVITY_M_S2
-            q, ok, _ = equilibrium(hand.tree, G, *params, q0=q)
-            if not ok.all():
-                raise RelaxedHandError("The static equilibrium did not converge in a refined cell.")
-            for n, m in enumerate(ms):
-                sub[m, j] = q[n * (REFINE + 1) : (n + 1) * (REFINE + 1)]
-        if progress is not None:
-            progress(row)
+    runs = []  # (column, first row, last row)
+    for (row, col) in sorted(index, key=lambda rc: (rc[1], rc[0])):
+        if runs and runs[-1][0] == col and runs[-1][2] == row - 1:
+            runs[-1][2] = row
+        else:
+            runs.append([col, row, row])
+    if not runs:
+        return sub
+    q = np.concatenate(
+        [np.where((frac <= 0.5)[:, None], Q[k0, col], Q[k0, (col + 1) % n_r]) for col, k0, _ in runs]
+    )
+    r_all = np.concatenate([rot[col] + step * frac for col, _, _ in runs])
+    base = np.repeat([inc[k0] for _, k0, _ in runs], REFINE + 1)
+    steps_of = np.repeat([(k1 - k0 + 1) * REFINE for _, k0, k1 in runs], REFINE + 1)
+    width = REFINE + 1
+    for t in range(int(steps_of.max()) + 1):
+        active = np.nonzero(steps_of >= t)[0]
+        G = gravity_vectors(base[active] + t * step / REFINE, r_all[active]) * GRAVITY_M_S2
+        qa, ok, _ = equilibrium(hand.tree, G, *params, q0=q[active])
+        if not ok.all():
+            raise RelaxedHandError("The static equilibrium did not converge in a refined cell.")
+        q[active] = qa
+        # Store this fine row into every cell of every run it belongs to.
+        for n, (col, k0, k1) in enumerate(runs):
+            if t > (k1 - k0 + 1) * REFINE:
+                continue
+            block = q[n * width : (n + 1) * width]
+            cell, j = divmod(t, REFINE)
+            if k0 + cell <= k1:
+                sub[index[(k0 + cell, col)], j] = block
+            if j == 0 and cell > 0:
+                sub[index[(k0 + cell - 1, col)], REFINE] = block
     return sub
 
 

@@ -180,24 +180,23 @@ def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, 
 
 
 def _newton_step(H, g):
-    """Descent direction: Newton where H is positive definite, else a regularised one."""
-    N = H.shape[0]
-    step = np.empty_like(g)
+    """Descent direction: Newton where H is positive definite, else eigenvalue-modified Newton."""
     try:
-        L = np.linalg.cholesky(H)
-        ok = np.ones(N, dtype=bool)
+        np.linalg.cholesky(H)
+        return -np.linalg.solve(H, g[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
-        ok = np.array([_is_pd(h) for h in H])
-        L = None
-    if L is not None:
-        step = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
-        return step
+        pass
+    ok = np.array([_is_pd(h) for h in H])
+    step = np.empty_like(g)
     if ok.any():
         step[ok] = -np.linalg.solve(H[ok], g[ok][:, :, None])[:, :, 0]
-    for n in np.nonzero(~ok)[0]:
-        w, V = np.linalg.eigh(H[n])
-        w = np.maximum(np.abs(w), 1e-6 * max(np.max(np.abs(w)), 1e-12))
-        step[n] = -V @ ((V.T @ g[n]) / w)
+    bad = ~ok
+    # Where gravity out-pulls the springs (H indefinite), flip and floor the
+    # eigenvalues so the step still goes downhill.
+    w, V = np.linalg.eigh(H[bad])
+    floor = 1e-6 * np.maximum(np.max(np.abs(w), axis=1, keepdims=True), 1e-12)
+    w = np.maximum(np.abs(w), floor)
+    step[bad] = -np.einsum("nij,nj->ni", V, np.einsum("nji,nj->ni", V, g[bad]) / w)
     return step
 
 

@@ -85,12 +85,14 @@ class Tree:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         N = q.shape[0]
         B = len(self.parent)
+        K, K2, eye = self._axis_matrices
+        # Rodrigues about each joint's fixed local axis, all joints at once; applied
+        # on the right (MuJoCo's order: body frame first, then each joint in turn).
+        local = eye + np.sin(q)[:, :, None, None] * K + (1.0 - np.cos(q))[:, :, None, None] * K2
         Rb = [None] * B
         pb = [None] * B
-        axes = np.empty((N, N_DOF, 3))
+        frame_before = np.empty((N, N_DOF, 3, 3))
         anchors = np.empty((N, N_DOF, 3))
-        sin, cos = np.sin(q), np.cos(q)
-        K, K2 = self._axis_matrices
         for i in range(B):
             p = self.parent[i]
             if p < 0:
@@ -100,14 +102,12 @@ class Tree:
                 R = Rb[p] @ self.body_R0[i]
                 pos = pb[p] + Rb[p] @ self.body_p0[i]
             for k in self.body_joints[i]:
-                axes[:, k] = R @ self.joint_axis[k]
+                frame_before[:, k] = R
                 anchors[:, k] = pos
-                # Rodrigues about the joint's fixed local axis, applied on the right
-                # (MuJoCo's order: body frame first, then each joint in turn).
-                local = self._eye + sin[:, k, None, None] * K[k] + (1.0 - cos[:, k])[:, None, None] * K2[k]
-                R = R @ local
+                R = R @ local[:, k]
             Rb[i] = R
             pb[i] = pos
+        axes = np.einsum("nkij,kj->nki", frame_before, self.joint_axis)
         Rs = np.stack(Rb, axis=1)
         com = np.stack(pb, axis=1) + np.einsum("nbij,bj->nbi", Rs, self.body_com)
         return axes, anchors, com
@@ -119,9 +119,8 @@ class Tree:
             K = np.zeros((N_DOF, 3, 3))
             for k, (x, y, z) in enumerate(self.joint_axis):
                 K[k] = [[0, -z, y], [z, 0, -x], [-y, x, 0]]
-            cached = (K, K @ K)
+            cached = (K, K @ K, np.eye(3))
             object.__setattr__(self, "_K", cached)
-            object.__setattr__(self, "_eye", np.eye(3))
         return cached
 
     def _moments(self, anchors, com):

@@ -432,21 +432,7 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
                 trial[group] = f
                 return relaxation_time(_with_factors(hand, trial), test, duration=max(3.0, 4 * target))
 
-            f_hi = max(target / 2.0, 1e-3)
-            s_hi = settle(f_hi)
-            while s_hi < target:
-                f_hi *= 2.0
-                s_hi = settle(f_hi)
-                if f_hi > 1e3:
-                    raise TuningError(f"Could not fit the {test.replace('_', ' ')} damping to {target:.2f} s.")
-            f_lo = f_hi / 2.0
-            s_lo = settle(f_lo)
-            while s_lo > target:
-                f_hi, s_hi = f_lo, s_lo
-                f_lo /= 2.0
-                s_lo = settle(f_lo)
-                if f_lo < 1e-5:
-                    raise TuningError(f"Could not fit the {test.replace('_', ' ')} damping to {target:.2f} s.")
+            f_lo, f_hi, s_lo, s_hi = _bracket(settle, target, test)
             # Illinois regula falsi on the monotone bracket.
             side = 0
             f, s = f_lo, s_lo
@@ -470,6 +456,33 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
     final = _with_factors(hand, factors)
     measured = {test: relaxation_time(final, test) for test in test_of.values()}
     return factors, measured
+
+
+def _bracket(settle, target, test):
+    """(f_lo, f_hi, s_lo, s_hi) with settle(f_lo) < target < settle(f_hi), on the overdamped side."""
+    f = max(target / 2.0, 1e-3)
+    s = settle(f)
+    if s < target:
+        while s < target:
+            f_prev, s_prev = f, s
+            f *= 2.0
+            s = settle(f)
+            if f > 1e3:
+                raise TuningError(f"Could not fit the {test.replace('_', ' ')} damping to {target:.2f} s.")
+        return f_prev, f, s_prev, s
+    # Too slow: less damping, until fast enough -- unless the time starts to grow
+    # again (under-damped ringing), in which case the target is out of reach.
+    while True:
+        f_prev, s_prev = f, s
+        f /= 1.5
+        s = settle(f)
+        if s < target:
+            return f, f_prev, s, s_prev
+        if s > s_prev or f < 1e-5:
+            raise TuningError(
+                f"The {test.replace('_', ' ')} cannot relax as fast as {target:.2f} s with this hand "
+                f"(fastest about {min(s, s_prev):.2f} s)."
+            )
 
 
 def scaled_stiffness(hand, wrist=1.0, thumb=1.0, fingers=1.0):
