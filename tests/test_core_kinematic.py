@@ -191,11 +191,11 @@ def test_save_and_load_round_trip(right_model, tmp_path):
     right_model.save(path)
     back = core.load_model(path)
     assert back.shape == right_model.shape and back.sampler == "static" and back.step_deg == 2.0
-    assert np.array_equal(back.angles, right_model.angles)
+    assert np.allclose(back.angles, right_model.angles, atol=1e-6)  # stored as float32
     assert back.hand.stiffness == right_model.hand.stiffness
     assert back.hand.report["damping_factors_s"] == right_model.hand.report["damping_factors_s"]
     inc, rot = sphere_points(50, seed=1)
-    assert np.array_equal(back.lookup_many(inc, rot), right_model.lookup_many(inc, rot))
+    assert np.allclose(back.lookup_many(inc, rot), right_model.lookup_many(inc, rot), atol=1e-5)
 
 
 def test_load_refuses_broken_files(right_model, tmp_path):

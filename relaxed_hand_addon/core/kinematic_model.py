@@ -206,11 +206,11 @@ class KinematicModel:
         meta = json.dumps(self._metadata(), sort_keys=True)
         np.savez_compressed(
             buf,
-            inclinations=self.inclinations,
-            rotations=self.rotations,
-            angles=self.angles,
-            refined_cells=self.refined_cells.astype(np.int64),
-            refined_angles=self.refined_angles,
+            inclinations=_stored(self.inclinations),
+            rotations=_stored(self.rotations),
+            angles=_stored(self.angles),
+            refined_cells=_stored(self.refined_cells),
+            refined_angles=_stored(self.refined_angles),
             metadata=np.array(meta),
         )
         return buf.getvalue()
@@ -224,6 +224,9 @@ class KinematicModel:
         try:
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a model file is not
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -232,10 +235,20 @@ class KinematicModel:
         return path
 
 
+# Angles are stored as float32 (1e-7 rad, far below any visible difference),
+# which halves the file.
+STORED_FLOAT = np.float32
+
+
+def _stored(a):
+    a = np.asarray(a)
+    return np.ascontiguousarray(a.astype(STORED_FLOAT) if a.dtype.kind == "f" else a.astype(np.int64))
+
+
 def _checksum(*arrays):
     h = hashlib.sha256()
     for a in arrays:
-        a = np.ascontiguousarray(a, dtype=np.float64)
+        a = _stored(a)
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()

@@ -1,0 +1,33 @@
+"""Rebuild everything in samples/: gesture.blend, the default hands' model files, the grid plot.
+
+Run with the pip bpy (``make samples``).  The model files are the counterpart
+of the sample file the paper published: the default adult hand, tuned to the
+paper's Table 1-2 and sampled on the default 2-degree grid.
+"""
+
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import bpy  # noqa: E402,F401  (first: the pip module sets up mathutils)
+
+import build_gesture  # noqa: E402
+
+from relaxed_hand_addon import core  # noqa: E402
+from relaxed_hand_addon.grid_plot import grid_picture, save_png  # noqa: E402
+
+
+def main():
+    build_gesture.build(os.path.join(HERE, "gesture.blend"))
+    # The right hand only: a left hand's model is its mirror (rotation -> -rotation).
+    km = core.sample(core.tune(core.default_hand("right")))
+    path = km.save(os.path.join(HERE, "default_right.rhand"))
+    print(f"wrote {path} ({os.path.getsize(path) // 1024} KiB)")
+    png = save_png(grid_picture(km), os.path.join(HERE, "default_right_grid.png"))
+    print(f"wrote {png}")
+
+
+if __name__ == "__main__":
+    main()
