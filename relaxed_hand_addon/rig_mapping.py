@@ -1,0 +1,353 @@
+"""Finding the hands of a rig: which bone is the forearm, the hand, each finger segment.
+
+Works on a plain bone table (no bpy), so it is testable alone: ``bones`` maps a
+bone name to a :class:`Bone` (parent name, head and tail in armature space).
+Known naming conventions are tried first (Rigify metarig and generated rigs,
+Mixamo, Unreal Mannequin UE4/UE5, VRM/VRoid, Auto-Rig Pro, MakeHuman/MPFB, Daz
+Genesis, CMU-style BVH); a hand the names do not reveal is found from the
+bone tree's shape and geometry.  A manual mapping overrides both.
+"""
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.dofs import FINGERS
+
+DIGITS = ("thumb",) + FINGERS
+SEGMENTS = 3  # per digit: thumb metacarpal, proximal, distal; finger proximal, middle, distal
+
+
+@dataclass(frozen=True)
+class Bone:
+    name: str
+    parent: str  # "" for a root bone
+    head: tuple
+    tail: tuple
+
+
+@dataclass
+class HandMapping:
+    """The bones of one hand.  ``digits`` maps a digit to its 1-3 bones, proximal first."""
+
+    side: str  # "left" or "right"
+    forearm: str
+    hand: str
+    digits: dict = field(default_factory=dict)
+    source: str = "names"  # "names", "topology" or "manual"
+    skipped: list = field(default_factory=list)
+
+    def bones(self):
+        """Every mapped bone name, forearm first."""
+        out = [self.forearm, self.hand]
+        for d in DIGITS:
+            out += list(self.digits.get(d, ()))
+        return out
+
+    def to_dict(self):
+        return {
+            "side": self.side,
+            "forearm": self.forearm,
+            "hand": self.hand,
+            "digits": {k: list(v) for k, v in self.digits.items()},
+            "source": self.source,
+            "skipped": list(self.skipped),
+        }
+
+    @staticmethod
+    def from_dict(d):
+        return HandMapping(
+            side=d["side"],
+            forearm=d["forearm"],
+            hand=d["hand"],
+            digits={k: list(v) for k, v in d.get("digits", {}).items()},
+            source=d.get("source", "manual"),
+            skipped=list(d.get("skipped", [])),
+        )
+
+
+# --- names ---------------------------------------------------------------------
+
+# Prefixes of helper bones that an animator never poses (Rigify DEF/ORG/MCH,
+# Auto-Rig Pro's deform copies); their control twins are preferred.
+_HELPER = re.compile(r"^(def|org|mch|vis|tgt|ik|tweak)[-_.]", re.I)
+_SIDE_PATTERNS = [
+    (re.compile(r"(^|[^a-z])(left)([^a-z]|$)|left(?=[a-z])", re.I), "left"),
+    (re.compile(r"(^|[^a-z])(right)([^a-z]|$)|right(?=[a-z])", re.I), "right"),
+    (re.compile(r"[._\- ]l$|^l[._\-]|_l_|\.l\.|j_bip_l_|[._\-]l[._\-]", re.I), "left"),
+    (re.compile(r"[._\- ]r$|^r[._\-]|_r_|\.r\.|j_bip_r_|[._\-]r[._\-]", re.I), "right"),
+]
+_DAZ_SIDE = re.compile(r"^([lr])(?=[A-Z])")  # lHand, rForearmBend, lThumb1
+
+
+def side_of(name):
+    """'left', 'right' or None from a bone name."""
+    base = name.split(":")[-1]
+    m = _DAZ_SIDE.match(base)
+    if m:
+        return "left" if m.group(1) == "l" else "right"
+    for pattern, side in _SIDE_PATTERNS:
+        if pattern.search(base):
+            return side
+    return None
+
+
+def _clean(name):
+    base = name.split(":")[-1]
+    base = _DAZ_SIDE.sub("", base)
+    low = base.lower()
+    low = re.sub(r"j_bip_[lr]_", "", low)
+    low = re.sub(r"(left|right)", "", low)
+    low = re.sub(r"([._\- ])[lr]$", "", low)
+    low = re.sub(r"^[lr][._\-]", "", low)
+    low = re.sub(r"_[lr]_", "_", low)
+    low = re.sub(r"^c_", "", low)  # Auto-Rig Pro controls
+    return low
+
+
+_DIGIT_WORDS = {
+    "thumb": ("thumb", "pollex", "finger1", "finger_1", "finger0"),
+    "index": ("index", "pointer", "finger2", "finger_2"),
+    "middle": ("middle", "mid", "finger3", "finger_3"),
+    "ring": ("ring", "finger4", "finger_4"),
+    "little": ("pinky", "little", "small", "finger5", "finger_5"),
+}
+_METACARPAL = re.compile(r"metacarpal|carpal|palm|_base|base$|fingerbase", re.I)
+
+
+def role_of(name):
+    """(role, digit) guessed from a name: role in 'forearm', 'hand', 'digit', 'metacarpal'."""
+    low = _clean(name)
+    if _HELPER.match(low):
+        return None, None
+    for digit, words in _DIGIT_WORDS.items():
+        for w in words:
+            if re.search(w + r"(?![a-z])", low) or low.startswith(w):
+                if digit == "middle" and w == "mid" and not re.search(r"mid(?![a-z])|mid\d", low):
+                    continue
+                if _METACARPAL.search(low) and digit != "thumb":
+                    return "metacarpal", digit
+                return "digit", digit
+    if _METACARPAL.search(low):
+        return "metacarpal", None
+    if re.search(r"fore_?arm|lower_?arm|lowerarm|elbow|forearmtwist|forearmbend", low):
+        return "forearm", None
+    if re.search(r"(^|[^a-z])hand([^a-z]|$)|^hand|wrist", low) and not re.search(r"ik|pole|target", low):
+        return "hand", None
+    return None, None
+
+
+def _children(bones):
+    kids = {n: [] for n in bones}
+    for n, b in bones.items():
+        if b.parent in kids:
+            kids[b.parent].append(n)
+    return kids
+
+
+def _descendants(bones, kids, root):
+    out, stack = [], list(kids[root])
+    while stack:
+        n = stack.pop()
+        out.append(n)
+        stack.extend(kids[n])
+    return out
+
+
+def _chain_from(bones, kids, start, allowed):
+    """Follow the single most 'distal' child while it stays in ``allowed``."""
+    chain = [start]
+    while True:
+        nxt = [c for c in kids[chain[-1]] if c in allowed]
+        if not nxt:
+            return chain
+        # Prefer the child whose head sits at this bone's tail (connected).
+        tail = np.asarray(bones[chain[-1]].tail)
+        nxt.sort(key=lambda c: np.linalg.norm(np.asarray(bones[c].head) - tail))
+        chain.append(nxt[0])
+
+
+def _prefer_controls(names):
+    """Of names that differ only by a helper prefix (DEF-, ORG-), keep the control."""
+    return [n for n in names if not _HELPER.match(n.split(":")[-1])]
+
+
+def hands_by_name(bones):
+    """Hands found by naming conventions: a list of HandMapping."""
+    kids = _children(bones)
+    candidates = {}
+    for n in _prefer_controls(bones):
+        role, _ = role_of(n)
+        if role == "hand":
+            side = side_of(n)
+            if side:
+                candidates.setdefault(side, []).append(n)
+    out = []
+    for side, names in candidates.items():
+        # Several "hand" bones on one side (Rigify: hand_fk, hand_ik, ...): take
+        # the one with named digit descendants, preferring an FK control.
+        best = None
+        for n in names:
+            digits = _digits_below(bones, kids, n, side)
+            score = (sum(len(v) for v in digits.values()), "fk" in n.lower(), -len(n))
+            if digits and (best is None or score > best[0]):
+                best = (score, n, digits)
+        if best is None:
+            continue
+        _, hand, digits = best
+        forearm = _forearm_of(bones, hand, side)
+        if forearm is None:
+            continue
+        out.append(_finish(HandMapping(side=side, forearm=forearm, hand=hand, digits=digits, source="names")))
+    return out
+
+
+def _digits_below(bones, kids, hand, side):
+    """Digit chains below ``hand`` (possibly through palm/metacarpal bones), by name."""
+    found = {}
+    below = [n for n in _descendants(bones, kids, hand) if not _HELPER.match(n.split(":")[-1])]
+    # Rigify generated rigs keep FK finger controls outside the hand's subtree
+    # only rarely; names decide membership, side must match.
+    by_digit = {}
+    for n in below:
+        role, digit = role_of(n)
+        if role == "digit" and side_of(n) in (side, None):
+            by_digit.setdefault(digit, []).append(n)
+    for digit, names in by_digit.items():
+        allowed = set(names)
+        # Chain roots: bones of this digit whose parent is not of this digit.
+        roots = [n for n in names if bones[n].parent not in allowed]
+        roots.sort(key=lambda n: (len(_chain_from(bones, kids, n, allowed)) * -1, n))
+        chain = _chain_from(bones, kids, roots[0], allowed)
+        found[digit] = chain[:SEGMENTS]
+    return found
+
+
+def _forearm_of(bones, hand, side):
+    """The forearm: the nearest ancestor named as one, else the hand's parent."""
+    p = bones[hand].parent
+    seen = 0
+    while p and seen < 4:
+        role, _ = role_of(p)
+        if role == "forearm":
+            return p
+        p = bones[p].parent if p in bones else ""
+        seen += 1
+    parent = bones[hand].parent
+    if parent:
+        return parent
+    # Rigify generated rig: hand_fk's parent is forearm_fk; try by name.
+    for n in bones:
+        if role_of(n)[0] == "forearm" and side_of(n) == side:
+            return n
+    return None
+
+
+def _finish(m):
+    missing = [d for d in DIGITS if d not in m.digits]
+    short = [f"{d} ({len(m.digits[d])} of {SEGMENTS} bones)" for d in DIGITS if 0 < len(m.digits.get(d, ())) < SEGMENTS]
+    m.skipped = [f"{d} (no bones)" for d in missing] + short
+    return m
+
+
+# --- topology and geometry -------------------------------------------------------
+
+
+def hands_by_topology(bones, taken=()):
+    """Hands found from the tree's shape: a bone with 3+ chains of 2+ bones below it."""
+    kids = _children(bones)
+    out = []
+    for n in bones:
+        if n in taken or _HELPER.match(n.split(":")[-1]):
+            continue
+        chains = _leaf_chains(bones, kids, n)
+        if not 3 <= len(chains) <= 6 or not bones[n].parent:
+            continue
+        # A hand hangs off a longer forearm, and its digits are shorter than it.
+        forearm = bones[n].parent
+        f_len = _length(bones[forearm])
+        lengths = [sum(_length(bones[b]) for b in ch) for ch in chains]
+        if _length(bones[n]) > f_len or max(lengths) > f_len or min(lengths) < 0.05 * f_len:
+            continue
+        if max(lengths) > 3.0 * min(lengths):
+            continue
+        mapping = _classify_chains(bones, n, forearm, chains)
+        if mapping:
+            out.append(mapping)
+    return out
+
+
+def _leaf_chains(bones, kids, root):
+    """Paths from ``root``'s children to each leaf below, without bones that several
+    paths share (a palm bone carrying both the index and the thumb) and without a
+    leading metacarpal on a path of four or more bones."""
+    paths = []
+    stack = [[c] for c in kids[root]]
+    while stack:
+        path = stack.pop()
+        nxt = kids[path[-1]]
+        if not nxt:
+            paths.append(path)
+        elif len(path) > 6:
+            return []  # far too deep for a hand: a body, not fingers
+        else:
+            stack.extend(path + [c] for c in nxt)
+    count = {}
+    for p in paths:
+        for b in p:
+            count[b] = count.get(b, 0) + 1
+    if len(paths) > 1 and any(c == len(paths) for c in count.values()):
+        return []  # one bone carries every path: the hand is further down
+    out = []
+    for p in paths:
+        p = [b for b in p if count[b] == 1]
+        if len(p) >= 4:
+            p = p[1:]
+        if len(p) >= 2:
+            out.append(p)
+    return out
+
+
+def _length(b):
+    return float(np.linalg.norm(np.asarray(b.tail) - np.asarray(b.head)))
+
+
+def _classify_chains(bones, hand, forearm, chains):
+    head = np.asarray(bones[hand].head)
+    tips = chains
+    bases = np.array([bones[ch[0]].head for ch in tips])
+    axis = np.mean([np.asarray(bones[ch[-1]].tail) - head for ch in tips], axis=0)
+    axis /= np.linalg.norm(axis)
+    # The thumb starts nearest the wrist along the hand's axis.
+    reach = (bases - head) @ axis
+    thumb_i = int(np.argmin(reach))
+    others = [i for i in range(len(tips)) if i != thumb_i]
+    across = np.asarray(bones[tips[thumb_i][0]].head) - head
+    across -= axis * (across @ axis)
+    if np.linalg.norm(across) < 1e-9:
+        return None
+    across /= np.linalg.norm(across)
+    # Fingers in order from the thumb side across the palm.
+    others.sort(key=lambda i: -float((bases[i] - head) @ across))
+    digits = {"thumb": tips[thumb_i][:SEGMENTS]}
+    for name, i in zip(FINGERS, others[:4] if len(others) >= 4 else others):
+        digits[name] = tips[i][:SEGMENTS]
+    side = side_of(hand) or ("left" if head[0] > 0 else "right")
+    return _finish(HandMapping(side=side, forearm=forearm, hand=hand, digits=digits, source="topology"))
+
+
+def detect_hands(bones):
+    """Every hand of a rig, names first, then topology for what names missed.
+
+    Returns a list of HandMapping, at most one per side unless the rig holds
+    several characters (bones of other sides are never mixed into a hand).
+    """
+    found = hands_by_name(bones)
+    taken = {m.hand for m in found}
+    for m in hands_by_topology(bones, taken=taken):
+        if any(m.hand in f.bones() or f.hand in m.bones() for f in found):
+            continue
+        found.append(m)
+    found.sort(key=lambda m: (m.side, m.hand))
+    return found
