@@ -33,6 +33,7 @@ class Tree:
     body_com: np.ndarray  # (B, 3) centre of mass in the body frame
     body_mass: np.ndarray  # (B,)
     body_joints: tuple  # per body, the DOF indices it carries in application order
+    body_names: tuple  # MuJoCo body names, same order as the arrays
     joint_axis: np.ndarray  # (23, 3) axis in its body's frame
     ancestor: np.ndarray  # (23, 23) bool: ancestor[j, k] = joint k is j or moves j
     subtree: np.ndarray  # (23, B) bool: bodies moved by joint j
@@ -75,12 +76,13 @@ class Tree:
             body_com=np.array(model.body_ipos[bodies]),
             body_mass=np.array(model.body_mass[bodies]),
             body_joints=tuple(body_joints),
+            body_names=tuple(model.body(b).name for b in bodies),
             joint_axis=np.array([model.jnt_axis[j] for j in jid]),
             ancestor=ancestor,
             subtree=subtree,
         )
 
-    def forward(self, q):
+    def forward(self, q, with_frames=False):
         """World joint axes (N,23,3), anchors (N,23,3) and body COMs (N,B,3) for q (N,23)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         N = q.shape[0]
@@ -110,7 +112,14 @@ class Tree:
         axes = np.einsum("nkij,kj->nki", frame_before, self.joint_axis)
         Rs = np.stack(Rb, axis=1)
         com = np.stack(pb, axis=1) + np.einsum("nbij,bj->nbi", Rs, self.body_com)
+        if with_frames:
+            return axes, anchors, com, Rs, np.stack(pb, axis=1)
         return axes, anchors, com
+
+    def body_frames(self, q):
+        """(rotations (N,B,3,3), origins (N,B,3)) of every body in the forearm frame."""
+        _, _, _, R, p = self.forward(q, with_frames=True)
+        return R, p
 
     @property
     def _axis_matrices(self):

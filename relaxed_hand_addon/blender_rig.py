@@ -1,0 +1,191 @@
+"""Blender side of the rig: bone tables from armatures, forearm orientation, writing poses.
+
+Converts Blender data to the plain inputs of rig_mapping / rig_geometry / core
+and their outputs back to pose bones.  No physics here.
+"""
+
+import math
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Quaternion
+
+from . import core
+from .core.errors import GeometryError
+from .rig_geometry import measure, model_angles_to_bone_deltas
+from .rig_mapping import Bone, HandMapping, detect_hands
+
+
+def armature_scale(obj):
+    """Metres per armature unit (object scale x scene unit scale); refuses non-uniform scale."""
+    sx, sy, sz = obj.matrix_world.to_scale()
+    values = [abs(sx), abs(sy), abs(sz)]
+    if not all(math.isfinite(v) for v in values) or min(values) < 1e-9:
+        raise GeometryError(f"The armature {obj.name!r} has a zero or non-finite scale.")
+    if max(values) / min(values) > 1.0 + 1e-4:
+        raise GeometryError(
+            f"The armature {obj.name!r} has a non-uniform scale ({sx:.3g}, {sy:.3g}, {sz:.3g}); "
+            "apply the scale (Ctrl+A) first."
+        )
+    unit = bpy.context.scene.unit_settings.scale_length if bpy.context.scene else 1.0
+    return values[0] * (unit if unit > 0 else 1.0)
+
+
+def bone_table(obj):
+    """{name: Bone} of an armature's rest bones in armature space."""
+    if obj is None or obj.type != "ARMATURE":
+        kind = "nothing" if obj is None else f"a {obj.type.lower()}"
+        raise GeometryError(f"Relaxed Hand needs an armature, but the active object is {kind}.")
+    out = {}
+    for b in obj.data.bones:
+        head, tail = tuple(b.head_local), tuple(b.tail_local)
+        if not all(math.isfinite(v) for v in head + tail):
+            raise GeometryError(f"The bone {b.name!r} has a non-finite rest position.")
+        out[b.name] = Bone(b.name, b.parent.name if b.parent else "", head, tail)
+    return out
+
+
+def find_hands(obj):
+    """Detected HandMappings of an armature (names, then topology)."""
+    return detect_hands(bone_table(obj))
+
+
+def measure_hand(obj, mapping):
+    """RigHand of one mapping of this armature."""
+    return measure(bone_table(obj), mapping, armature_scale(obj))
+
+
+def _rot3(m):
+    """Rotation part of a 4x4 or 3x3 matrix, scale removed."""
+    m3 = m.to_3x3() if len(m) == 4 else m.copy()
+    return m3.normalized()
+
+
+def _np3(m):
+    return np.array([[m[i][j] for j in range(3)] for i in range(3)])
+
+
+def _mat3(a):
+    return Matrix([[float(a[i, j]) for j in range(3)] for i in range(3)])
+
+
+def forearm_world_frame(obj_eval, rig_hand):
+    """(3,3) forearm frame (distal, lateral, dorsal) in world space, from evaluated data."""
+    name = rig_hand.mapping.forearm
+    pb = obj_eval.pose.bones[name]
+    rest = obj_eval.data.bones[name].matrix_local
+    R_posed = _np3(_rot3(pb.matrix)) @ _np3(_rot3(rest)).T  # rest -> posed, armature space
+    world = _np3(_rot3(obj_eval.matrix_world))
+    return world @ R_posed @ rig_hand.forearm_frame, R_posed
+
+
+def forearm_orientation(obj_eval, rig_hand):
+    """(inclination, rotation) of the forearm from evaluated data."""
+    F, _ = forearm_world_frame(obj_eval, rig_hand)
+    if not np.all(np.isfinite(F)):
+        raise GeometryError(f"The forearm bone {rig_hand.mapping.forearm!r} has a non-finite pose.")
+    return core.orientation(F)
+
+
+def relaxed_bases(obj, obj_eval, rig_hand, tree, q):
+    """{bone: Quaternion} local rotations (pose basis) that put the mapped bones at angles q."""
+    deltas = model_angles_to_bone_deltas(rig_hand, tree, q)
+    _, R_forearm = forearm_world_frame(obj_eval, rig_hand)
+    bones = obj.data.bones
+    desired = {}
+    for name, delta in deltas.items():
+        rest = _np3(_rot3(bones[name].matrix_local))
+        desired[name] = R_forearm @ delta @ rest  # armature-space rotation of the posed bone
+    posed = {}
+
+    def posed_rotation(name):
+        if name in posed:
+            return posed[name]
+        if name in desired:
+            posed[name] = desired[name]
+            return posed[name]
+        b = bones[name]
+        if b.parent is None or not _under(b, rig_hand.mapping.hand):
+            R = _np3(_rot3(obj_eval.pose.bones[name].matrix))
+        else:
+            p = b.parent
+            basis = _np3(obj.pose.bones[name].matrix_basis.to_3x3().normalized())
+            R = posed_rotation(p.name) @ (_np3(_rot3(p.matrix_local)).T @ _np3(_rot3(b.matrix_local))) @ basis
+        posed[name] = R
+        return R
+
+    out = {}
+    for name in deltas:
+        b = bones[name]
+        rest = _np3(_rot3(b.matrix_local))
+        R = desired[name]
+        if b.parent is None:
+            local = rest.T @ R
+        else:
+            Rp = posed_rotation(b.parent.name)
+            rest_p = _np3(_rot3(b.parent.matrix_local))
+            local = rest.T @ rest_p @ Rp.T @ R
+        out[name] = _mat3(local).to_quaternion()
+    return out
+
+
+def _under(bone, ancestor_name):
+    p = bone.parent
+    while p is not None:
+        if p.name == ancestor_name:
+            return True
+        p = p.parent
+    return False
+
+
+def get_basis(pb):
+    """A pose bone's local rotation as a Quaternion, whatever its rotation mode."""
+    if pb.rotation_mode == "QUATERNION":
+        return pb.rotation_quaternion.copy()
+    if pb.rotation_mode == "AXIS_ANGLE":
+        w = pb.rotation_axis_angle
+        return Quaternion((w[1], w[2], w[3]), w[0])
+    return pb.rotation_euler.to_quaternion()
+
+
+def set_basis(pb, quat):
+    """Write a Quaternion into a pose bone in its own rotation mode."""
+    if pb.rotation_mode == "QUATERNION":
+        q = quat.copy()
+        if q.dot(pb.rotation_quaternion) < 0:
+            q.negate()  # keep the sign continuous with what is there
+        pb.rotation_quaternion = q
+    elif pb.rotation_mode == "AXIS_ANGLE":
+        axis, angle = quat.to_axis_angle()
+        pb.rotation_axis_angle = (angle, axis[0], axis[1], axis[2])
+    else:
+        pb.rotation_euler = quat.to_euler(pb.rotation_mode, pb.rotation_euler)
+
+
+def bone_angles(obj_eval, rig_hand):
+    """Anatomical angles (23,) measured from the evaluated pose, as tests and reports see them.
+
+    Re-measures the posed bones with the same rules as the rest pose: the
+    result is what an animator would read off the posed rig.
+    """
+    from .rig_geometry import measure as measure_rest
+
+    table = {}
+    for pb in obj_eval.pose.bones:
+        table[pb.name] = Bone(pb.name, pb.parent.name if pb.parent else "", tuple(pb.head), tuple(pb.tail))
+    posed = measure_rest(table, rig_hand.mapping, rig_hand.scale)
+    return posed.rest_angles
+
+
+__all__ = [
+    "HandMapping",
+    "armature_scale",
+    "bone_angles",
+    "bone_table",
+    "find_hands",
+    "forearm_orientation",
+    "get_basis",
+    "measure_hand",
+    "relaxed_bases",
+    "set_basis",
+]
