@@ -87,46 +87,71 @@ def forearm_orientation(obj_eval, rig_hand):
     return core.orientation(F)
 
 
+class PosePlan:
+    """What posing one hand needs, read once from the rig's rest data (numpy).
+
+    Per frame only the forearm's posed rotation and the model's body frames
+    change; everything else here is constant for a built hand.
+    """
+
+    def __init__(self, obj, rig_hand, tree):
+        from .rig_geometry import BODIES
+
+        bones = obj.data.bones
+        m = rig_hand.mapping
+        index = {n: i for i, n in enumerate(tree.body_names)}
+        pairs = [(m.hand, "palm")]
+        for digit, bodies in BODIES.items():
+            pairs += list(zip(m.digits.get(digit, ()), bodies))
+        self.mapped = [(name, index[body]) for name, body in pairs]
+        self.rest = {b.name: _np3(_rot3(b.matrix_local)) for b in bones}
+        self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
+        self.under_hand = {b.name: _under(b, m.hand) for b in bones}
+        self.forearm = m.forearm
+        self.F = rig_hand.forearm_frame
+        self.tree = tree
+        R_rest, _ = tree.body_frames(np.asarray(rig_hand.rest_angles)[None])
+        self.R_rest_T = np.swapaxes(R_rest[0], 1, 2)
+
+    def bases(self, obj, obj_eval, q):
+        """{bone: Quaternion} local rotations (pose basis) that put the mapped bones at angles q."""
+        pb_f = obj_eval.pose.bones[self.forearm]
+        R_forearm = _np3(_rot3(pb_f.matrix)) @ self.rest[self.forearm].T
+        R_now, _ = self.tree.body_frames(np.asarray(q)[None])
+        A = R_forearm @ self.F
+        desired = {}
+        for name, k in self.mapped:
+            # rest -> posed in the forearm frame, then into armature space after the forearm's pose
+            desired[name] = A @ (R_now[0, k] @ self.R_rest_T[k]) @ self.F.T @ self.rest[name]
+        posed = {}
+
+        def posed_rotation(name):
+            R = posed.get(name)
+            if R is not None:
+                return R
+            R = desired.get(name)
+            if R is None:
+                p = self.parent[name]
+                if p is None or not self.under_hand[name]:
+                    R = _np3(_rot3(obj_eval.pose.bones[name].matrix))
+                else:
+                    basis = _np3(obj.pose.bones[name].matrix_basis.to_3x3().normalized())
+                    R = posed_rotation(p) @ (self.rest[p].T @ self.rest[name]) @ basis
+            posed[name] = R
+            return R
+
+        out = {}
+        for name, _ in self.mapped:
+            p = self.parent[name]
+            R = desired[name]
+            local = self.rest[name].T @ R if p is None else self.rest[name].T @ self.rest[p] @ posed_rotation(p).T @ R
+            out[name] = _mat3(local).to_quaternion()
+        return out
+
+
 def relaxed_bases(obj, obj_eval, rig_hand, tree, q):
-    """{bone: Quaternion} local rotations (pose basis) that put the mapped bones at angles q."""
-    deltas = model_angles_to_bone_deltas(rig_hand, tree, q)
-    _, R_forearm = forearm_world_frame(obj_eval, rig_hand)
-    bones = obj.data.bones
-    desired = {}
-    for name, delta in deltas.items():
-        rest = _np3(_rot3(bones[name].matrix_local))
-        desired[name] = R_forearm @ delta @ rest  # armature-space rotation of the posed bone
-    posed = {}
-
-    def posed_rotation(name):
-        if name in posed:
-            return posed[name]
-        if name in desired:
-            posed[name] = desired[name]
-            return posed[name]
-        b = bones[name]
-        if b.parent is None or not _under(b, rig_hand.mapping.hand):
-            R = _np3(_rot3(obj_eval.pose.bones[name].matrix))
-        else:
-            p = b.parent
-            basis = _np3(obj.pose.bones[name].matrix_basis.to_3x3().normalized())
-            R = posed_rotation(p.name) @ (_np3(_rot3(p.matrix_local)).T @ _np3(_rot3(b.matrix_local))) @ basis
-        posed[name] = R
-        return R
-
-    out = {}
-    for name in deltas:
-        b = bones[name]
-        rest = _np3(_rot3(b.matrix_local))
-        R = desired[name]
-        if b.parent is None:
-            local = rest.T @ R
-        else:
-            Rp = posed_rotation(b.parent.name)
-            rest_p = _np3(_rot3(b.parent.matrix_local))
-            local = rest.T @ rest_p @ Rp.T @ R
-        out[name] = _mat3(local).to_quaternion()
-    return out
+    """{bone: Quaternion} local rotations that put the mapped bones at angles q (one-off use)."""
+    return PosePlan(obj, rig_hand, tree).bases(obj, obj_eval, q)
 
 
 def _under(bone, ancestor_name):

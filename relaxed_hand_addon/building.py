@@ -1,0 +1,111 @@
+"""Building a hand's model from its rig: measure (Blender data) then tune and sample (core).
+
+Split in two so the heavy part runs without touching Blender data: ``prepare``
+reads the rig on the main thread; ``compute`` is pure core (it can run in a
+worker thread and be cancelled); ``store`` writes the result.  Nothing in the
+file changes until ``store``.
+"""
+
+import time
+from dataclasses import dataclass
+
+from . import blender_rig, core, model_store
+from .core.errors import RelaxedHandError
+from .properties import mapping_from_props, mapping_to_props, set_points_rad
+
+
+class Cancelled(Exception):
+    """The user pressed Esc (or the caller asked to stop)."""
+
+
+@dataclass
+class BuildJob:
+    object_name: str
+    side: str
+    rig_hand: object
+    set_points: list
+    scales: dict
+    result: object = None
+    seconds: float = 0.0
+
+
+def detect_into(obj):
+    """Fill ``obj.relaxed_hand.hands`` from detection, keeping the settings of known sides.
+
+    Returns the list of HandMappings found; raises RelaxedHandError if none.
+    """
+    mappings = blender_rig.find_hands(obj)
+    if not mappings:
+        raise RelaxedHandError(
+            f"No hand was found in the armature {obj.name!r}: no bones named like a hand with fingers, "
+            "and no bone with three or more finger-like chains; map the bones by hand in the panel."
+        )
+    settings = obj.relaxed_hand
+    by_side = {h.side: h for h in settings.hands}
+    for m in mappings:
+        hand = by_side.get(m.side)
+        if hand is None:
+            hand = settings.hands.add()
+            hand.side = m.side
+        if not hand.manual_mapping:
+            mapping_to_props(hand, m)
+    return mappings
+
+
+def prepare(obj, hand):
+    """Read the rig for one hand (main thread)."""
+    if obj.library is not None and obj.override_library is None:
+        raise RelaxedHandError(
+            f"The armature {obj.name!r} is linked from {obj.library.filepath!r} and cannot be changed; "
+            "make a library override first."
+        )
+    if not hand.bone_hand or not hand.bone_forearm:
+        raise RelaxedHandError(f"The {hand.side} hand has no forearm or hand bone mapped.")
+    rig_hand = blender_rig.measure_hand(obj, mapping_from_props(hand))
+    scales = {"wrist": hand.stiffness_wrist, "thumb": hand.stiffness_thumb, "fingers": hand.stiffness_fingers}
+    return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales)
+
+
+def compute(job, progress=None, cancelled=None):
+    """Tune and sample (pure core).  ``cancelled()`` true -> raises Cancelled."""
+    t0 = time.perf_counter()
+
+    def step(fraction):
+        if cancelled is not None and cancelled():
+            raise Cancelled()
+        if progress is not None:
+            progress(fraction)
+
+    step(0.0)
+    tuned = core.tune(job.rig_hand.geometry, set_points=job.set_points)
+    step(0.1)
+    if any(v != 1.0 for v in job.scales.values()):
+        tuned = core.scaled_stiffness(tuned, **job.scales)
+    km = core.sample(tuned, progress=lambda f: step(0.1 + 0.9 * f))
+    job.result = km
+    job.seconds = time.perf_counter() - t0
+    return job
+
+
+def store(obj, hand, job):
+    """Write a computed model into the hand's properties."""
+    km = job.result
+    hand.model_data = model_store.encode(km)
+    hand.model_id = model_store._key(hand.model_data)
+    hand.model_fingerprint = model_store.fingerprint(job.rig_hand)
+    skipped = job.rig_hand.mapping.skipped
+    n_i, n_r = km.shape
+    hand.status = (
+        f"Built for {job.rig_hand.mapping.hand} ({len(job.rig_hand.mapping.bones())} bones), "
+        f"grid {n_i}x{n_r} at {km.step_deg:g} deg, in {job.seconds:.1f} s"
+        + (f"; skipped: {', '.join(skipped)}" if skipped else "")
+    )
+    hand.last_error = ""
+
+
+def build_now(obj, hand, progress=None):
+    """Synchronous build of one hand (scripts, command line, tests)."""
+    job = prepare(obj, hand)
+    compute(job, progress=progress)
+    store(obj, hand, job)
+    return job

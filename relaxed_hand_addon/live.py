@@ -1,0 +1,185 @@
+"""Live mode: a frame handler that sets the mapped bones from the forearm's orientation.
+
+``frame_change_post`` reads the forearm through the depsgraph it is given
+(evaluated data, so final renders see it too), looks the relaxed pose up in
+the hand's kinematic model and writes the mapped pose bones, blended with the
+animator's own pose by the hand's influence.  Turning a hand off restores the
+animator's pose; nothing is keyed.
+"""
+
+import json
+import math
+
+import bpy
+from bpy.app.handlers import persistent
+from mathutils import Quaternion
+
+from . import blender_rig, model_store
+from .anim_compat import keyed_rotation_bones
+from .core import scaled_stiffness
+from .properties import mapping_from_props
+
+_LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
+
+
+def clear_cache():
+    _LIVE.clear()
+    model_store.clear_cache()
+
+
+def hand_state(obj, hand):
+    """(KinematicModel, RigHand) of a built hand; raises RelaxedHandError with a sentence."""
+    key = (obj.name, hand.side, hand.model_id)
+    state = _LIVE.get(key) if hand.model_id else None
+    if state is None:
+        km = model_store.decode(hand.model_data, hand.model_id)
+        rig_hand = blender_rig.measure_hand(obj, mapping_from_props(hand))
+        ok, why = model_store.fits(hand.model_fingerprint, rig_hand)
+        if not ok:
+            from .core.errors import ModelFileError
+
+            raise ModelFileError(f"The stored model no longer fits this rig ({why}); rebuild it.")
+        tuned = km.hand
+        state = (km, rig_hand, blender_rig.PosePlan(obj, rig_hand, tuned.tree))
+        key = (obj.name, hand.side, hand.model_id or model_store._key(hand.model_data))
+        if len(_LIVE) > 32:
+            _LIVE.clear()
+        _LIVE[key] = state
+    return state
+
+
+def snapshot(obj, hand, rig_hand):
+    data = {name: list(blender_rig.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
+            if name in obj.pose.bones}
+    hand.snapshot = json.dumps(data)
+
+
+def restore(obj, hand):
+    """Put back the animator's pose of unkeyed mapped bones (keyed ones re-evaluate)."""
+    if not hand.snapshot:
+        return
+    try:
+        data = json.loads(hand.snapshot)
+    except ValueError:
+        data = {}
+    keyed = keyed_rotation_bones(obj)
+    for name, q in data.items():
+        pb = obj.pose.bones.get(name)
+        if pb is not None and name not in keyed:
+            blender_rig.set_basis(pb, Quaternion(q))
+    hand.snapshot = ""
+
+
+def on_toggle(hand, context):
+    obj = hand.id_data
+    if hand.enabled:
+        try:
+            _, rig_hand, _ = hand_state(obj, hand)
+        except Exception as exc:  # a clear sentence in the panel, never a traceback
+            hand.last_error = str(exc)
+            return
+        snapshot(obj, hand, rig_hand)
+        hand.last_error = ""
+        if context.scene:
+            apply_scene(context.scene, context.evaluated_depsgraph_get())
+    else:
+        restore(obj, hand)
+        if context.scene:
+            context.scene.frame_set(context.scene.frame_current)
+
+
+def _influence(obj_eval, index, hand):
+    try:
+        v = obj_eval.relaxed_hand.hands[index].influence
+    except (AttributeError, IndexError):
+        v = hand.influence
+    return min(max(float(v), 0.0), 1.0) if math.isfinite(v) else 0.0
+
+
+def apply_hand(obj, obj_eval, index, hand, keyed):
+    """Pose one hand for the current frame."""
+    km, rig_hand, plan = hand_state(obj, hand)
+    inc, rot = blender_rig.forearm_orientation(obj_eval, rig_hand)
+    q = km.lookup(inc, rot)
+    relaxed = plan.bases(obj, obj_eval, q)
+    weight = _influence(obj_eval, index, hand)
+    try:
+        base = json.loads(hand.snapshot) if hand.snapshot else {}
+    except ValueError:
+        base = {}
+    if hand.additive:
+        neutral = plan.bases(obj, obj_eval, km.hand.set_points)
+    for name, target in relaxed.items():
+        pb = obj.pose.bones[name]
+        animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
+        if hand.additive:
+            target = animator @ (neutral[name].inverted() @ target)
+        final = animator.slerp(target, weight) if weight < 1.0 else target
+        if not all(math.isfinite(c) for c in final):
+            continue  # never a NaN pose: keep the animator's
+        blender_rig.set_basis(pb, final)
+
+
+def apply_scene(scene, depsgraph):
+    for obj in scene.objects:
+        if obj.type != "ARMATURE":
+            continue
+        settings = getattr(obj, "relaxed_hand", None)
+        if settings is None or not any(h.enabled for h in settings.hands):
+            continue
+        if obj.library is not None and obj.override_library is None:
+            continue  # linked, read-only: nothing can be written
+        obj_eval = obj.evaluated_get(depsgraph)
+        keyed = keyed_rotation_bones(obj)
+        for index, hand in enumerate(settings.hands):
+            if not hand.enabled:
+                continue
+            try:
+                apply_hand(obj, obj_eval, index, hand, keyed)
+                if hand.last_error:
+                    hand.last_error = ""
+            except Exception as exc:  # reported in the panel, the rig stays as keyed
+                msg = str(exc) or type(exc).__name__
+                if hand.last_error != msg:
+                    hand.last_error = msg
+
+
+@persistent
+def frame_change_post(scene, depsgraph):
+    apply_scene(scene, depsgraph)
+
+
+@persistent
+def load_post(*_args):
+    clear_cache()
+
+
+def _ours(handler, fn):
+    # By name as well as identity: a reloaded module brings new function objects.
+    return handler is fn or (
+        getattr(handler, "__name__", None) == fn.__name__ and getattr(handler, "__module__", None) == fn.__module__
+    )
+
+
+def _handlers():
+    return ((bpy.app.handlers.frame_change_post, frame_change_post), (bpy.app.handlers.load_post, load_post))
+
+
+def register():
+    unregister_handlers()
+    for handlers, fn in _handlers():
+        handlers.append(fn)
+
+
+def unregister_handlers():
+    for handlers, fn in _handlers():
+        for h in [h for h in handlers if _ours(h, fn)]:
+            handlers.remove(h)
+
+
+def unregister():
+    unregister_handlers()
+    clear_cache()
+
+
+__all__ = ["apply_scene", "frame_change_post", "hand_state", "scaled_stiffness"]

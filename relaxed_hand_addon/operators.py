@@ -1,0 +1,241 @@
+"""Operators: detect hands, build (with progress and Esc), reset the rest pose, clear a model."""
+
+import threading
+
+import bpy
+from bpy.props import IntProperty
+
+from . import building, live
+from .core.dofs import default_rest_angles
+from .core.errors import RelaxedHandError
+
+
+def _armature(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+def _editable(obj):
+    return obj is not None and (obj.library is None or obj.override_library is not None)
+
+
+class RELAXEDHAND_OT_detect(bpy.types.Operator):
+    """Find the hands of the active armature by bone names, or by its shape"""
+
+    bl_idname = "relaxed_hand.detect"
+    bl_label = "Detect Hands"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        if obj is None:
+            cls.poll_message_set("Select an armature")
+            return False
+        return True
+
+    def execute(self, context):
+        obj = _armature(context)
+        if not _editable(obj):
+            self.report({"ERROR"}, f"The armature {obj.name!r} is linked and cannot be changed; make a library override first.")
+            return {"CANCELLED"}
+        try:
+            found = building.detect_into(obj)
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        parts = []
+        for m in found:
+            text = f"{m.side} hand at {m.hand!r} ({m.source})"
+            if m.skipped:
+                text += f", skipped {', '.join(m.skipped)}"
+            parts.append(text)
+        self.report({"INFO"}, "Found " + "; ".join(parts) + ".")
+        return {"FINISHED"}
+
+
+class RELAXEDHAND_OT_build(bpy.types.Operator):
+    """Build (tune and sample) the relaxed-hand model of a hand from this rig's own bones"""
+
+    bl_idname = "relaxed_hand.build"
+    bl_label = "Build Model"
+    bl_options = {"REGISTER", "UNDO"}
+
+    hand_index: IntProperty(name="Hand", default=-1, description="Index of the hand to build; -1 builds all")
+
+    _timer = None
+    _thread = None
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        if obj is None:
+            cls.poll_message_set("Select an armature")
+            return False
+        if not _editable(obj):
+            cls.poll_message_set("The armature is linked: make a library override first")
+            return False
+        return True
+
+    def _targets(self, obj):
+        if not len(obj.relaxed_hand.hands):
+            building.detect_into(obj)
+        hands = list(obj.relaxed_hand.hands)
+        if self.hand_index >= 0:
+            if self.hand_index >= len(hands):
+                raise RelaxedHandError(f"There is no hand number {self.hand_index} on {obj.name!r}.")
+            hands = [hands[self.hand_index]]
+        return hands
+
+    def execute(self, context):
+        obj = _armature(context)
+        wm = context.window_manager
+        try:
+            hands = self._targets(obj)
+            jobs = [(h, building.prepare(obj, h)) for h in hands]
+            wm.progress_begin(0, 100 * len(jobs))
+            for n, (hand, job) in enumerate(jobs):
+                building.compute(job, progress=lambda f, n=n: wm.progress_update(int(100 * (n + f))))
+            for hand, job in jobs:
+                building.store(obj, hand, job)
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        live.clear_cache()
+        self.report({"INFO"}, "; ".join(h.status for h, _ in jobs))
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        obj = _armature(context)
+        try:
+            hands = self._targets(obj)
+            self._jobs = [(h.side, building.prepare(obj, h)) for h in hands]
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._cancel = threading.Event()
+        self._progress = [0.0]
+        self._error = []
+
+        def work():
+            try:
+                for n, (_, job) in enumerate(self._jobs):
+                    building.compute(
+                        job,
+                        progress=lambda f, n=n: self._progress.__setitem__(0, (n + f) / len(self._jobs)),
+                        cancelled=self._cancel.is_set,
+                    )
+            except building.Cancelled:
+                self._error.append(None)
+            except Exception as exc:  # reported on the main thread
+                self._error.append(str(exc) or type(exc).__name__)
+
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        context.workspace.status_text_set("Relaxed Hand: building... (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._cancel.set()
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}
+        context.window_manager.progress_update(int(100 * self._progress[0]))
+        if self._thread.is_alive():
+            return {"RUNNING_MODAL"}
+        self._finish(context)
+        if self._error:
+            if self._error[0] is None:
+                self.report({"WARNING"}, "Build cancelled; nothing was changed.")
+            else:
+                self.report({"ERROR"}, self._error[0])
+            return {"CANCELLED"}
+        obj = bpy.data.objects.get(self._jobs[0][1].object_name)
+        if obj is None:
+            self.report({"ERROR"}, "The armature was deleted during the build.")
+            return {"CANCELLED"}
+        by_side = {h.side: h for h in obj.relaxed_hand.hands}
+        for side, job in self._jobs:
+            if side in by_side:
+                building.store(obj, by_side[side], job)
+        live.clear_cache()
+        self.report({"INFO"}, "; ".join(by_side[s].status for s, _ in self._jobs if s in by_side))
+        return {"FINISHED"}
+
+
+class RELAXEDHAND_OT_reset_rest(bpy.types.Operator):
+    """Reset the rest pose (set points) of a hand to the paper's values (Neff & Seidel 2006, Table 2)"""
+
+    bl_idname = "relaxed_hand.reset_rest"
+    bl_label = "Reset Rest Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    hand_index: IntProperty(default=0)
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        return obj is not None and _editable(obj) and len(obj.relaxed_hand.hands) > 0
+
+    def execute(self, context):
+        import math
+
+        hands = _armature(context).relaxed_hand.hands
+        if not 0 <= self.hand_index < len(hands):
+            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
+            return {"CANCELLED"}
+        hands[self.hand_index].set_points_deg = [math.degrees(a) for a in default_rest_angles()]
+        return {"FINISHED"}
+
+
+class RELAXEDHAND_OT_clear(bpy.types.Operator):
+    """Remove a hand's stored model (the rig is left as keyed)"""
+
+    bl_idname = "relaxed_hand.clear"
+    bl_label = "Remove Model"
+    bl_options = {"REGISTER", "UNDO"}
+
+    hand_index: IntProperty(default=0)
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        return obj is not None and _editable(obj) and len(obj.relaxed_hand.hands) > 0
+
+    def execute(self, context):
+        hands = _armature(context).relaxed_hand.hands
+        if not 0 <= self.hand_index < len(hands):
+            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
+            return {"CANCELLED"}
+        hand = hands[self.hand_index]
+        hand.enabled = False
+        hand.model_data = ""
+        hand.model_fingerprint = ""
+        hand.status = "Not built"
+        live.clear_cache()
+        return {"FINISHED"}
+
+
+CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,137 @@
+"""Blender properties: per armature object, a list of hands with their settings and stored model."""
+
+import math
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from .core import DOF_NAMES, N_DOF
+from .core.dofs import default_rest_angles
+from .rig_mapping import DIGITS, SEGMENTS
+
+MAPPING_FIELDS = ["forearm", "hand"] + [f"{d}_{i + 1}" for d in DIGITS for i in range(SEGMENTS)]
+
+
+def _toggle_update(self, context):
+    from . import live
+
+    live.on_toggle(self, context)
+
+
+def _default_set_points_deg():
+    return [math.degrees(a) for a in default_rest_angles()]
+
+
+class RelaxedHandHand(bpy.types.PropertyGroup):
+    """One hand of an armature."""
+
+    side: EnumProperty(name="Side", items=[("left", "Left", ""), ("right", "Right", "")], default="right")
+    enabled: BoolProperty(
+        name="Passive hand",
+        description="Drive this hand's wrist and fingers from the forearm's orientation (kinematic model)",
+        default=False,
+        update=_toggle_update,
+    )
+    influence: FloatProperty(
+        name="Influence",
+        description="0 = exactly the animator's pose, 1 = fully relaxed",
+        default=1.0,
+        min=0.0,
+        max=1.0,
+        subtype="FACTOR",
+        options={"ANIMATABLE"},
+    )
+    additive: BoolProperty(
+        name="Additive",
+        description="Add the gravity deflection onto the animator's pose instead of replacing it",
+        default=False,
+    )
+    stiffness_wrist: FloatProperty(name="Wrist", default=1.0, min=0.05, max=100.0, soft_max=5.0,
+                                   description="Stiffness scale of the wrist (the paper found the fully relaxed wrist too loose for fast raises)")
+    stiffness_thumb: FloatProperty(name="Thumb", default=1.0, min=0.05, max=100.0, soft_max=5.0)
+    stiffness_fingers: FloatProperty(name="Fingers", default=1.0, min=0.05, max=100.0, soft_max=5.0)
+    set_points_deg: FloatVectorProperty(
+        name="Rest pose",
+        description="Set points (rest pose without gravity), degrees, in DOF order",
+        size=N_DOF,
+        default=_default_set_points_deg(),
+    )
+    show_rest: BoolProperty(name="Rest pose", default=False)
+    show_mapping: BoolProperty(name="Bones", default=False)
+    # Bone mapping: filled by detection, editable (a manual mapping overrides detection).
+    manual_mapping: BoolProperty(name="Manual mapping", default=False,
+                                 description="Use the bones below instead of detecting them")
+    # Stored model (base64 of the core's model file) and what it was built from.
+    model_data: StringProperty(options={"HIDDEN"})
+    model_fingerprint: StringProperty(options={"HIDDEN"})
+    model_id: StringProperty(options={"HIDDEN"}, description="SHA-1 of model_data: a cheap cache key")
+    snapshot: StringProperty(options={"HIDDEN"})
+    status: StringProperty(name="Status", default="Not built")
+    last_error: StringProperty(name="Last error", default="")
+
+
+for _field in MAPPING_FIELDS:
+    RelaxedHandHand.__annotations__[f"bone_{_field}"] = StringProperty(name=_field.replace("_", " ").title())
+
+
+class RelaxedHandSettings(bpy.types.PropertyGroup):
+    hands: CollectionProperty(type=RelaxedHandHand)
+    active: IntProperty(default=0)
+
+
+CLASSES = (RelaxedHandHand, RelaxedHandSettings)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.relaxed_hand = PointerProperty(type=RelaxedHandSettings)
+
+
+def unregister():
+    del bpy.types.Object.relaxed_hand
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
+
+
+def mapping_from_props(hand):
+    """A HandMapping from a hand's bone fields."""
+    from .rig_mapping import HandMapping
+
+    digits = {}
+    for d in DIGITS:
+        chain = [getattr(hand, f"bone_{d}_{i + 1}") for i in range(SEGMENTS)]
+        chain = [c for c in chain if c]
+        if chain:
+            digits[d] = chain
+    m = HandMapping(side=hand.side, forearm=hand.bone_forearm, hand=hand.bone_hand, digits=digits,
+                    source="manual" if hand.manual_mapping else "names")
+    missing = [d for d in DIGITS if d not in digits]
+    m.skipped = [f"{d} (no bones)" for d in missing]
+    return m
+
+
+def mapping_to_props(hand, mapping):
+    hand.side = mapping.side
+    hand.bone_forearm = mapping.forearm
+    hand.bone_hand = mapping.hand
+    for d in DIGITS:
+        chain = list(mapping.digits.get(d, ()))
+        for i in range(SEGMENTS):
+            setattr(hand, f"bone_{d}_{i + 1}", chain[i] if i < len(chain) else "")
+
+
+def set_points_rad(hand):
+    return [math.radians(v) for v in hand.set_points_deg]
+
+
+DOF_LABELS = [n.replace("_", " ") for n in DOF_NAMES]
