@@ -25,6 +25,7 @@ class BuildJob:
     rig_hand: object
     set_points: list
     scales: dict
+    grid_step: float = 2.0
     result: object = None
     seconds: float = 0.0
 
@@ -63,7 +64,7 @@ def prepare(obj, hand):
         raise RelaxedHandError(f"The {hand.side} hand has no forearm or hand bone mapped.")
     rig_hand = blender_rig.measure_hand(obj, mapping_from_props(hand))
     scales = {"wrist": hand.stiffness_wrist, "thumb": hand.stiffness_thumb, "fingers": hand.stiffness_fingers}
-    return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales)
+    return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales, float(hand.grid_step))
 
 
 def compute(job, progress=None, cancelled=None):
@@ -81,7 +82,7 @@ def compute(job, progress=None, cancelled=None):
     step(0.1)
     if any(v != 1.0 for v in job.scales.values()):
         tuned = core.scaled_stiffness(tuned, **job.scales)
-    km = core.sample(tuned, progress=lambda f: step(0.1 + 0.9 * f))
+    km = core.sample(tuned, rotation_step_deg=job.grid_step, progress=lambda f: step(0.1 + 0.9 * f))
     job.result = km
     job.seconds = time.perf_counter() - t0
     return job

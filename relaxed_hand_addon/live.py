@@ -15,7 +15,7 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import blender_rig, model_store
-from .anim_compat import keyed_rotation_bones
+from .anim_compat import keyed_rotation_bones, object_fcurves
 from .core import scaled_stiffness
 from .properties import mapping_from_props
 
@@ -88,21 +88,26 @@ def on_toggle(hand, context):
             context.scene.frame_set(context.scene.frame_current)
 
 
-def _influence(obj_eval, index, hand):
-    try:
-        v = obj_eval.relaxed_hand.hands[index].influence
-    except (AttributeError, IndexError):
-        v = hand.influence
+def _influence(obj, index, hand, frame):
+    """The influence at this frame: its F-curve when keyed (renders evaluate their own
+    depsgraph, so the original's value may be another frame's), else the property."""
+    v = hand.influence
+    path = f"relaxed_hand.hands[{index}].influence"
+    for fc in object_fcurves(obj):
+        if fc.data_path == path:
+            v = fc.evaluate(frame)
+            break
+    # A script may have written anything: clamp, and treat NaN as "animator's pose".
     return min(max(float(v), 0.0), 1.0) if math.isfinite(v) else 0.0
 
 
-def apply_hand(obj, obj_eval, index, hand, keyed):
+def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     """Pose one hand for the current frame."""
     km, rig_hand, plan = hand_state(obj, hand)
     inc, rot = blender_rig.forearm_orientation(obj_eval, rig_hand)
     q = km.lookup(inc, rot)
     relaxed = plan.bases(obj, obj_eval, q)
-    weight = _influence(obj_eval, index, hand)
+    weight = _influence(obj, index, hand, frame)
     try:
         base = json.loads(hand.snapshot) if hand.snapshot else {}
     except ValueError:
@@ -135,7 +140,7 @@ def apply_scene(scene, depsgraph):
             if not hand.enabled:
                 continue
             try:
-                apply_hand(obj, obj_eval, index, hand, keyed)
+                apply_hand(obj, obj_eval, index, hand, keyed, scene.frame_current + scene.frame_subframe)
                 if hand.last_error:
                     hand.last_error = ""
             except Exception as exc:  # reported in the panel, the rig stays as keyed

@@ -40,6 +40,7 @@ class VIEW3D_PT_relaxed_hand(bpy.types.Panel):
             row.prop(hand, "stiffness_wrist")
             row.prop(hand, "stiffness_thumb")
             row.prop(hand, "stiffness_fingers")
+            box.prop(hand, "grid_step")
             row = box.row(align=True)
             row.operator("relaxed_hand.build", text="Rebuild" if hand.model_data else "Build",
                          icon="FILE_REFRESH").hand_index = index

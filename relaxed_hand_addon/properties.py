@@ -65,6 +65,13 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
         size=N_DOF,
         default=_default_set_points_deg(),
     )
+    grid_step: EnumProperty(
+        name="Grid",
+        description="Spacing of the sampled orientation grid: finer is smoother, coarser builds faster",
+        items=[("1", "1\u00b0", ""), ("2", "2\u00b0", "The paper's finest spacing (default)"), ("3", "3\u00b0", ""),
+               ("5", "5\u00b0", ""), ("6", "6\u00b0", "The paper's coarsest spacing"), ("10", "10\u00b0", "Preview")],
+        default="2",
+    )
     show_rest: BoolProperty(name="Rest pose", default=False)
     show_mapping: BoolProperty(name="Bones", default=False)
     # Bone mapping: filled by detection, editable (a manual mapping overrides detection).

@@ -85,7 +85,7 @@ def jump_cells(Q):
     return np.argwhere(spread > JUMP_RAD)
 
 
-def _refine(hand, Q, inc, rot, cells):
+def _refine(hand, Q, inc, rot, cells, progress=None):
     """Sub-grids of the cells in ``cells``: (M, S+1, S+1, 23), nominal coordinates.
 
     Refined cells stack into vertical runs (one grid column, consecutive rows).
@@ -122,6 +122,8 @@ def _refine(hand, Q, inc, rot, cells):
         if not ok.all():
             raise RelaxedHandError("The static equilibrium did not converge in a refined cell.")
         q[active] = qa
+        if progress is not None:
+            progress((t + 1) / (steps_of.max() + 1))
         # Store this fine row into every cell of every run it belongs to.
         for n, (col, k0, k1) in enumerate(runs):
             if t > (k1 - k0 + 1) * REFINE:
@@ -140,7 +142,7 @@ def sample_static(hand, step_deg=2.0, progress=None):
     inc, rot = grid_axes(step_deg)
     Q = _march_rows(hand, inc, rot, progress, share=0.85)
     cells = jump_cells(Q)
-    sub = _refine(hand, Q, inc, rot, cells)
+    sub = _refine(hand, Q, inc, rot, cells, None if progress is None else (lambda f: progress(0.85 + 0.15 * f)))
     if progress is not None:
         progress(1.0)
     I, R = np.meshgrid(inc, rot, indexing="ij")

@@ -1,0 +1,115 @@
+"""Helpers for the Blender tests: scenes, posing the forearm, renaming rigs."""
+
+import math
+import os
+import pathlib
+import random
+import shutil
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "samples" / "gesture.blend"
+
+MIXAMO = {"forearm": "ForeArm", "hand": "Hand", "thumb.01": "HandThumb1", "thumb.02": "HandThumb2",
+          "thumb.03": "HandThumb3", "upper_arm": "Arm", "shoulder": "Shoulder"}
+for _f, _m in (("index", "Index"), ("middle", "Middle"), ("ring", "Ring"), ("pinky", "Pinky")):
+    for _i in (1, 2, 3):
+        MIXAMO[f"f_{_f}.0{_i}"] = f"Hand{_m}{_i}"
+
+
+def register_addon():
+    import relaxed_hand_addon
+
+    try:
+        relaxed_hand_addon.unregister()
+    except Exception:
+        pass
+    relaxed_hand_addon.register()
+    return relaxed_hand_addon
+
+
+def open_sample(tmp_path):
+    import bpy
+
+    path = pathlib.Path(tmp_path) / "gesture.blend"
+    shutil.copy(SAMPLE, path)
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    return bpy.data.objects["metarig"]
+
+
+def activate(obj):
+    import bpy
+
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+
+
+def pose_forearm(obj, rig_hand, inclination, rotation, heading=0.0):
+    """Pose the mapped forearm bone so its world frame has this orientation."""
+    import bpy
+    from mathutils import Matrix
+
+    from relaxed_hand_addon import core
+
+    target = core.forearm_rotation(inclination, rotation, heading)
+    world = np.array(obj.matrix_world.to_3x3().normalized())
+    R_posed = world.T @ target @ rig_hand.forearm_frame.T
+    name = rig_hand.mapping.forearm
+    pb = obj.pose.bones[name]
+    rest = obj.data.bones[name].matrix_local
+    M = (Matrix([[float(R_posed[i, j]) for j in range(3)] for i in range(3)]) @ rest.to_3x3().normalized()).to_4x4()
+    M.translation = pb.head.copy()
+    pb.matrix = M
+    bpy.context.view_layer.update()
+
+
+def measured_angles(obj, rig_hand):
+    """Bone angles (23,) read off the evaluated pose."""
+    import bpy
+
+    from relaxed_hand_addon import blender_rig
+
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    return blender_rig.bone_angles(ev, rig_hand)
+
+
+def variant_rig(obj, name="variant", rename=None, roll_seed=None, unit_scale=1.0, object_scale=1.0):
+    """A copy of an armature with renamed bones, random rolls and scaled bones/object."""
+    import bpy
+
+    new = obj.copy()
+    new.data = obj.data.copy()
+    new.name = name
+    new.animation_data_clear()
+    bpy.context.scene.collection.objects.link(new)
+    activate(new)
+    from mathutils import Matrix
+
+    new.data.transform(Matrix.Scale(unit_scale, 4))  # bones in other units (cm when 100)
+    bpy.ops.object.mode_set(mode="EDIT")
+    rng = random.Random(roll_seed)
+    for eb in new.data.edit_bones:
+        if roll_seed is not None:
+            eb.roll = rng.uniform(-math.pi, math.pi)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    if rename:
+        for b in new.data.bones:
+            b.name = rename(b.name)
+    new.scale = (object_scale,) * 3
+    new.location = obj.location
+    bpy.context.view_layer.update()
+    return new
+
+
+def mixamo_name(n):
+    base, _, side = n.rpartition(".")
+    if side in ("L", "R") and base in MIXAMO:
+        return "mixamorig:" + ("Left" if side == "L" else "Right") + MIXAMO[base]
+    return "mixamorig:" + n.replace(".", "_")
+
+
+__all__ = ["ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
+           "register_addon", "variant_rig", "os"]

@@ -1,0 +1,243 @@
+"""The Blender side, headless: detection, build operator, live handler, acceptance angles."""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import (  # noqa: E402
+    activate,
+    measured_angles,
+    mixamo_name,
+    open_sample,
+    pose_forearm,
+    register_addon,
+    variant_rig,
+)
+
+from relaxed_hand_addon import blender_rig, core, live  # noqa: E402
+from relaxed_hand_addon.core import paper_data  # noqa: E402
+from relaxed_hand_addon.core.dofs import DOF_INDEX  # noqa: E402
+
+pytestmark = pytest.mark.blender
+GRID = "6"  # calibration orientations are grid nodes at 6 degrees too; builds 4x faster
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    register_addon()
+    obj = open_sample(tmp_path_factory.mktemp("live"))
+    obj.animation_data.action = None  # pose the forearm by hand
+    activate(obj)
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    for h in obj.relaxed_hand.hands:
+        h.grid_step = GRID
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    yield obj
+    try:
+        for h in obj.relaxed_hand.hands:
+            h.enabled = False
+    except ReferenceError:
+        pass  # a later test opened another file
+
+
+def hand_of(obj, side):
+    for i, h in enumerate(obj.relaxed_hand.hands):
+        if h.side == side:
+            return i, h
+    raise KeyError(side)
+
+
+def relaxed_angles(obj, side, inclination, rotation):
+    _, hand = hand_of(obj, side)
+    rig_hand = live.hand_state(obj, hand)[1]
+    pose_forearm(obj, rig_hand, inclination, rotation)
+    hand.enabled = True
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    return measured_angles(obj, rig_hand)
+
+
+def test_detects_both_metarig_hands(scene):
+    sides = sorted(h.side for h in scene.relaxed_hand.hands)
+    assert sides == ["left", "right"]
+    _, left = hand_of(scene, "left")
+    assert left.bone_hand == "hand.L" and left.bone_forearm == "forearm.L"
+    assert left.bone_thumb_1 == "thumb.01.L" and left.bone_little_3 == "f_pinky.03.L"
+    assert "Built for hand.L" in left.status and "skipped" not in left.status
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+@pytest.mark.parametrize("key", list(paper_data.TUNED_IN))
+def test_calibration_orientations_match_table_2(scene, side, key):
+    inc, rot = (math.radians(x) for x in paper_data.CALIBRATION_ORIENTATIONS_DEG[key])
+    if side == "left":
+        rot = -rot  # thumb up is -90 degrees for a left hand
+    q = relaxed_angles(scene, side, inc, rot)
+    for name in paper_data.TUNED_IN[key]:
+        rest, dev = paper_data.TABLE2_DEG[name]
+        got = math.degrees(q[DOF_INDEX[name]])
+        assert abs(got - (rest + dev)) < 3.0, (side, key, name, got, rest + dev)
+
+
+def test_palm_up_no_finger_past_its_limit(scene):
+    for inc in (0.0, math.radians(30), math.radians(-30)):
+        q = relaxed_angles(scene, "right", inc, math.pi)
+        for i, name in enumerate(core.DOF_NAMES):
+            if name.startswith(("index", "middle", "ring", "little")) and name.endswith("flexion"):
+                lo, hi = core.joint_range(name)
+                assert math.degrees(lo - q[i]) < 0.5 and math.degrees(q[i] - hi) < 0.5, (name, math.degrees(q[i]))
+
+
+def test_left_and_right_mirror(scene):
+    for inc, rot in [(0.3, 0.8), (-0.7, -2.0), (0.0, 1.2)]:
+        right = relaxed_angles(scene, "right", inc, rot)
+        left = relaxed_angles(scene, "left", inc, -rot)
+        skip = DOF_INDEX["thumb_cmc_rotation"]  # axial: not measurable from bone positions
+        diff = np.degrees(np.abs(np.delete(right - left, skip)))
+        assert diff.max() < 1.0, diff.max()
+
+
+def test_renamed_rolled_scaled_rig_gives_the_same_angles(scene):
+    variant = variant_rig(scene, "mixamo_variant", rename=mixamo_name, roll_seed=7, unit_scale=100.0,
+                          object_scale=0.01)
+    activate(variant)
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    _, hand = hand_of(variant, "right")
+    assert hand.bone_hand == "mixamorig:RightHand"
+    hand.grid_step = GRID
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    for inc, rot in [(0.0, 0.0), (-math.pi / 2, 0.0), (0.0, math.pi / 2), (0.4, 2.5)]:
+        a = relaxed_angles(scene, "right", inc, rot)
+        b = relaxed_angles(variant, "right", inc, rot)
+        skip = DOF_INDEX["thumb_cmc_rotation"]
+        assert np.degrees(np.abs(np.delete(a - b, skip))).max() < 1.0
+    for h in variant.relaxed_hand.hands:
+        h.enabled = False
+    bpy.data.objects.remove(variant)
+    activate(scene)
+
+
+def test_influence_and_toggle_keep_the_animators_pose(scene):
+    _, hand = hand_of(scene, "right")
+    hand.enabled = False
+    rig_hand = live.hand_state(scene, hand)[1]
+    pose_forearm(scene, rig_hand, 0.0, 0.0)
+    pb = scene.pose.bones["f_index.02.R"]
+    pb.rotation_mode = "QUATERNION"
+    pb.rotation_quaternion = (0.98, 0.2, 0.0, 0.0)
+    pb.rotation_quaternion.normalize()
+    animator = pb.rotation_quaternion.copy()
+    hand.influence = 0.0
+    hand.enabled = True
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert pb.rotation_quaternion.rotation_difference(animator).angle < 1e-6  # influence 0 = exactly keyed
+    hand.influence = 1.0
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    full = pb.rotation_quaternion.copy()
+    assert full.rotation_difference(animator).angle > math.radians(2)
+    hand.influence = 0.5
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    half = pb.rotation_quaternion.copy()
+    assert half.rotation_difference(animator).angle == pytest.approx(0.5 * full.rotation_difference(animator).angle,
+                                                                      rel=0.05)
+    hand.enabled = False
+    assert pb.rotation_quaternion.rotation_difference(animator).angle < 1e-6  # toggled off: as the animator left it
+    hand.influence = 1.0
+
+
+def test_orientation_read_through_the_depsgraph(scene):
+    _, hand = hand_of(scene, "right")
+    rig_hand = live.hand_state(scene, hand)[1]
+    pose_forearm(scene, rig_hand, 0.25, -1.0, heading=0.7)
+    ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    inc, rot = blender_rig.forearm_orientation(ev, rig_hand)
+    assert inc == pytest.approx(0.25, abs=1e-5) and rot == pytest.approx(-1.0, abs=1e-5)
+
+
+def test_toggle_writes_no_keys(tmp_path):
+    register_addon()
+    obj = open_sample(tmp_path)
+    from relaxed_hand_addon.anim_compat import object_fcurves
+
+    before = {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points] for fc in object_fcurves(obj)}
+    activate(obj)
+    bpy.ops.relaxed_hand.detect()
+    for h in obj.relaxed_hand.hands:
+        h.grid_step = "10"
+    bpy.ops.relaxed_hand.build(hand_index=-1)
+    sc = bpy.context.scene
+    sc.frame_set(60)
+    keyed = {pb.name: pb.rotation_quaternion.copy() for pb in obj.pose.bones}
+    for h in obj.relaxed_hand.hands:
+        h.enabled = True
+    for f in (10, 60, 120):
+        sc.frame_set(f)
+    assert obj.pose.bones["f_index.02.L"].rotation_quaternion.rotation_difference(
+        keyed["f_index.02.L"]).angle > 1e-3
+    for h in obj.relaxed_hand.hands:
+        h.enabled = False
+    sc.frame_set(60)
+    for name, q in keyed.items():
+        assert obj.pose.bones[name].rotation_quaternion.rotation_difference(q).angle < 1e-6, name
+    after = {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points] for fc in object_fcurves(obj)}
+    assert after == before
+
+
+def test_handler_registered_once_and_removed():
+    import relaxed_hand_addon
+
+    register_addon()
+    relaxed_hand_addon.unregister()
+    relaxed_hand_addon.register()
+    ours = [h for h in bpy.app.handlers.frame_change_post if getattr(h, "__module__", "").startswith("relaxed_hand")]
+    assert len(ours) == 1
+    relaxed_hand_addon.unregister()
+    ours = [h for h in bpy.app.handlers.frame_change_post if getattr(h, "__module__", "").startswith("relaxed_hand")]
+    assert ours == []
+    assert not hasattr(bpy.types.Object, "relaxed_hand")
+    relaxed_hand_addon.register()
+
+
+def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
+    register_addon()
+    obj = open_sample(tmp_path)
+    activate(obj)
+    bpy.ops.relaxed_hand.detect()
+    for h in obj.relaxed_hand.hands:
+        h.grid_step = "10"
+    bpy.ops.relaxed_hand.build(hand_index=-1)
+    path = str(tmp_path / "saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects["metarig"]
+    _, hand = hand_of(obj, "left")
+    km, rig_hand, _ = live.hand_state(obj, hand)
+    assert km.step_deg == 10.0
+    # Lengthen a finger bone: the stored model no longer fits and says why.
+    activate(obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = obj.data.edit_bones["f_index.02.L"]
+    eb.tail = eb.head + (eb.tail - eb.head) * 1.3
+    bpy.ops.object.mode_set(mode="OBJECT")
+    live.clear_cache()
+    hand.enabled = True
+    bpy.context.scene.frame_set(5)
+    assert "no longer fits" in hand.last_error and "f_index.02.L" in hand.last_error
+    hand.enabled = False
+
+
+def test_operators_report_errors_not_tracebacks(tmp_path):
+    register_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    register_addon()
+    bpy.ops.object.armature_add()
+    obj = bpy.context.active_object
+    with pytest.raises(RuntimeError, match="No hand was found"):
+        bpy.ops.relaxed_hand.detect()
+    bpy.ops.mesh.primitive_cube_add()
+    assert not bpy.ops.relaxed_hand.build.poll()
+    activate(obj)
+    with pytest.raises(RuntimeError, match="No hand was found"):
+        bpy.ops.relaxed_hand.build(hand_index=-1)
