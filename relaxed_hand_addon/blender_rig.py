@@ -8,7 +8,7 @@ import math
 
 import bpy
 import numpy as np
-from mathutils import Matrix, Quaternion
+from mathutils import Matrix, Quaternion, Vector
 
 from . import core
 from .core.errors import GeometryError
@@ -88,10 +88,13 @@ def forearm_orientation(obj_eval, rig_hand):
 
 
 class PosePlan:
-    """What posing one hand needs, read once from the rig's rest data (numpy).
+    """What posing one hand needs, read once from the rig's rest data.
 
-    Per frame only the forearm's posed rotation and the model's body frames
-    change; everything else here is constant for a built hand.
+    Per frame only the forearm's posed rotation and the model's segment
+    rotations change.  The segment rotations are the core tree's forward
+    kinematics redone here with mathutils (C) matrices: the same numbers as
+    ``Tree.body_frames`` (a test checks it), at a fraction of numpy's
+    per-call cost for a single pose.
     """
 
     def __init__(self, obj, rig_hand, tree):
@@ -104,25 +107,38 @@ class PosePlan:
         for digit, bodies in BODIES.items():
             pairs += list(zip(m.digits.get(digit, ()), bodies))
         self.mapped = [(name, index[body]) for name, body in pairs]
-        self.rest = {b.name: _np3(_rot3(b.matrix_local)) for b in bones}
+        self.rest = {b.name: _rot3(b.matrix_local) for b in bones}
+        self.rest_T = {n: r.transposed() for n, r in self.rest.items()}
         self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
         self.under_hand = {b.name: _under(b, m.hand) for b in bones}
         self.forearm = m.forearm
-        self.F = rig_hand.forearm_frame
+        self.F = _mat3(rig_hand.forearm_frame)
+        self.F_T = self.F.transposed()
+        self._body_R0 = [_mat3(r) for r in tree.body_R0]
+        self._parent = [int(p) for p in tree.parent]
+        self._joints = [tuple((k, Vector(tree.joint_axis[k])) for k in js) for js in tree.body_joints]
         self.tree = tree
-        R_rest, _ = tree.body_frames(np.asarray(rig_hand.rest_angles)[None])
-        self.R_rest_T = np.swapaxes(R_rest[0], 1, 2)
+        self.R_rest_T = [r.transposed() for r in self.segment_rotations(rig_hand.rest_angles)]
+
+    def segment_rotations(self, q):
+        """Rotation of every model body in the forearm frame (list of 3x3 Matrix)."""
+        out = []
+        for i, p in enumerate(self._parent):
+            R = self._body_R0[i] if p < 0 else out[p] @ self._body_R0[i]
+            for k, axis in self._joints[i]:
+                R = R @ Matrix.Rotation(float(q[k]), 3, axis)
+            out.append(R)
+        return out
 
     def bases(self, obj, obj_eval, q):
         """{bone: Quaternion} local rotations (pose basis) that put the mapped bones at angles q."""
         pb_f = obj_eval.pose.bones[self.forearm]
-        R_forearm = _np3(_rot3(pb_f.matrix)) @ self.rest[self.forearm].T
-        R_now, _ = self.tree.body_frames(np.asarray(q)[None])
-        A = R_forearm @ self.F
+        A = _rot3(pb_f.matrix) @ self.rest_T[self.forearm] @ self.F
+        seg = self.segment_rotations(q)
         desired = {}
         for name, k in self.mapped:
             # rest -> posed in the forearm frame, then into armature space after the forearm's pose
-            desired[name] = A @ (R_now[0, k] @ self.R_rest_T[k]) @ self.F.T @ self.rest[name]
+            desired[name] = A @ seg[k] @ self.R_rest_T[k] @ self.F_T @ self.rest[name]
         posed = {}
 
         def posed_rotation(name):
@@ -133,10 +149,10 @@ class PosePlan:
             if R is None:
                 p = self.parent[name]
                 if p is None or not self.under_hand[name]:
-                    R = _np3(_rot3(obj_eval.pose.bones[name].matrix))
+                    R = _rot3(obj_eval.pose.bones[name].matrix)
                 else:
-                    basis = _np3(obj.pose.bones[name].matrix_basis.to_3x3().normalized())
-                    R = posed_rotation(p) @ (self.rest[p].T @ self.rest[name]) @ basis
+                    basis = obj.pose.bones[name].matrix_basis.to_3x3().normalized()
+                    R = posed_rotation(p) @ self.rest_T[p] @ self.rest[name] @ basis
             posed[name] = R
             return R
 
@@ -144,8 +160,11 @@ class PosePlan:
         for name, _ in self.mapped:
             p = self.parent[name]
             R = desired[name]
-            local = self.rest[name].T @ R if p is None else self.rest[name].T @ self.rest[p] @ posed_rotation(p).T @ R
-            out[name] = _mat3(local).to_quaternion()
+            if p is None:
+                local = self.rest_T[name] @ R
+            else:
+                local = self.rest_T[name] @ self.rest[p] @ posed_rotation(p).transposed() @ R
+            out[name] = local.to_quaternion()
         return out
 
 

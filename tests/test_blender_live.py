@@ -241,3 +241,16 @@ def test_operators_report_errors_not_tracebacks(tmp_path):
     activate(obj)
     with pytest.raises(RuntimeError, match="No hand was found"):
         bpy.ops.relaxed_hand.build(hand_index=-1)
+
+
+def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
+    register_addon()
+    obj = open_sample(tmp_path)
+    mapping = [m for m in blender_rig.find_hands(obj) if m.side == "right"][0]
+    rig_hand = blender_rig.measure_hand(obj, mapping)
+    tuned = core.tune(rig_hand.geometry, fit_damping=False)
+    plan = blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+    q = np.random.default_rng(4).uniform(-0.5, 1.0, 23)
+    R_core, _ = tuned.tree.body_frames(q[None])
+    for k, R in enumerate(plan.segment_rotations(q)):
+        assert np.allclose(np.array(R), R_core[0, k], atol=1e-6)
