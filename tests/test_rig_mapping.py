@@ -1,0 +1,135 @@
+"""Hand detection on plain bone tables: naming conventions, topology fallback, partial hands."""
+
+import pytest
+
+from relaxed_hand_addon.rig_mapping import Bone, detect_hands, side_of
+
+# A left hand's rest geometry (metres, armature space; the character faces -Y).
+HAND = {
+    "upper_arm": ((0.18, 0.03, 1.45), (0.44, 0.09, 1.45)),
+    "forearm": ((0.44, 0.09, 1.45), (0.66, 0.05, 1.31)),
+    "hand": ((0.66, 0.05, 1.31), (0.72, 0.04, 1.26)),
+    "thumb1": ((0.67, 0.02, 1.27), (0.686, 0.002, 1.24)),
+    "thumb2": ((0.686, 0.002, 1.24), (0.706, -0.006, 1.214)),
+    "thumb3": ((0.706, -0.006, 1.214), (0.719, -0.01, 1.199)),
+}
+for _n, (_y, _reach) in {"index": (0.005, 0.0), "middle": (0.03, 0.006), "ring": (0.055, 0.0),
+                         "little": (0.076, -0.012)}.items():
+    x0, z0 = 0.746 + _reach, 1.248 - _reach
+    pts = [(x0, _y, z0), (x0 + 0.026, _y - 0.004, z0 - 0.037), (x0 + 0.038, _y - 0.004, z0 - 0.062),
+           (x0 + 0.043, _y - 0.004, z0 - 0.084)]
+    for _i in range(3):
+        HAND[f"{_n}{_i + 1}"] = (pts[_i], pts[_i + 1])
+    HAND[f"{_n}_meta"] = ((0.69, _y, 1.29), pts[0])
+
+PARENT = {"forearm": "upper_arm", "hand": "forearm", "thumb1": "hand", "thumb2": "thumb1", "thumb3": "thumb2"}
+for _n in ("index", "middle", "ring", "little"):
+    PARENT[f"{_n}_meta"] = "hand"
+    PARENT[f"{_n}1"] = f"{_n}_meta"
+    PARENT[f"{_n}2"] = f"{_n}1"
+    PARENT[f"{_n}3"] = f"{_n}2"
+
+
+def table(name_of, sides=("L", "R"), drop=(), metacarpals=True):
+    bones = {}
+    for side in sides:
+        mirror = 1 if side == "L" else -1
+        for role, (h, t) in HAND.items():
+            if role in drop or (role.endswith("_meta") and not metacarpals):
+                continue
+            name = name_of(role, side)
+            parent_role = PARENT.get(role, "")
+            if parent_role.endswith("_meta") and not metacarpals:
+                parent_role = "hand"
+            parent = name_of(parent_role, side) if parent_role else ""
+            h2 = (h[0] * mirror, h[1], h[2])
+            t2 = (t[0] * mirror, t[1], t[2])
+            bones[name] = Bone(name, parent, h2, t2)
+    return bones
+
+
+FINGER_ORDER = ["index", "middle", "ring", "little"]
+
+
+def namer(arm, digit, meta, wrap):
+    """A naming convention: arm = {role: name}, digit(d, i), meta(d), wrap(name, side)."""
+
+    def name_of(role, side):
+        if role in arm:
+            base = arm[role]
+        elif role.endswith("_meta"):
+            base = meta(role[:-5])
+        else:
+            base = digit(role[:-1], int(role[-1]))
+        return wrap(base, side)
+
+    return name_of
+
+
+RIGIFY_D = {"thumb": "thumb", "index": "f_index", "middle": "f_middle", "ring": "f_ring", "little": "f_pinky"}
+CAP = {"thumb": "Thumb", "index": "Index", "middle": "Middle", "ring": "Ring", "little": "Pinky"}
+LOW = {"thumb": "thumb", "index": "index", "middle": "middle", "ring": "ring", "little": "pinky"}
+
+CONVENTIONS = {
+    "rigify_metarig": (namer({"upper_arm": "upper_arm", "forearm": "forearm", "hand": "hand"},
+                             lambda d, i: f"{RIGIFY_D[d]}.0{i}", lambda d: f"palm.0{FINGER_ORDER.index(d) + 1}",
+                             lambda b, s: f"{b}.{s}"), True),
+    "mixamo": (namer({"upper_arm": "Arm", "forearm": "ForeArm", "hand": "Hand"}, lambda d, i: f"Hand{CAP[d]}{i}",
+                     None, lambda b, s: "mixamorig:" + ("Left" if s == "L" else "Right") + b), False),
+    "ue5": (namer({"upper_arm": "upperarm", "forearm": "lowerarm", "hand": "hand"}, lambda d, i: f"{LOW[d]}_0{i}",
+                  lambda d: f"{LOW[d]}_metacarpal", lambda b, s: f"{b}_{s.lower()}"), True),
+    "ue4": (namer({"upper_arm": "upperarm", "forearm": "lowerarm", "hand": "hand"}, lambda d, i: f"{LOW[d]}_0{i}",
+                  None, lambda b, s: f"{b}_{s.lower()}"), False),
+    "vrm": (namer({"upper_arm": "UpperArm", "forearm": "LowerArm", "hand": "Hand"},
+                  lambda d, i: f"{CAP[d] if d != 'little' else 'Little'}{i}", None,
+                  lambda b, s: f"J_Bip_{s}_{b}"), False),
+    "auto_rig_pro": (namer({"upper_arm": "arm_fk", "forearm": "forearm_fk", "hand": "hand_fk"},
+                           lambda d, i: f"{LOW[d]}{i}", lambda d: f"{LOW[d]}1_base",
+                           lambda b, s: f"c_{b}.{s.lower()}"), True),
+    "mpfb": (namer({"upper_arm": "upperarm01", "forearm": "lowerarm01", "hand": "wrist"},
+                   lambda d, i: f"finger{(['thumb'] + FINGER_ORDER).index(d) + 1}-{i}",
+                   lambda d: f"metacarpal{FINGER_ORDER.index(d) + 1}", lambda b, s: f"{b}.{s}"), True),
+    "daz": (namer({"upper_arm": "ShldrBend", "forearm": "ForearmBend", "hand": "Hand"},
+                  lambda d, i: f"{ {'middle': 'Mid'}.get(d, CAP[d]) }{i}".replace(" ", ""),
+                  lambda d: f"Carpal{FINGER_ORDER.index(d) + 1}", lambda b, s: f"{s.lower()}{b}"), True),
+}
+
+
+@pytest.mark.parametrize("name", list(CONVENTIONS))
+def test_naming_conventions(name):
+    fn, metacarpals = CONVENTIONS[name]
+    hands = detect_hands(table(fn, metacarpals=metacarpals))
+    assert sorted(h.side for h in hands) == ["left", "right"], [h.hand for h in hands]
+    for h in hands:
+        s = "L" if h.side == "left" else "R"
+        assert h.source == "names"
+        assert h.hand == fn("hand", s) and h.forearm == fn("forearm", s)
+        assert h.digits["thumb"] == [fn(f"thumb{i}", s) for i in (1, 2, 3)]
+        for f in ("index", "middle", "ring", "little"):
+            assert h.digits[f] == [fn(f"{f}{i}", s) for i in (1, 2, 3)], (f, h.digits[f])
+        assert h.skipped == []
+
+
+def test_topology_fallback_for_unknown_names():
+    hands = detect_hands(table(lambda r, s: f"bone_{abs(hash((r, s))) % 10**8}" if r else ""))
+    assert sorted(h.side for h in hands) == ["left", "right"]
+    for h in hands:
+        assert h.source == "topology"
+        assert len(h.digits) == 5 and all(len(v) == 3 for v in h.digits.values())
+
+
+def test_partial_hand_maps_what_it_has():
+    fn, _ = CONVENTIONS["mixamo"]
+    drop = {"index3", "middle3", "ring3", "little3", "thumb1", "thumb2", "thumb3"}
+    hands = detect_hands(table(fn, sides=("L",), drop=drop, metacarpals=False))
+    assert len(hands) == 1
+    h = hands[0]
+    assert "thumb" not in h.digits and all(len(h.digits[f]) == 2 for f in ("index", "middle", "ring", "little"))
+    assert "thumb (no bones)" in h.skipped and "index (2 of 3 bones)" in h.skipped
+
+
+def test_side_of():
+    assert side_of("hand.L") == "left" and side_of("hand_r") == "right"
+    assert side_of("mixamorig:LeftHandIndex1") == "left" and side_of("J_Bip_R_Hand") == "right"
+    assert side_of("lForearmBend") == "left" and side_of("rThumb1") == "right"
+    assert side_of("spine") is None
