@@ -110,7 +110,14 @@ class PosePlan:
         self.rest = {b.name: _rot3(b.matrix_local) for b in bones}
         self.rest_T = {n: r.transposed() for n, r in self.rest.items()}
         self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
-        self.under_hand = {b.name: _under(b, m.hand) for b in bones}
+        mapped_names = {name for name, _ in self.mapped}
+        self.under_mapped = {b.name: _under_any(b, mapped_names) for b in bones}
+        self.hand_ancestors = set()
+        p = bones[m.hand].parent
+        while p is not None:
+            self.hand_ancestors.add(p.name)
+            p = p.parent
+        self.hand = m.hand
         self.forearm = m.forearm
         self.F = _mat3(rig_hand.forearm_frame)
         self.F_T = self.F.transposed()
@@ -140,6 +147,7 @@ class PosePlan:
             # rest -> posed in the forearm frame, then into armature space after the forearm's pose
             desired[name] = A @ seg[k] @ self.R_rest_T[k] @ self.F_T @ self.rest[name]
         posed = {}
+        hand_turn = desired[self.hand] @ _rot3(obj_eval.pose.bones[self.hand].matrix).transposed()
 
         def posed_rotation(name):
             R = posed.get(name)
@@ -148,11 +156,16 @@ class PosePlan:
             R = desired.get(name)
             if R is None:
                 p = self.parent[name]
-                if p is None or not self.under_hand[name]:
-                    R = _rot3(obj_eval.pose.bones[name].matrix)
-                else:
+                if p is not None and self.under_mapped[name]:
+                    # Below a bone we pose: carried along by it.
                     basis = obj.pose.bones[name].matrix_basis.to_3x3().normalized()
                     R = posed_rotation(p) @ self.rest_T[p] @ self.rest[name] @ basis
+                else:
+                    R = _rot3(obj_eval.pose.bones[name].matrix)
+                    if name not in self.hand_ancestors and name != self.forearm:
+                        # A palm-like bone outside our chain that follows the hand by
+                        # constraints (Rigify's ORG/DEF bones): turn it with the hand.
+                        R = hand_turn @ R
             posed[name] = R
             return R
 
@@ -171,6 +184,15 @@ class PosePlan:
 def relaxed_bases(obj, obj_eval, rig_hand, tree, q):
     """{bone: Quaternion} local rotations that put the mapped bones at angles q (one-off use)."""
     return PosePlan(obj, rig_hand, tree).bases(obj, obj_eval, q)
+
+
+def _under_any(bone, names):
+    p = bone.parent
+    while p is not None:
+        if p.name in names:
+            return True
+        p = p.parent
+    return False
 
 
 def _under(bone, ancestor_name):

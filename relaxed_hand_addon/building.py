@@ -88,6 +88,21 @@ def compute(job, progress=None, cancelled=None):
     return job
 
 
+def ik_warning(obj, mapping):
+    """A sentence if a Rigify-style IK/FK switch above the forearm is not fully FK."""
+    suffix = mapping.forearm[-2:].lower()  # ".l" / ".r" on Rigify rigs
+    for pb in obj.pose.bones:
+        if "IK_FK" in pb.keys() and pb.name.lower().endswith(suffix):
+            try:
+                value = float(pb["IK_FK"])
+            except (TypeError, ValueError):
+                continue
+            if value < 1.0:
+                return (f"the arm is in IK mode ({pb.name} IK_FK = {value:g}): Relaxed Hand drives the FK controls, "
+                        "so set IK_FK to 1 for them to show")
+    return ""
+
+
 def store(obj, hand, job):
     """Write a computed model into the hand's properties."""
     km = job.result
@@ -101,7 +116,8 @@ def store(obj, hand, job):
         f"grid {n_i}x{n_r} at {km.step_deg:g} deg, in {job.seconds:.1f} s"
         + (f"; skipped: {', '.join(skipped)}" if skipped else "")
     )
-    hand.last_error = ""
+    warning = ik_warning(obj, job.rig_hand.mapping)
+    hand.last_error = warning[0].upper() + warning[1:] + "." if warning else ""
 
 
 def build_now(obj, hand, progress=None):

@@ -203,23 +203,54 @@ def hands_by_name(bones):
     return out
 
 
+# Digit-named bones that are not the digit's own segments.
+_NOT_SEGMENT = re.compile(r"master|tweak|(^|[^a-z])ik|pole|target|drv|driver|end$|_end|tip|nub|null|socket|helper|twist",
+                          re.I)
+
+
+def _segment_number(name):
+    """The segment number of a digit bone: 'f_index.02.L' -> 2, 'finger2-3.L' -> 3, 'HandIndex1' -> 1."""
+    low = _clean(name)
+    low = re.sub(r"finger\d", "finger", low)  # MPFB: the digit number is not the segment
+    nums = re.findall(r"(\d+)", low)
+    return int(nums[-1]) if nums else None
+
+
 def _digits_below(bones, kids, hand, side):
-    """Digit chains below ``hand`` (possibly through palm/metacarpal bones), by name."""
-    found = {}
-    below = [n for n in _descendants(bones, kids, hand) if not _HELPER.match(n.split(":")[-1])]
-    # Rigify generated rigs keep FK finger controls outside the hand's subtree
-    # only rarely; names decide membership, side must match.
+    """Digit chains of a hand, by name.
+
+    Digits are looked for below ``hand`` first; a rig whose finger controls
+    hang elsewhere (Rigify's generated rig: FK controls under ORG/MCH bones)
+    gets the digit bones of the same side anywhere.  A chain is ordered by
+    the segment numbers in the names when they all have one, else by the tree.
+    """
+    below = _descendants(bones, kids, hand)
+    found = _digit_chains(bones, kids, below, side)
+    if not found:
+        found = _digit_chains(bones, kids, list(bones), side)
+    return found
+
+
+def _digit_chains(bones, kids, names, side):
     by_digit = {}
-    for n in below:
+    for n in names:
+        if _HELPER.match(n.split(":")[-1]) or _NOT_SEGMENT.search(_clean(n)):
+            continue
+        if re.search(r"\.\d{3}$", n) and n[:-4] in bones:
+            continue  # Blender's duplicate ("f_index.01.L.001") of a bone that exists
         role, digit = role_of(n)
-        if role == "digit" and side_of(n) in (side, None):
+        if role == "digit" and side_of(n) in (side, None if len(names) < len(bones) else side):
             by_digit.setdefault(digit, []).append(n)
-    for digit, names in by_digit.items():
-        allowed = set(names)
-        # Chain roots: bones of this digit whose parent is not of this digit.
-        roots = [n for n in names if bones[n].parent not in allowed]
-        roots.sort(key=lambda n: (len(_chain_from(bones, kids, n, allowed)) * -1, n))
-        chain = _chain_from(bones, kids, roots[0], allowed)
+    found = {}
+    for digit, members in by_digit.items():
+        numbers = [_segment_number(n) for n in members]
+        if all(x is not None for x in numbers) and len(set(numbers)) == len(numbers):
+            chain = [n for _, n in sorted(zip(numbers, members))]
+        else:
+            allowed = set(members)
+            roots = [n for n in members if bones[n].parent not in allowed]
+            roots.sort(key=lambda n: (-len(_chain_from(bones, kids, n, allowed)), n))
+            chain = _chain_from(bones, kids, roots[0], allowed)
         found[digit] = chain[:SEGMENTS]
     return found
 

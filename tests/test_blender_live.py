@@ -254,3 +254,33 @@ def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
     R_core, _ = tuned.tree.body_frames(q[None])
     for k, R in enumerate(plan.segment_rotations(q)):
         assert np.allclose(np.array(R), R_core[0, k], atol=1e-6)
+
+
+def test_rigify_generated_rig_drives_the_fk_controls(tmp_path):
+    import addon_utils
+
+    register_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    register_addon()
+    addon_utils.enable("rigify", default_set=True)
+    bpy.ops.object.armature_human_metarig_add()
+    bpy.ops.pose.rigify_generate()
+    rig = bpy.data.objects["rig"]
+    activate(rig)
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    _, hand = hand_of(rig, "right")
+    assert (hand.bone_forearm, hand.bone_hand, hand.bone_index_2) == ("forearm_fk.R", "hand_fk.R", "f_index.02.R")
+    hand.grid_step = "10"
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    assert "IK mode" in hand.last_error  # Rigify arms start in IK
+    for pb in rig.pose.bones:
+        if "IK_FK" in pb.keys():
+            pb["IK_FK"] = 1.0
+    rig_hand = live.hand_state(rig, hand)[1]
+    pose_forearm(rig, rig_hand, -math.pi / 2, 0.0)
+    hand.enabled = True
+    bpy.context.scene.frame_set(1)
+    q = measured_angles(rig, rig_hand)
+    for name in paper_data.TUNED_IN["hanging"]:
+        assert abs(math.degrees(q[DOF_INDEX[name]]) - sum(paper_data.TABLE2_DEG[name])) < 3.0
+    hand.enabled = False
