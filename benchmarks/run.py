@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from relaxed_hand_addon import core  # noqa: E402
 
@@ -93,6 +94,14 @@ def main():
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "core": core_benchmarks(sweep=not args.no_sweep),
     }
+    try:
+        import bpy  # noqa: F401
+
+        from blender_live import live_benchmarks
+
+        result["blender"] = {"version": bpy.app.version_string, **live_benchmarks()}
+    except ImportError:
+        result["blender"] = "skipped: no bpy module"
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as f:
         json.dump(result, f, indent=2)
