@@ -34,3 +34,60 @@ def keyed_rotation_bones(obj):
         if path.startswith('pose.bones["') and path.rsplit(".", 1)[-1].startswith("rotation_"):
             out.add(path[len('pose.bones["'):path.index('"]')])
     return out
+
+
+def assign_action(obj, action, like=None):
+    """Make ``action`` the object's active action, on the slot named like ``like``'s (5.x)."""
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.action = action
+    if hasattr(ad, "action_slot") and len(getattr(action, "slots", ())):
+        wanted = getattr(like, "identifier", None)
+        slot = next((s for s in action.slots if s.identifier == wanted), None) or action.slots[0]
+        if ad.action_slot != slot:
+            ad.action_slot = slot
+
+
+def new_fcurve(obj, action, data_path, index, group):
+    """Create an F-curve for ``obj`` in ``action`` on either action API."""
+    if hasattr(action, "fcurves"):  # 4.x: the legacy API (first slot)
+        return action.fcurves.new(data_path, index=index, action_group=group)
+    from bpy_extras import anim_utils
+
+    ad = obj.animation_data
+    slot = ad.action_slot
+    if slot is None:
+        slot = action.slots[0] if len(action.slots) else action.slots.new(id_type="OBJECT", name=obj.name)
+        ad.action_slot = slot
+    bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    fc = bag.fcurves.new(data_path, index=index)
+    grp = bag.groups.get(group) if hasattr(bag.groups, "get") else None
+    if grp is None:
+        grp = next((g for g in bag.groups if g.name == group), None) or bag.groups.new(group)
+    fc.group = grp
+    return fc
+
+
+def remove_fcurve(obj, action, fcurve):
+    if hasattr(action, "fcurves"):
+        action.fcurves.remove(fcurve)
+        return
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                if fcurve in bag.fcurves[:]:
+                    bag.fcurves.remove(fcurve)
+                    return
+
+
+def write_keys(fcurve, frames, values):
+    """Keys in bulk (keyframe_points.add + foreach_set), linear between frames."""
+    import numpy as np
+
+    n = len(frames)
+    fcurve.keyframe_points.add(n)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    fcurve.keyframe_points.foreach_set("co", co)
+    fcurve.keyframe_points.foreach_set("interpolation", np.full(n, 1, dtype=np.int32))  # LINEAR
+    fcurve.update()

@@ -126,6 +126,17 @@ class PosePlan:
         self._joints = [tuple((k, Vector(tree.joint_axis[k])) for k in js) for js in tree.body_joints]
         self.tree = tree
         self.R_rest_T = [r.transposed() for r in self.segment_rotations(rig_hand.rest_angles)]
+        # Which evaluated rotations and which local bases a pose needs (see bases()).
+        self.need_eval, self.need_basis = {self.forearm, self.hand}, set()
+        for name in mapped_names:
+            p = self.parent[name]
+            while p is not None and p not in mapped_names:
+                if self.under_mapped[p]:
+                    self.need_basis.add(p)
+                    p = self.parent[p]
+                else:
+                    self.need_eval.add(p)
+                    break
 
     def segment_rotations(self, q):
         """Rotation of every model body in the forearm frame (list of 3x3 Matrix)."""
@@ -137,17 +148,27 @@ class PosePlan:
             out.append(R)
         return out
 
+    def capture(self, obj, obj_eval):
+        """The evaluated data a pose needs at the current frame: (eval rotations, bases)."""
+        ev = {n: _rot3(obj_eval.pose.bones[n].matrix) for n in self.need_eval}
+        ba = {n: obj.pose.bones[n].matrix_basis.to_3x3().normalized() for n in self.need_basis}
+        return ev, ba
+
     def bases(self, obj, obj_eval, q):
         """{bone: Quaternion} local rotations (pose basis) that put the mapped bones at angles q."""
-        pb_f = obj_eval.pose.bones[self.forearm]
-        A = _rot3(pb_f.matrix) @ self.rest_T[self.forearm] @ self.F
+        return self.bases_from(self.capture(obj, obj_eval), q)
+
+    def bases_from(self, captured, q):
+        """As :meth:`bases`, from data captured at a frame (bakes replay frames this way)."""
+        ev, ba = captured
+        A = ev[self.forearm] @ self.rest_T[self.forearm] @ self.F
         seg = self.segment_rotations(q)
         desired = {}
         for name, k in self.mapped:
             # rest -> posed in the forearm frame, then into armature space after the forearm's pose
             desired[name] = A @ seg[k] @ self.R_rest_T[k] @ self.F_T @ self.rest[name]
         posed = {}
-        hand_turn = desired[self.hand] @ _rot3(obj_eval.pose.bones[self.hand].matrix).transposed()
+        hand_turn = desired[self.hand] @ ev[self.hand].transposed()
 
         def posed_rotation(name):
             R = posed.get(name)
@@ -156,12 +177,11 @@ class PosePlan:
             R = desired.get(name)
             if R is None:
                 p = self.parent[name]
-                if p is not None and self.under_mapped[name]:
+                if name in ba:
                     # Below a bone we pose: carried along by it.
-                    basis = obj.pose.bones[name].matrix_basis.to_3x3().normalized()
-                    R = posed_rotation(p) @ self.rest_T[p] @ self.rest[name] @ basis
+                    R = posed_rotation(p) @ self.rest_T[p] @ self.rest[name] @ ba[name]
                 else:
-                    R = _rot3(obj_eval.pose.bones[name].matrix)
+                    R = ev[name]
                     if name not in self.hand_ancestors and name != self.forearm:
                         # A palm-like bone outside our chain that follows the hand by
                         # constraints (Rigify's ORG/DEF bones): turn it with the hand.

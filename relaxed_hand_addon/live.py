@@ -176,6 +176,19 @@ def register():
         handlers.append(fn)
 
 
+def suspend():
+    """Take the live handler out (bakes evaluate frames themselves); returns a token for resume()."""
+    had = any(_ours(h, frame_change_post) for h in bpy.app.handlers.frame_change_post)
+    for h in [h for h in bpy.app.handlers.frame_change_post if _ours(h, frame_change_post)]:
+        bpy.app.handlers.frame_change_post.remove(h)
+    return had
+
+
+def resume(token):
+    if token and not any(_ours(h, frame_change_post) for h in bpy.app.handlers.frame_change_post):
+        bpy.app.handlers.frame_change_post.append(frame_change_post)
+
+
 def unregister_handlers():
     for handlers, fn in _handlers():
         for h in [h for h in handlers if _ours(h, fn)]:

@@ -208,18 +208,24 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
     R_hist[0] = d.xmat[body].reshape(3, 3)
     xfrc = d.xfrc_applied
     qpos, qvel = d.qpos, d.qvel
+    q_target = matrix_to_quat(R)
+    lin_ff = mass * acc
+    ang_ff = inertia * alpha
+    err = np.zeros(3)
+    qadr = sim.qadr
+    xmat = d.xmat
     for k in range(n):
-        Rc = d.xmat[body].reshape(3, 3)
-        w = Rc @ qvel[3:6]
-        lin = acc[k] + kp * (pos[k] - qpos[0:3]) + kv * (vel[k] - qvel[0:3])
-        rot_err = rotation_log(R[k] @ Rc.T)
-        ang = alpha[k] + kp * rot_err + kv * (omega[k] - w)
-        xfrc[body, 0:3] = mass * lin
-        xfrc[body, 3:6] = inertia * ang
-        sim.apply_penalty()
+        Rc = xmat[body].reshape(3, 3)
+        # Orientation error as a rotation vector: mju_subQuat gives it in the body
+        # frame; the drive's torque is applied in world coordinates.
+        mujoco.mju_subQuat(err, q_target[k], qpos[3:7])
+        xfrc[body, 0:3] = lin_ff[k] + (mass * kp) * (pos[k] - qpos[0:3]) + (mass * kv) * (vel[k] - qvel[0:3])
+        xfrc[body, 3:6] = ang_ff[k] + (inertia * kp) * (Rc @ err) + (inertia * kv) * (omega[k] - Rc @ qvel[3:6])
+        if sim._k_lim is not None:
+            sim.apply_penalty()
         mujoco.mj_step(m, d)
-        q_hist[k + 1] = qpos[sim.qadr]
-        R_hist[k + 1] = d.xmat[body].reshape(3, 3)
+        q_hist[k + 1] = qpos[qadr]
+        R_hist[k + 1] = xmat[body].reshape(3, 3)
         if k % 500 == 0 and not np.all(np.isfinite(q_hist[k + 1])):
             break
     check_warnings(d)

@@ -1,0 +1,226 @@
+"""Baking relaxed hands to keyframes: kinematic (the lookup) or dynamic (simulated).
+
+The bake never touches the animator's action: it writes into a copy of it,
+"<action> relaxed" (a new action, the same on Blender 4.5 and 5.x), in which
+only the mapped hand bones' rotation channels are replaced by baked keys,
+and makes that copy active.  The original action stays in the file with a
+fake user; restoring it is one assignment (the "Restore Original Action"
+operator).  Opening the baked file in a Blender without the extension plays
+the baked hands.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from . import blender_rig, core, live
+from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
+from .core.errors import RelaxedHandError
+
+MODES = ("kinematic", "dynamic")
+ORIGINAL_KEY = "relaxed_hand_original_action"
+
+
+class Cancelled(Exception):
+    """The bake was cancelled; the scene is as before."""
+
+
+@dataclass
+class Track:
+    """What the bake reads off the evaluated scene for one hand, frame by frame."""
+
+    side: str
+    frames: np.ndarray
+    times: np.ndarray
+    positions: np.ndarray  # (T,3) wrist, metres, world
+    rotations: np.ndarray  # (T,3,3) forearm frames, world
+    captured: list = field(default_factory=list)
+
+
+def _rot_paths(pb):
+    mode = pb.rotation_mode
+    if mode == "QUATERNION":
+        return "rotation_quaternion", 4
+    if mode == "AXIS_ANGLE":
+        return "rotation_axis_angle", 4
+    return "rotation_euler", 3
+
+
+def frame_range(scene, frames=None):
+    start, end = (scene.frame_start, scene.frame_end) if frames is None else frames
+    if not (isinstance(start, int) and isinstance(end, int)) or end < start:
+        raise RelaxedHandError(f"The frame range {start}:{end} is empty or reversed.")
+    return start, end
+
+
+def read_tracks(scene, obj, hands, start, end, progress=None, cancelled=None):
+    """Evaluate the scene at every frame: forearm frames, wrist positions, pose data."""
+    fps = scene.render.fps / scene.render.fps_base
+    unit = scene.unit_settings.scale_length or 1.0
+    frames = np.arange(start, end + 1)
+    tracks = []
+    states = []
+    for hand in hands:
+        km, rig_hand, plan = live.hand_state(obj, hand)
+        states.append((hand, km, rig_hand, plan))
+        tracks.append(Track(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
+                            np.empty((len(frames), 3, 3))))
+    original_frame = scene.frame_current
+    try:
+        for n, f in enumerate(frames):
+            if cancelled is not None and cancelled():
+                raise Cancelled()
+            scene.frame_set(int(f))
+            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            for track, (hand, km, rig_hand, plan) in zip(tracks, states):
+                F, _ = blender_rig.forearm_world_frame(obj_eval, rig_hand)
+                head = obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head
+                track.rotations[n] = F
+                track.positions[n] = np.array(head) * unit
+                track.captured.append(plan.capture(obj, obj_eval))
+            if progress is not None:
+                progress(0.7 * (n + 1) / len(frames))
+    finally:
+        scene.frame_set(original_frame)
+    for t in tracks:
+        if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
+            raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")
+    return tracks, states
+
+
+def solve(track, km, mode, preroll=0.0):
+    """DOF angles (T,23) for a track."""
+    if mode == "kinematic":
+        inc, rot = core.orientation(track.rotations)
+        return km.lookup_many(inc, rot)
+    if mode == "dynamic":
+        from .core.rotations import matrix_to_quat
+
+        if len(track.times) < 2:
+            raise RelaxedHandError("A dynamic bake needs at least two frames.")
+        return core.simulate(km.hand, track.times, track.positions, matrix_to_quat(track.rotations), preroll=preroll)
+    raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
+
+
+def bake(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.0, progress=None, cancelled=None):
+    """Bake the given hands (default: all built) of ``obj``.  Returns a report dict.
+
+    Raises RelaxedHandError (nothing changed) or Cancelled (nothing changed).
+    """
+    t0 = time.perf_counter()
+    if mode not in MODES:
+        raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
+    if obj.library is not None and obj.override_library is None:
+        raise RelaxedHandError(f"The armature {obj.name!r} is linked and cannot be baked; make a library override first.")
+    hands = [h for h in obj.relaxed_hand.hands if h.model_data] if hands is None else hands
+    if not hands:
+        raise RelaxedHandError(f"The armature {obj.name!r} has no built hand to bake; build one first.")
+    start, end = frame_range(scene, frames)
+    handler_was = live.suspend()
+    try:
+        t_eval = time.perf_counter()
+        tracks, states = read_tracks(scene, obj, hands, start, end, progress, cancelled)
+        t_eval = time.perf_counter() - t_eval
+        per_hand = []
+        for track, (hand, km, rig_hand, plan) in zip(tracks, states):
+            if cancelled is not None and cancelled():
+                raise Cancelled()
+            q = solve(track, km, mode, preroll)
+            if not np.all(np.isfinite(q)):
+                raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
+            per_hand.append((hand, plan, track, q))
+        if progress is not None:
+            progress(0.85)
+        keys, action = _write(obj, per_hand, mode)
+    finally:
+        live.resume(handler_was)
+    scene.frame_set(scene.frame_current)
+    return {
+        "mode": mode,
+        "frames": [int(start), int(end)],
+        "hands": [h.side for h in hands],
+        "keys_written": int(keys),
+        "action": action.name,
+        "original_action": obj.get(ORIGINAL_KEY, ""),
+        "seconds": time.perf_counter() - t0,
+        "scene_evaluation_seconds": t_eval,
+    }
+
+
+def _write(obj, per_hand, mode):
+    """Write baked rotations into a copy of the active action (see module doc)."""
+    ad = obj.animation_data or obj.animation_data_create()
+    original = ad.action
+    if original is not None and original.get("relaxed_hand_bake"):
+        # Re-baking: start again from the animator's action, not from an earlier bake.
+        base_name = original.get("relaxed_hand_source", "")
+        original = bpy.data.actions.get(base_name, original)
+    slot_like = getattr(ad, "action_slot", None)
+    if original is not None:
+        action = original.copy()
+        action.name = f"{original.name} relaxed"
+        original.use_fake_user = True
+        obj[ORIGINAL_KEY] = original.name
+        action["relaxed_hand_source"] = original.name
+    else:
+        action = bpy.data.actions.new(f"{obj.name} relaxed")
+        obj[ORIGINAL_KEY] = ""
+    action["relaxed_hand_bake"] = mode
+    assign_action(obj, action, like=slot_like)
+    existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
+    keys = 0
+    for hand, plan, track, q in per_hand:
+        bases = [plan.bases_from(track.captured[n], q[n]) for n in range(len(track.frames))]
+        for name, _ in plan.mapped:
+            pb = obj.pose.bones[name]
+            path_attr, size = _rot_paths(pb)
+            path = f'pose.bones["{name}"].{path_attr}'
+            values = _channel_values(pb, [b[name] for b in bases])
+            for i in range(size):
+                old = existing.get((path, i))
+                if old is not None:
+                    remove_fcurve(obj, action, old)
+                fc = new_fcurve(obj, action, path, i, name)
+                write_keys(fc, track.frames.astype(np.float32), values[:, i])
+                keys += len(track.frames)
+    return keys, action
+
+
+def _channel_values(pb, quats):
+    """(T, size) channel values in the bone's rotation mode, sign/wrap-continuous."""
+    mode = pb.rotation_mode
+    out = []
+    prev = None
+    for q in quats:
+        if mode == "QUATERNION":
+            v = q.copy()
+            if prev is not None and v.dot(prev) < 0:
+                v.negate()
+            prev = v
+            out.append(tuple(v))
+        elif mode == "AXIS_ANGLE":
+            axis, angle = q.to_axis_angle()
+            out.append((angle, axis[0], axis[1], axis[2]))
+        else:
+            e = q.to_euler(mode) if prev is None else q.to_euler(mode, prev)
+            prev = e
+            out.append(tuple(e))
+    return np.array(out, dtype=float)
+
+
+def restore_original(obj):
+    """Make the animator's action active again (undoes the bake's assignment)."""
+    name = obj.get(ORIGINAL_KEY)
+    if name is None:
+        raise RelaxedHandError(f"{obj.name!r} has no baked action to undo.")
+    original = bpy.data.actions.get(name) if name else None
+    ad = obj.animation_data or obj.animation_data_create()
+    assign_action(obj, original) if original is not None else setattr(ad, "action", None)
+    del obj[ORIGINAL_KEY]
+    return original
+
+
+__all__ = ["Cancelled", "MODES", "bake", "restore_original", "math"]
