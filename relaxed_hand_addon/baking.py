@@ -56,8 +56,8 @@ def frame_range(scene, frames=None):
     return start, end
 
 
-def read_tracks(scene, obj, hands, start, end, progress=None, cancelled=None):
-    """Evaluate the scene at every frame: forearm frames, wrist positions, pose data."""
+def read_tracks_steps(scene, obj, hands, start, end):
+    """Generator form of read_tracks: yields the fraction done after each frame."""
     fps = scene.render.fps / scene.render.fps_base
     unit = scene.unit_settings.scale_length or 1.0
     frames = np.arange(start, end + 1)
@@ -71,8 +71,6 @@ def read_tracks(scene, obj, hands, start, end, progress=None, cancelled=None):
     original_frame = scene.frame_current
     try:
         for n, f in enumerate(frames):
-            if cancelled is not None and cancelled():
-                raise Cancelled()
             scene.frame_set(int(f))
             obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
             for track, (hand, km, rig_hand, plan) in zip(tracks, states):
@@ -81,8 +79,7 @@ def read_tracks(scene, obj, hands, start, end, progress=None, cancelled=None):
                 track.rotations[n] = F
                 track.positions[n] = np.array(head) * unit
                 track.captured.append(plan.capture(obj, obj_eval))
-            if progress is not None:
-                progress(0.7 * (n + 1) / len(frames))
+            yield (n + 1) / len(frames)
     finally:
         scene.frame_set(original_frame)
     for t in tracks:
@@ -108,32 +105,54 @@ def solve(track, km, mode, preroll=0.0):
 def bake(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.0, progress=None, cancelled=None):
     """Bake the given hands (default: all built) of ``obj``.  Returns a report dict.
 
-    Raises RelaxedHandError (nothing changed) or Cancelled (nothing changed).
+    Raises RelaxedHandError or Cancelled, in both cases with nothing changed.
     """
+    steps = bake_steps(scene, obj, hands, mode, frames, preroll)
+    while True:
+        try:
+            fraction = next(steps)
+        except StopIteration as done:
+            return done.value
+        if cancelled is not None and cancelled():
+            steps.close()  # runs the generator's clean-up: the scene is as before
+            raise Cancelled()
+        if progress is not None:
+            progress(fraction)
+
+
+def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.0):
+    """The bake as a generator: yields the fraction done (one frame at a time while the
+    scene is evaluated), returns the report.  Closing it early leaves the scene as before."""
     t0 = time.perf_counter()
     if mode not in MODES:
         raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
     if obj.library is not None and obj.override_library is None:
         raise RelaxedHandError(f"The armature {obj.name!r} is linked and cannot be baked; make a library override first.")
-    hands = [h for h in obj.relaxed_hand.hands if h.model_data] if hands is None else hands
+    hands = [h for h in obj.relaxed_hand.hands if h.model_data] if hands is None else list(hands)
     if not hands:
         raise RelaxedHandError(f"The armature {obj.name!r} has no built hand to bake; build one first.")
+    for h in hands:
+        if not h.model_data:
+            raise RelaxedHandError(f"The {h.side} hand of {obj.name!r} has no model; build it first.")
     start, end = frame_range(scene, frames)
     handler_was = live.suspend()
     try:
         t_eval = time.perf_counter()
-        tracks, states = read_tracks(scene, obj, hands, start, end, progress, cancelled)
+        reader = read_tracks_steps(scene, obj, hands, start, end)
+        while True:
+            try:
+                yield 0.7 * next(reader)
+            except StopIteration as done:
+                tracks, states = done.value
+                break
         t_eval = time.perf_counter() - t_eval
         per_hand = []
         for track, (hand, km, rig_hand, plan) in zip(tracks, states):
-            if cancelled is not None and cancelled():
-                raise Cancelled()
             q = solve(track, km, mode, preroll)
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
-        if progress is not None:
-            progress(0.85)
+            yield 0.7 + 0.2 * len(per_hand) / len(tracks)
         keys, action = _write(obj, per_hand, mode)
     finally:
         live.resume(handler_was)
@@ -159,6 +178,7 @@ def _write(obj, per_hand, mode):
         base_name = original.get("relaxed_hand_source", "")
         original = bpy.data.actions.get(base_name, original)
     slot_like = getattr(ad, "action_slot", None)
+    previous = ad.action if ad.action is not None and ad.action.get("relaxed_hand_bake") else None
     if original is not None:
         action = original.copy()
         action.name = f"{original.name} relaxed"
@@ -170,6 +190,9 @@ def _write(obj, per_hand, mode):
         obj[ORIGINAL_KEY] = ""
     action["relaxed_hand_bake"] = mode
     assign_action(obj, action, like=slot_like)
+    if previous is not None and previous.users == 0:
+        bpy.data.actions.remove(previous)  # an earlier bake of the same action, now unused
+        action.name = f"{original.name} relaxed" if original is not None else action.name
     existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
     keys = 0
     for hand, plan, track, q in per_hand:

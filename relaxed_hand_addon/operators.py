@@ -231,6 +231,144 @@ class RELAXEDHAND_OT_clear(bpy.types.Operator):
 CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear)
 
 
+
+class RELAXEDHAND_OT_bake(bpy.types.Operator):
+    """Bake the relaxed hands to keyframes in a copy of the active action (the original is kept)"""
+
+    bl_idname = "relaxed_hand.bake"
+    bl_label = "Bake Relaxed Hands"
+    bl_options = {"REGISTER", "UNDO"}
+
+    mode: bpy.props.EnumProperty(
+        name="Mode",
+        items=[("kinematic", "Kinematic", "The lookup: instant, no inertia"),
+               ("dynamic", "Dynamic", "Simulate the tuned hand following the arm: inertial swing")],
+        default="kinematic",
+    )
+    hands: bpy.props.EnumProperty(
+        name="Hands", items=[("ALL", "All", ""), ("left", "Left", ""), ("right", "Right", "")], default="ALL"
+    )
+    use_scene_range: bpy.props.BoolProperty(name="Scene Frame Range", default=True)
+    frame_start: IntProperty(name="Start", default=1)
+    frame_end: IntProperty(name="End", default=250)
+    preroll: bpy.props.FloatProperty(name="Pre-roll", default=0.0, min=0.0, max=10.0, unit="TIME_ABSOLUTE",
+                                     description="Seconds of simulation holding the first pose (dynamic)")
+
+    _steps = None
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        if obj is None or not _editable(obj):
+            cls.poll_message_set("Select an editable armature")
+            return False
+        if not any(h.model_data for h in obj.relaxed_hand.hands):
+            cls.poll_message_set("Build a hand first")
+            return False
+        return True
+
+    def _start(self, context):
+        from . import baking
+
+        obj = _armature(context)
+        hands = [h for h in obj.relaxed_hand.hands if h.model_data and self.hands in ("ALL", h.side)]
+        if not hands:
+            raise RelaxedHandError(f"No built {self.hands.lower()} hand to bake on {obj.name!r}.")
+        frames = None if self.use_scene_range else (self.frame_start, self.frame_end)
+        return baking.bake_steps(context.scene, obj, hands, self.mode, frames, self.preroll)
+
+    def _report_done(self, report):
+        self.report({"INFO"}, f"Baked {report['mode']} {', '.join(report['hands'])}: {report['keys_written']} keys "
+                              f"into {report['action']!r} in {report['seconds']:.2f} s.")
+
+    def execute(self, context):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            steps = self._start(context)
+            while True:
+                try:
+                    wm.progress_update(int(100 * next(steps)))
+                except StopIteration as done:
+                    report = done.value
+                    break
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        self._report_done(report)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        try:
+            self._steps = self._start(context)
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.001, window=context.window)
+        wm.modal_handler_add(self)
+        context.workspace.status_text_set("Relaxed Hand: baking... (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._steps.close()  # its clean-up puts the scene back
+            self._finish(context)
+            self.report({"WARNING"}, "Bake cancelled; nothing was changed.")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}
+        try:
+            for _ in range(8):  # a few frames per tick keeps the UI responsive
+                context.window_manager.progress_update(int(100 * next(self._steps)))
+        except StopIteration as done:
+            self._finish(context)
+            self._report_done(done.value)
+            return {"FINISHED"}
+        except RelaxedHandError as exc:
+            self._finish(context)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
+
+
+class RELAXEDHAND_OT_restore_action(bpy.types.Operator):
+    """Make the animator's original action active again (the baked one stays in the file)"""
+
+    bl_idname = "relaxed_hand.restore_action"
+    bl_label = "Restore Original Action"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        from .baking import ORIGINAL_KEY
+
+        obj = _armature(context)
+        return obj is not None and _editable(obj) and ORIGINAL_KEY in obj.keys()
+
+    def execute(self, context):
+        from . import baking
+
+        try:
+            baking.restore_original(_armature(context))
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+CLASSES = CLASSES + (RELAXEDHAND_OT_bake, RELAXEDHAND_OT_restore_action)
+
+
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)

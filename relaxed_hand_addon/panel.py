@@ -21,6 +21,9 @@ class VIEW3D_PT_relaxed_hand(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("relaxed_hand.detect", icon="VIEWZOOM")
         row.operator("relaxed_hand.build", text="Build All", icon="PHYSICS").hand_index = -1
+        row = layout.row(align=True)
+        row.operator("relaxed_hand.bake", icon="REC")
+        row.operator("relaxed_hand.restore_action", text="", icon="LOOP_BACK")
         if obj.library is not None and obj.override_library is None:
             layout.label(text="Linked armature: make a library override to edit", icon="LIBRARY_DATA_DIRECT")
         for index, hand in enumerate(settings.hands):
