@@ -1,0 +1,202 @@
+"""Bakes and the command line, headless, through the real operators and entry points."""
+
+import hashlib
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import ROOT, activate, open_sample, register_addon  # noqa: E402
+
+from relaxed_hand_addon import baking, cli  # noqa: E402
+from relaxed_hand_addon.anim_compat import action_fcurves, object_fcurves  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture(scope="module")
+def built_file(tmp_path_factory):
+    """The sample scene with both hands built on a 10-degree grid, saved once."""
+    register_addon()
+    folder = tmp_path_factory.mktemp("bake")
+    obj = open_sample(folder)
+    activate(obj)
+    bpy.ops.relaxed_hand.detect()
+    for h in obj.relaxed_hand.hands:
+        h.grid_step = "10"
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    path = str(folder / "built.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+def reopen(path):
+    register_addon()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects["metarig"]
+    activate(obj)
+    return obj
+
+
+def keys_of(fcurves):
+    return {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points] for fc in fcurves}
+
+
+def test_kinematic_bake_keeps_the_animators_keys(built_file):
+    obj = reopen(built_file)
+    original = obj.animation_data.action
+    before = keys_of(action_fcurves(original))
+    assert bpy.ops.relaxed_hand.bake(mode="kinematic") == {"FINISHED"}
+    baked = obj.animation_data.action
+    assert baked != original and baked.name == f"{original.name} relaxed"
+    assert keys_of(action_fcurves(original)) == before and original.use_fake_user
+    after = keys_of(object_fcurves(obj))
+    mapped = {h.bone_hand for h in obj.relaxed_hand.hands} | {
+        getattr(h, f"bone_{d}_{i}") for h in obj.relaxed_hand.hands
+        for d in ("thumb", "index", "middle", "ring", "little") for i in (1, 2, 3)}
+    for key, pts in after.items():
+        bone = key[0].split('"')[1]
+        if bone in mapped:
+            assert len(pts) == 250  # one key per frame
+        else:
+            assert pts == before[key]  # everything else exactly as the animator keyed it
+    # The baked pose is the live pose.
+    sc = bpy.context.scene
+    sc.frame_set(144)
+    baked_q = obj.pose.bones["f_index.02.R"].rotation_quaternion.copy()
+    assert bpy.ops.relaxed_hand.restore_action() == {"FINISHED"}
+    assert obj.animation_data.action == original
+    obj.relaxed_hand.hands[1].enabled = True
+    sc.frame_set(144)
+    live_q = obj.pose.bones["f_index.02.R"].rotation_quaternion.copy()
+    obj.relaxed_hand.hands[1].enabled = False
+    assert baked_q.rotation_difference(live_q).angle < math.radians(0.05)
+
+
+def test_dynamic_bake_lags_in_the_flick_and_starts_relaxed(built_file):
+    obj = reopen(built_file)
+    sc = bpy.context.scene
+    rep_k = baking.bake(sc, obj, mode="kinematic")
+    kin = bpy.data.actions[rep_k["action"]]
+    kin.use_fake_user = True
+    baking.restore_original(obj)
+    rep_d = baking.bake(sc, obj, mode="dynamic")
+    dyn = obj.animation_data.action
+
+    def angle(action, frame, bone="hand.R"):
+        path = f'pose.bones["{bone}"].rotation_quaternion'
+        fcs = sorted((fc for fc in action_fcurves(action) if fc.data_path == path), key=lambda f: f.array_index)
+        from mathutils import Quaternion
+
+        return Quaternion([fc.evaluate(frame) for fc in fcs])
+
+    lag = [angle(dyn, f).rotation_difference(angle(kin, f)).angle for f in range(140, 152)]
+    assert math.degrees(max(lag)) > 3.0  # the flick (frames 140-144) swings the hand
+    assert math.degrees(angle(dyn, 1).rotation_difference(angle(kin, 1)).angle) < 0.5  # starts at rest
+    assert rep_d["keys_written"] == rep_k["keys_written"] == 2 * 16 * 4 * 250
+
+
+def test_bake_refuses_cleanly(built_file):
+    obj = reopen(built_file)
+    before = keys_of(object_fcurves(obj))
+    action = obj.animation_data.action
+    with pytest.raises(RuntimeError, match="empty or reversed"):
+        bpy.ops.relaxed_hand.bake(use_scene_range=False, frame_start=20, frame_end=10)
+    assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
+    # Cancelling in the middle of reading the scene leaves it as before.
+    steps = baking.bake_steps(bpy.context.scene, obj, mode="kinematic")
+    for _ in range(30):
+        next(steps)
+    steps.close()
+    assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
+
+
+def sha(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def test_command_line_bake(built_file, tmp_path, capsys):
+    out = tmp_path / "out.blend"
+    report = tmp_path / "r.json"
+    digest = sha(built_file)
+    code = cli.main(["bake", built_file, "-o", str(out), "--mode", "dynamic", "--frames", "1:60",
+                     "--hands", "right", "--report", str(report)])
+    assert code == 0
+    assert sha(built_file) == digest  # the input is never modified
+    assert out.exists() and not [p for p in os.listdir(tmp_path) if p.startswith(".relaxed_hand_")]
+    data = json.loads(report.read_text())
+    assert data["bakes"][0]["mode"] == "dynamic" and data["bakes"][0]["frames"] == [1, 60]
+    assert data["bakes"][0]["keys_written"] == 16 * 4 * 60
+    hand = data["hands"][0]
+    assert hand["side"] == "right" and hand["mapping"]["hand"] == "hand.R"
+    assert set(hand["damping_factors_s"]) == {"wrist_flexion", "wrist_deviation", "hand"}
+    assert max(abs(v) for v in hand["calibration_residual_deg"].values()) < 0.25
+    # The baked file plays the baked hands with no add-on at all.
+    code = subprocess.run(
+        [sys.executable, "-c", f"import bpy; bpy.ops.wm.open_mainfile(filepath={str(out)!r}); "
+         "o = bpy.data.objects['metarig']; a = o.animation_data.action; "
+         "print('ACTION', a.name, a.get('relaxed_hand_bake'))"],
+        capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""}, cwd=str(tmp_path))
+    assert "ACTION metarigAction relaxed dynamic" in code.stdout, code.stderr[-2000:]
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["bake", "/nonexistent.blend", "-o", "/tmp/x.blend"], "does not exist"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--frames", "9:3"], "end comes before"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--frames", "abc"], "bad frame range"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--mode", "wobbly"], "bad --mode"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--hands", "middle"], "bad --hands"),
+        (["bake", "{built}", "-o", "{built}"], "input is never modified"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--armature", "camera"], "not an armature"),
+        (["bake", "{built}", "-o", "/tmp/x.blend", "--colour", "red"], "unrecognized arguments"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_command_line_errors_are_one_line(built_file, argv, message, capsys):
+    argv = [a.replace("{built}", built_file) for a in argv]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("relaxed_hand: error:") and message in err[0], err
+
+
+def test_command_line_no_armature(tmp_path, capsys):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add()
+    path = str(tmp_path / "cube.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert cli.main(["bake", path, "-o", str(tmp_path / "o.blend")]) == 2
+    assert "no armature" in capsys.readouterr().err
+
+
+def test_info_lists_hands_and_models(built_file, capsys):
+    assert cli.main(["info", built_file]) == 0
+    out = capsys.readouterr().out
+    assert "armature 'metarig'" in out and "left hand (names): forearm forearm.L, hand hand.L" in out
+    assert "stored model, right: Built for hand.R" in out
+
+
+def test_python_module_entry_point(tmp_path):
+    # The real `python -m relaxed_hand_addon` process, exit codes included.
+    bad = subprocess.run([sys.executable, "-m", "relaxed_hand_addon", "bake", "/nope.blend", "-o", "x.blend"],
+                         capture_output=True, text=True, cwd=str(ROOT))
+    assert bad.returncode == 2 and bad.stderr.strip().endswith("does not exist")
+    ok = subprocess.run([sys.executable, "-m", "relaxed_hand_addon", "info", str(ROOT / "samples" / "gesture.blend")],
+                        capture_output=True, text=True, cwd=str(ROOT))
+    assert ok.returncode == 0 and "right hand (names)" in ok.stdout, ok.stderr[-2000:]
+
+
+def test_blender_cli_command_is_registered():
+    register_addon()
+    from relaxed_hand_addon import blender_registration
+
+    if hasattr(bpy.utils, "register_cli_command"):
+        assert blender_registration._CLI  # `blender -c relaxed_hand ...` reaches cli.main
+    assert cli.blender_command(["info", "/nope.blend"]) == 2
