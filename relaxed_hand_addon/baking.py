@@ -33,11 +33,12 @@ class Track:
     """What the bake reads off the evaluated scene for one hand, frame by frame."""
 
     side: str
-    frames: np.ndarray
+    frames: np.ndarray  # evaluated frames (with sub-frames for dynamic bakes)
     times: np.ndarray
     positions: np.ndarray  # (T,3) wrist, metres, world
     rotations: np.ndarray  # (T,3,3) forearm frames, world
-    captured: list = field(default_factory=list)
+    captured: list = field(default_factory=list)  # at whole frames only
+    key_frames: np.ndarray = None  # the whole frames keys are written at
 
 
 def _rot_paths(pb):
@@ -56,11 +57,19 @@ def frame_range(scene, frames=None):
     return start, end
 
 
-def read_tracks_steps(scene, obj, hands, start, end):
-    """Generator form of read_tracks: yields the fraction done after each frame."""
+# The dynamic bake reads the arm at this rate whatever the scene's frame rate
+# (sub-frames in between), so the same shot gives the same motion at 24 or 60 fps.
+MOTION_RATE_HZ = 120.0
+
+
+def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
+    """Read the scene at every frame (and ``substeps`` - 1 sub-frames after each): yields
+    the fraction done after each frame; returns (tracks, states).  Pose data for the
+    keys is captured at whole frames only."""
     fps = scene.render.fps / scene.render.fps_base
     unit = scene.unit_settings.scale_length or 1.0
-    frames = np.arange(start, end + 1)
+    whole = np.arange(start, end + 1)
+    frames = np.concatenate([f + np.arange(substeps) / substeps for f in whole[:-1]] + [whole[-1:]])
     tracks = []
     states = []
     for hand in hands:
@@ -69,17 +78,23 @@ def read_tracks_steps(scene, obj, hands, start, end):
         tracks.append(Track(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
                             np.empty((len(frames), 3, 3))))
     original_frame = scene.frame_current
+    for t in tracks:
+        t.key_frames = whole
     try:
         for n, f in enumerate(frames):
-            scene.frame_set(int(f))
+            i = int(np.floor(f + 1e-9))
+            scene.frame_set(i, subframe=float(f - i))
             obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            at_frame = abs(f - i) < 1e-9
             for track, (hand, km, rig_hand, plan) in zip(tracks, states):
                 F, _ = blender_rig.forearm_world_frame(obj_eval, rig_hand)
                 head = obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head
                 track.rotations[n] = F
                 track.positions[n] = np.array(head) * unit
-                track.captured.append(plan.capture(obj, obj_eval))
-            yield (n + 1) / len(frames)
+                if at_frame:
+                    track.captured.append(plan.capture(obj, obj_eval))
+            if at_frame:
+                yield (i - start + 1) / len(whole)
     finally:
         scene.frame_set(original_frame)
     for t in tracks:
@@ -89,16 +104,18 @@ def read_tracks_steps(scene, obj, hands, start, end):
 
 
 def solve(track, km, mode, preroll=0.0):
-    """DOF angles (T,23) for a track."""
+    """DOF angles (K,23) for a track, at its whole (key) frames."""
+    at_keys = np.isin(track.frames, track.key_frames)
     if mode == "kinematic":
-        inc, rot = core.orientation(track.rotations)
+        inc, rot = core.orientation(track.rotations[at_keys])
         return km.lookup_many(inc, rot)
     if mode == "dynamic":
         from .core.rotations import matrix_to_quat
 
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
-        return core.simulate(km.hand, track.times, track.positions, matrix_to_quat(track.rotations), preroll=preroll)
+        q = core.simulate(km.hand, track.times, track.positions, matrix_to_quat(track.rotations), preroll=preroll)
+        return q[at_keys]
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
 
@@ -138,7 +155,9 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
     handler_was = live.suspend()
     try:
         t_eval = time.perf_counter()
-        reader = read_tracks_steps(scene, obj, hands, start, end)
+        fps = scene.render.fps / scene.render.fps_base
+        substeps = max(1, int(round(MOTION_RATE_HZ / fps))) if mode == "dynamic" else 1
+        reader = read_tracks_steps(scene, obj, hands, start, end, substeps)
         while True:
             try:
                 yield 0.7 * next(reader)
@@ -196,7 +215,7 @@ def _write(obj, per_hand, mode):
     existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
     keys = 0
     for hand, plan, track, q in per_hand:
-        bases = [plan.bases_from(track.captured[n], q[n]) for n in range(len(track.frames))]
+        bases = [plan.bases_from(track.captured[n], q[n]) for n in range(len(track.key_frames))]
         for name, _ in plan.mapped:
             pb = obj.pose.bones[name]
             path_attr, size = _rot_paths(pb)
@@ -207,8 +226,8 @@ def _write(obj, per_hand, mode):
                 if old is not None:
                     remove_fcurve(obj, action, old)
                 fc = new_fcurve(obj, action, path, i, name)
-                write_keys(fc, track.frames.astype(np.float32), values[:, i])
-                keys += len(track.frames)
+                write_keys(fc, track.key_frames.astype(np.float32), values[:, i])
+                keys += len(track.key_frames)
     return keys, action
 
 

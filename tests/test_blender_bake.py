@@ -200,3 +200,39 @@ def test_blender_cli_command_is_registered():
     if hasattr(bpy.utils, "register_cli_command"):
         assert blender_registration._CLI  # `blender -c relaxed_hand ...` reaches cli.main
     assert cli.blender_command(["info", "/nope.blend"]) == 2
+
+
+def retime(obj, scene, fps):
+    """The same shot at another frame rate: keys moved so that times in seconds are kept."""
+    k = fps / scene.render.fps
+    for fc in object_fcurves(obj):
+        for kp in fc.keyframe_points:
+            for attr in ("co", "handle_left", "handle_right"):
+                v = getattr(kp, attr)
+                setattr(kp, attr, (1 + (v[0] - 1) * k, v[1]))
+        fc.update()
+    scene.frame_end = int(round(1 + (scene.frame_end - 1) * k))
+    scene.render.fps = fps
+
+
+@pytest.mark.parametrize("mode", ["dynamic"])
+def test_bakes_at_24_30_60_fps_agree(built_file, mode):
+    from mathutils import Quaternion
+
+    results = {}
+    for fps in (24, 30, 60):
+        obj = reopen(built_file)
+        sc = bpy.context.scene
+        retime(obj, sc, fps)
+        baking.bake(sc, obj, mode=mode, frames=(1, 1 + 7 * fps))
+        act = obj.animation_data.action
+        series = {}
+        for bone in ("hand.R", "f_index.02.R", "f_middle.01.L"):
+            path = f'pose.bones["{bone}"].rotation_quaternion'
+            fcs = sorted((fc for fc in action_fcurves(act) if fc.data_path == path), key=lambda f: f.array_index)
+            series[bone] = [Quaternion([fc.evaluate(1 + t * fps) for fc in fcs]) for t in np.arange(0, 7, 1 / 6)]
+        results[fps] = series
+    for fps in (24, 30):
+        for bone, qs in results[fps].items():
+            worst = max(a.rotation_difference(b).angle for a, b in zip(qs, results[60][bone]))
+            assert math.degrees(worst) < 1.0, (fps, bone, math.degrees(worst))
