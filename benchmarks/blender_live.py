@@ -77,5 +77,65 @@ def live_benchmarks(frames=250, repeats=3):
             "frames": frames,
         }
     )
+    out.update(bake_benchmarks())
     shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def bake_benchmarks():
+    """Bakes on the sample scene (after live_benchmarks built its hands in this session)."""
+    import bpy
+
+    from relaxed_hand_addon import baking
+
+    scene = bpy.context.scene
+    obj = bpy.data.objects["metarig"]
+    fps = scene.render.fps / scene.render.fps_base
+    out = {}
+    # Dynamic bake of the sample scene, both hands.
+    rep = baking.bake(scene, obj, mode="dynamic")
+    shot = (scene.frame_end - scene.frame_start + 1) / fps
+    out["dynamic_bake_seconds"] = rep["seconds"]
+    out["dynamic_bake_realtime_factor"] = shot / rep["seconds"]
+    out["dynamic_bake_scene_evaluation_share"] = rep["scene_evaluation_seconds"] / rep["seconds"]
+    baking.restore_original(obj)
+    rep = baking.bake(scene, obj, mode="kinematic")
+    out["kinematic_bake_sample_seconds"] = rep["seconds"]
+    out["kinematic_bake_scene_evaluation_share"] = rep["scene_evaluation_seconds"] / rep["seconds"]
+    baking.restore_original(obj)
+    # 1000 frames, one hand: our bulk bake against keyframe_insert of the same keys.
+    hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
+    t = time.perf_counter()
+    rep = baking.bake(scene, obj, hands=hand, mode="kinematic", frames=(1, 1000))
+    bulk = time.perf_counter() - t
+    baked = obj.animation_data.action
+    from relaxed_hand_addon.anim_compat import action_fcurves
+
+    curves = {}
+    for fc in action_fcurves(baked):
+        if fc.data_path.endswith("rotation_quaternion"):
+            curves.setdefault(fc.data_path.split('"')[1], {})[fc.array_index] = fc
+    mapped = [b for b in curves if len(curves[b]) == 4 and len(curves[b][0].keyframe_points) == 1000]
+    values = {b: [[curves[b][i].evaluate(f) for i in range(4)] for f in range(1, 1001)] for b in mapped}
+    baking.restore_original(obj)
+    scratch = bpy.data.actions.new("keyframe_insert_bench")
+    ad = obj.animation_data
+    saved = ad.action
+    ad.action = scratch
+    t = time.perf_counter()
+    for n, f in enumerate(range(1, 1001)):
+        for b in mapped:
+            pb = obj.pose.bones[b]
+            pb.rotation_quaternion = values[b][n]
+            pb.keyframe_insert("rotation_quaternion", frame=f)
+    insert = time.perf_counter() - t
+    ad.action = saved
+    bpy.data.actions.remove(scratch)
+    out.update({
+        "kinematic_bake_1000_frames_one_hand_seconds": bulk,
+        "keyframe_insert_same_keys_seconds": insert,
+        "bulk_speedup_over_keyframe_insert": insert / bulk,
+        "keys_1000_frames": rep["keys_written"],
+        "bones": len(mapped),
+    })
     return out
