@@ -54,7 +54,25 @@ class RELAXEDHAND_OT_detect(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RELAXEDHAND_OT_build(bpy.types.Operator):
+class _ModalProgress:
+    """Status-bar progress and an Esc hint around a timer-driven modal operator."""
+
+    def _begin(self, context, doing, interval):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(interval, window=context.window)
+        wm.modal_handler_add(self)
+        context.workspace.status_text_set(f"Relaxed Hand: {doing}... (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+
+class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
     """Build (tune and sample) the relaxed-hand model of a hand from this rig's own bones"""
 
     bl_idname = "relaxed_hand.build"
@@ -134,18 +152,7 @@ class RELAXEDHAND_OT_build(bpy.types.Operator):
 
         self._thread = threading.Thread(target=work, daemon=True)
         self._thread.start()
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        context.workspace.status_text_set("Relaxed Hand: building... (Esc to cancel)")
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        return self._begin(context, "building", 0.1)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -175,64 +182,59 @@ class RELAXEDHAND_OT_build(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RELAXEDHAND_OT_reset_rest(bpy.types.Operator):
+class _OneHandOperator:
+    """An operator on one hand (``hand_index``) of the active, editable armature."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    hand_index: IntProperty(default=0)
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        return obj is not None and _editable(obj) and len(obj.relaxed_hand.hands) > 0
+
+    def execute(self, context):
+        hands = _armature(context).relaxed_hand.hands
+        if not 0 <= self.hand_index < len(hands):
+            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
+            return {"CANCELLED"}
+        self.apply(hands[self.hand_index])
+        return {"FINISHED"}
+
+
+class RELAXEDHAND_OT_reset_rest(_OneHandOperator, bpy.types.Operator):
     """Reset the rest pose (set points) of a hand to the paper's values (Neff & Seidel 2006, Table 2)"""
 
     bl_idname = "relaxed_hand.reset_rest"
     bl_label = "Reset Rest Pose"
-    bl_options = {"REGISTER", "UNDO"}
 
-    hand_index: IntProperty(default=0)
-
-    @classmethod
-    def poll(cls, context):
-        obj = _armature(context)
-        return obj is not None and _editable(obj) and len(obj.relaxed_hand.hands) > 0
-
-    def execute(self, context):
+    def apply(self, hand):
         import math
 
-        hands = _armature(context).relaxed_hand.hands
-        if not 0 <= self.hand_index < len(hands):
-            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
-            return {"CANCELLED"}
-        hands[self.hand_index].set_points_deg = [math.degrees(a) for a in default_rest_angles()]
-        return {"FINISHED"}
+        hand.set_points_deg = [math.degrees(a) for a in default_rest_angles()]
 
 
-class RELAXEDHAND_OT_clear(bpy.types.Operator):
+class RELAXEDHAND_OT_clear(_OneHandOperator, bpy.types.Operator):
     """Remove a hand's stored model (the rig is left as keyed)"""
 
     bl_idname = "relaxed_hand.clear"
     bl_label = "Remove Model"
-    bl_options = {"REGISTER", "UNDO"}
 
-    hand_index: IntProperty(default=0)
-
-    @classmethod
-    def poll(cls, context):
-        obj = _armature(context)
-        return obj is not None and _editable(obj) and len(obj.relaxed_hand.hands) > 0
-
-    def execute(self, context):
-        hands = _armature(context).relaxed_hand.hands
-        if not 0 <= self.hand_index < len(hands):
-            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
-            return {"CANCELLED"}
-        hand = hands[self.hand_index]
+    def apply(self, hand):
         hand.enabled = False
         hand.model_data = ""
         hand.model_fingerprint = ""
+        hand.model_id = ""
         hand.status = "Not built"
         live.clear_cache()
-        return {"FINISHED"}
 
 
 CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear)
 
 
 
-class RELAXEDHAND_OT_bake(bpy.types.Operator):
+class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
     """Bake the relaxed hands to keyframes in a copy of the active action (the original is kept)"""
 
     bl_idname = "relaxed_hand.bake"
@@ -306,18 +308,7 @@ class RELAXEDHAND_OT_bake(bpy.types.Operator):
         except RelaxedHandError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.001, window=context.window)
-        wm.modal_handler_add(self)
-        context.workspace.status_text_set("Relaxed Hand: baking... (Esc to cancel)")
-        return {"RUNNING_MODAL"}
-
-    def _finish(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        return self._begin(context, "baking", 0.001)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -368,12 +359,4 @@ class RELAXEDHAND_OT_restore_action(bpy.types.Operator):
 
 CLASSES = CLASSES + (RELAXEDHAND_OT_bake, RELAXEDHAND_OT_restore_action)
 
-
-def register():
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)
