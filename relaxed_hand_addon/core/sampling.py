@@ -24,7 +24,7 @@ from .dofs import N_DOF
 from .paper_data import GRAVITY_M_S2
 from .errors import RelaxedHandError
 from .forearm import forearm_rotation, gravity_vectors, orientation
-from .statics import CONTINUATION_STEP, equilibrium
+from .statics import CONTINUATION_STEP, Continuation, equilibrium
 
 SWEEP_SECONDS = 8.0
 
@@ -61,13 +61,16 @@ def _march_rows(hand, incs, rots, progress=None, share=1.0):
     levels = set(np.round(-0.5 * math.pi + CONTINUATION_STEP * np.arange(n_levels + 1), 12))
     levels |= set(np.round(incs, 12))
     Q = np.empty((len(incs), len(rots), N_DOF))
-    q = np.broadcast_to(np.asarray(hand.set_points, dtype=float), (len(rots), N_DOF))
+    q = np.broadcast_to(np.asarray(hand.set_points, dtype=float), (len(rots), N_DOF)).copy()
     rows = {round(float(x), 12): i for i, x in enumerate(incs)}
+    path = Continuation(len(rots))
+    everyone = np.ones(len(rots), dtype=bool)
     for n, level in enumerate(sorted(levels)):
         if level > incs[-1] + 1e-12:
             break
         G = gravity_vectors(np.full(len(rots), level), rots) * GRAVITY_M_S2
-        q, ok, _ = equilibrium(hand.tree, G, *params, q0=q)
+        q, ok, _ = equilibrium(hand.tree, G, *params, q0=path.predict(q, everyone, np.full(len(rots), level)))
+        path.advance(q, everyone, np.full(len(rots), level))
         if not ok.all():
             raise RelaxedHandError(f"The static equilibrium did not converge at inclination {math.degrees(level):.0f} deg.")
         if level in rows:
@@ -115,13 +118,18 @@ def _refine(hand, Q, inc, rot, cells, progress=None):
     base = np.repeat([inc[k0] for _, k0, _ in runs], REFINE + 1)
     steps_of = np.repeat([(k1 - k0 + 1) * REFINE for _, k0, k1 in runs], REFINE + 1)
     width = REFINE + 1
+    path = Continuation(len(q))
     for t in range(int(steps_of.max()) + 1):
         active = np.nonzero(steps_of >= t)[0]
-        G = gravity_vectors(base[active] + t * step / REFINE, r_all[active]) * GRAVITY_M_S2
-        qa, ok, _ = equilibrium(hand.tree, G, *params, q0=q[active])
+        mask = np.zeros(len(q), dtype=bool)
+        mask[active] = True
+        level = base[active] + t * step / REFINE
+        G = gravity_vectors(level, r_all[active]) * GRAVITY_M_S2
+        qa, ok, _ = equilibrium(hand.tree, G, *params, q0=path.predict(q, mask, level))
         if not ok.all():
             raise RelaxedHandError("The static equilibrium did not converge in a refined cell.")
         q[active] = qa
+        path.advance(q, mask, level)
         if progress is not None:
             progress((t + 1) / (steps_of.max() + 1))
         # Store this fine row into every cell of every run it belongs to.

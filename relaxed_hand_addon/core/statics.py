@@ -161,6 +161,7 @@ def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, 
     params = (set_points, stiffness, ranges, limit_mode, limit_stiffness)
     n_steps = int(round(math.pi / CONTINUATION_STEP))
     q = np.broadcast_to(np.asarray(set_points, dtype=float), (len(inc), N_DOF)).copy()
+    path = Continuation(len(inc))
     converged = np.ones(len(inc), dtype=bool)
     for k in range(n_steps + 1):
         level = -0.5 * math.pi + k * CONTINUATION_STEP
@@ -173,10 +174,40 @@ def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, 
             break
         target = np.minimum(inc[moving], level)
         G = gravity_vectors(target, rot[moving]) * GRAVITY_M_S2
-        qm, ok, _ = equilibrium(*args, G, *params, q0=q[moving])
+        qm, ok, _ = equilibrium(*args, G, *params, q0=path.predict(q, moving, target))
         q[moving] = qm
+        path.advance(q, moving, target)
         converged[moving] &= ok
     return q, converged
+
+
+class Continuation:
+    """Start poses for a march in inclination: the last pose plus its last change,
+    scaled to the step (a secant predictor), which cuts the Newton iterations."""
+
+    def __init__(self, n):
+        self.last_q = None
+        self.prev_q = None
+        self.prev_level = np.full(n, np.nan)
+        self.level = np.full(n, np.nan)
+
+    def predict(self, q, which, target):
+        start = q[which].copy()
+        if self.prev_q is None:
+            return start
+        step_prev = self.level[which] - self.prev_level[which]
+        ok = np.isfinite(step_prev) & (step_prev > 1e-12)
+        scale = np.where(ok, (target - self.level[which]) / np.where(ok, step_prev, 1.0), 0.0)[:, None]
+        return start + scale * (self.last_q[which] - self.prev_q[which])
+
+    def advance(self, q_new, which, target):
+        if self.last_q is None:
+            self.last_q = q_new.copy()
+            self.prev_q = q_new.copy()
+        self.prev_q[which] = self.last_q[which]
+        self.last_q[which] = q_new[which]
+        self.prev_level[which] = self.level[which]
+        self.level[which] = target
 
 
 def _newton_step(H, g):
