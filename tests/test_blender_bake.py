@@ -236,3 +236,51 @@ def test_bakes_at_24_30_60_fps_agree(built_file, mode):
         for bone, qs in results[fps].items():
             worst = max(a.rotation_difference(b).angle for a, b in zip(qs, results[60][bone]))
             assert math.degrees(worst) < 1.0, (fps, bone, math.degrees(worst))
+
+
+@pytest.mark.parametrize("fmt", ["fbx", "glb"])
+def test_baked_action_survives_fbx_and_gltf_round_trips(built_file, tmp_path, fmt):
+    obj = reopen(built_file)
+    sc = bpy.context.scene
+    baking.bake(sc, obj, mode="kinematic", frames=(1, 60))
+    bones = [h.bone_hand for h in obj.relaxed_hand.hands] + ["f_index.02.L", "thumb.03.R", "f_pinky.03.L",
+                                                               "f_middle.01.R", "thumb.01.L"]
+    frames = [1, 15, 30, 45, 60]
+
+    def changes(o):
+        # World-space rotation of each bone relative to frame 1: importers may turn the
+        # bones' own axes (bone orientation heuristics), which this comparison ignores.
+        first, out = {}, {}
+        for f in frames:
+            sc.frame_set(f)
+            for b in bones:
+                R = (o.matrix_world @ o.pose.bones[b].matrix).to_3x3().normalized()
+                first.setdefault(b, R.copy())
+                out[(f, b)] = (R @ first[b].inverted()).to_quaternion()
+        return out
+
+    before = changes(obj)
+    for o in bpy.data.objects:
+        o.select_set(False)
+    activate(obj)
+    path = str(tmp_path / f"baked.{fmt}")
+    if fmt == "fbx":
+        bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={"ARMATURE"}, bake_anim=True,
+                                 add_leaf_bones=False, bake_anim_use_all_actions=False,
+                                 bake_anim_use_nla_strips=False, bake_anim_simplify_factor=0.0)
+    else:
+        bpy.ops.export_scene.gltf(filepath=path, export_format="GLB", use_selection=True, export_animations=True,
+                                  export_force_sampling=True, export_animation_mode="ACTIVE_ACTIONS")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.fps = 24
+    if fmt == "fbx":
+        bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0)  # the importer's default shifts by a frame
+    else:
+        bpy.ops.import_scene.gltf(filepath=path)
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    after = changes(arm)
+    worst = max(math.degrees(after[k].rotation_difference(before[k]).angle) for k in before)
+    assert worst < 0.5, worst
+    # and the hands really move over these frames (the comparison is not trivially zero)
+    assert max(math.degrees(q.angle) for q in before.values()) > 5.0
