@@ -135,6 +135,10 @@ def bake_benchmarks():
         "kinematic_bake_1000_frames_one_hand_seconds": bulk,
         "keyframe_insert_same_keys_seconds": insert,
         "bulk_speedup_over_keyframe_insert": insert / bulk,
+        # The same bake with keyframe_insert doing the writing: our reading and posing time plus theirs.
+        "bake_speedup_over_keyframe_insert_bake": (bulk - rep["key_writing_seconds"] + insert) / bulk,
+        "key_writing_seconds_bulk": rep["key_writing_seconds"],
+        "key_writing_speedup": insert / rep["key_writing_seconds"],
         "keys_1000_frames": rep["keys_written"],
         "bones": len(mapped),
     })

@@ -172,7 +172,9 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
             yield 0.7 + 0.2 * len(per_hand) / len(tracks)
+        t_write = time.perf_counter()
         keys, action = _write(obj, per_hand, mode)
+        t_write = time.perf_counter() - t_write
     finally:
         live.resume(handler_was)
     scene.frame_set(scene.frame_current)
@@ -185,6 +187,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "original_action": obj.get(ORIGINAL_KEY, ""),
         "seconds": time.perf_counter() - t0,
         "scene_evaluation_seconds": t_eval,
+        "key_writing_seconds": t_write,
     }
 
 
