@@ -6,7 +6,6 @@ the median of a few repeats after a warm-up.
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics

@@ -9,7 +9,6 @@ operator).  Opening the baked file in a Blender without the extension plays
 the baked hands.
 """
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -268,4 +267,4 @@ def restore_original(obj):
     return original
 
 
-__all__ = ["Cancelled", "MODES", "bake", "restore_original", "math"]
+__all__ = ["Cancelled", "MODES", "bake", "bake_steps", "restore_original"]

@@ -12,7 +12,7 @@ from mathutils import Matrix, Quaternion, Vector
 
 from . import core
 from .core.errors import GeometryError
-from .rig_geometry import measure, model_angles_to_bone_deltas
+from .rig_geometry import measure
 from .rig_mapping import Bone, HandMapping, detect_hands
 
 

@@ -16,7 +16,6 @@ from mathutils import Quaternion
 
 from . import blender_rig, model_store
 from .anim_compat import keyed_rotation_bones, object_fcurves
-from .core import scaled_stiffness
 from .properties import mapping_from_props
 
 _LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
@@ -200,4 +199,4 @@ def unregister():
     clear_cache()
 
 
-__all__ = ["apply_scene", "frame_change_post", "hand_state", "scaled_stiffness"]
+__all__ = ["apply_scene", "frame_change_post", "hand_state", "resume", "suspend"]

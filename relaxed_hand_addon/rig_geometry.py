@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core import dofs, geometry, paper_data
+from .core import dofs, geometry
 from .core.dofs import DOF_INDEX, FINGERS
 from .core.errors import GeometryError
 
@@ -210,37 +210,4 @@ def _rz(a):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def calibration_sanity(rig_hand):
-    """Warnings (strings) about a measured hand that is plausible but unusual."""
-    out = []
-    hl = rig_hand.geometry.palm_length / 0.445
-    if not 0.08 < hl < 0.4:
-        out.append(f"The hand is {hl:.2f} m long after scaling; check the rig's unit scale.")
-    return out
-
-
-def model_angles_to_bone_deltas(rig_hand, tree, q, q_rest=None):
-    """Armature-space rotation (rest -> posed, 3x3) of every mapped bone for DOF angles q.
-
-    The rotations are relative to the forearm's rest frame: apply them after
-    the forearm's own posed rotation.  ``tree`` is the tuned hand's core tree.
-    """
-    q_rest = rig_hand.rest_angles if q_rest is None else q_rest
-    R_now, _ = tree.body_frames(np.asarray(q)[None])
-    R_rest, _ = tree.body_frames(np.asarray(q_rest)[None])
-    index = {n: i for i, n in enumerate(tree.body_names)}
-    F = rig_hand.forearm_frame
-    out = {}
-    m = rig_hand.mapping
-    pairs = [(m.hand, "palm")]
-    for digit, bodies in BODIES.items():
-        for bone, body in zip(m.digits.get(digit, ()), bodies):
-            pairs.append((bone, body))
-    for bone, body in pairs:
-        k = index[body]
-        delta = R_now[0, k] @ R_rest[0, k].T  # in the forearm frame
-        out[bone] = F @ delta @ F.T
-    return out
-
-
-__all__ = ["RigHand", "measure", "model_angles_to_bone_deltas", "BODIES", "paper_data"]
+__all__ = ["BODIES", "RigHand", "measure"]

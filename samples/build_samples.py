@@ -11,7 +11,7 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-import bpy  # noqa: E402,F401  (first: the pip module sets up mathutils)
+import bpy  # noqa: E402,F401  (imported first: the pip module sets up mathutils)
 
 import build_gesture  # noqa: E402
 

@@ -1,7 +1,5 @@
 """Dynamic simulation: the forearm's motion reaches the hand; fixed timestep; stability."""
 
-import math
-
 import numpy as np
 import pytest
 
