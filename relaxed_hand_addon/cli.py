@@ -197,6 +197,9 @@ def _write_json(path, data):
     fd, tmp = tempfile.mkstemp(prefix=".relaxed_hand_", suffix=".json", dir=os.path.dirname(path) or ".")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=2, default=float)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a report is not
     os.replace(tmp, path)
 
 
