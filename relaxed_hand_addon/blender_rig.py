@@ -201,24 +201,10 @@ class PosePlan:
         return out
 
 
-def relaxed_bases(obj, obj_eval, rig_hand, tree, q):
-    """{bone: Quaternion} local rotations that put the mapped bones at angles q (one-off use)."""
-    return PosePlan(obj, rig_hand, tree).bases(obj, obj_eval, q)
-
-
 def _under_any(bone, names):
     p = bone.parent
     while p is not None:
         if p.name in names:
-            return True
-        p = p.parent
-    return False
-
-
-def _under(bone, ancestor_name):
-    p = bone.parent
-    while p is not None:
-        if p.name == ancestor_name:
             return True
         p = p.parent
     return False
@@ -272,6 +258,5 @@ __all__ = [
     "forearm_orientation",
     "get_basis",
     "measure_hand",
-    "relaxed_bases",
     "set_basis",
 ]

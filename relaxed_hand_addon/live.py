@@ -7,6 +7,7 @@ animator's own pose by the hand's influence.  Turning a hand off restores the
 animator's pose; nothing is keyed.
 """
 
+import functools
 import json
 import math
 
@@ -45,6 +46,15 @@ def hand_state(obj, hand):
             _LIVE.clear()
         _LIVE[key] = state
     return state
+
+
+@functools.lru_cache(maxsize=16)
+def _snapshot_of(text):
+    """The animator's pose stored at toggle-on, parsed once per distinct snapshot (read-only)."""
+    try:
+        return json.loads(text) if text else {}
+    except ValueError:
+        return {}
 
 
 def snapshot(obj, hand, rig_hand):
@@ -107,10 +117,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     q = km.lookup(inc, rot)
     relaxed = plan.bases(obj, obj_eval, q)
     weight = _influence(obj, index, hand, frame)
-    try:
-        base = json.loads(hand.snapshot) if hand.snapshot else {}
-    except ValueError:
-        base = {}
+    base = _snapshot_of(hand.snapshot)
     if hand.additive:
         neutral = plan.bases(obj, obj_eval, km.hand.set_points)
     for name, target in relaxed.items():

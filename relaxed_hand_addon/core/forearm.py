@@ -71,8 +71,3 @@ def forearm_rotation(inclination, rotation, heading=0.0):
     H = np.zeros(h.shape + (3, 3))
     H[..., 0, 0], H[..., 0, 1], H[..., 1, 0], H[..., 1, 1], H[..., 2, 2] = ch, -sh, sh, ch, 1.0
     return H @ R
-
-
-def wrap_angle(a):
-    """Wrap radians to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi

@@ -31,18 +31,6 @@ def _penalty(q, lo, hi, k_lim):
     return energy, grad, hess
 
 
-def potential(tree, q, gravity, set_points, stiffness, ranges, limit_mode="mujoco", limit_stiffness=None):
-    """Potential energy V (N,) of configurations q (N,23): gravity + PD springs (+ penalty)."""
-    q = np.atleast_2d(q)
-    qd = np.asarray(set_points, dtype=float)
-    ks = np.asarray(stiffness, dtype=float)
-    V = tree.energy(q, gravity) + 0.5 * np.sum(ks * (q - qd) ** 2, axis=-1)
-    if limit_mode != "mujoco":
-        rng = np.asarray(ranges, dtype=float)
-        V = V + _penalty(q, rng[:, 0], rng[:, 1], np.asarray(limit_stiffness, dtype=float))[0]
-    return V
-
-
 def equilibrium(
     tree,
     gravity,
