@@ -14,13 +14,14 @@ VENV_LTS := .venv-lts
 export BLENDER_USER_RESOURCES := $(CURDIR)/.blender-user
 PYTEST_ARGS ?=
 
-.PHONY: help venv venv-lts test test-53 test-lts demo bench samples clean
+.PHONY: help venv venv-lts test test-53 test-lts demo bench samples extension clean
 
 help:
 	@echo "make demo   - build the sample hands, bake, write out/ (Blender 5.3 line)"
 	@echo "make test   - the whole test suite under Blender 5.3 and Blender 4.5 LTS"
 	@echo "make bench  - benchmarks -> out/bench.json"
 	@echo "make samples - rebuild samples/ (gesture.blend, the default model, the plot)"
+	@echo "make extension - the installable zips -> dist/ (Blender's own builder, validated)"
 
 $(VENV)/.ready: constraints.txt
 	@test -n "$(PY313)" || { echo "Python 3.13 not found (needed for Blender 5.3's bpy)"; exit 1; }
@@ -60,5 +61,10 @@ samples: $(VENV)/.ready
 	@mkdir -p $(BLENDER_USER_RESOURCES)
 	$(VENV)/bin/python samples/build_samples.py
 
+# Each Python line's zips are built and validated by that line's own Blender builder.
+extension: $(VENV)/.ready $(VENV_LTS)/.ready
+	$(VENV_LTS)/bin/python packaging/build_extension.py --lines 3.11
+	$(VENV)/bin/python packaging/build_extension.py --lines 3.13
+
 clean:
-	rm -rf out .pytest_cache .blender-user
+	rm -rf out .pytest_cache .blender-user build dist

@@ -52,7 +52,7 @@ def build_parser():
     info.add_argument("input", metavar="IN.blend")
     info.set_defaults(run=run_info)
     demo = sub.add_parser("demo", help="the sample scene end to end into out/")
-    demo.add_argument("--out", default=os.path.join(ROOT, "out"), help="output folder (default: out)")
+    demo.add_argument("--out", default="out", help="output folder (default: out in the current folder)")
     demo.add_argument("--no-render", action="store_true", help="skip the before/after picture")
     demo.set_defaults(run=run_demo)
     return parser
@@ -65,9 +65,9 @@ def _ensure_registered():
     import bpy
 
     if not hasattr(bpy.types.Object, "relaxed_hand"):
-        import relaxed_hand_addon
+        from . import blender_registration
 
-        relaxed_hand_addon.register()
+        blender_registration.register()
 
 
 def _open(path):
@@ -296,6 +296,9 @@ def run_demo(args, log=print):
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     sample = os.path.join(ROOT, "samples", "gesture.blend")
+    if not os.path.isfile(sample):
+        raise CliError("the demo needs samples/gesture.blend from the source checkout; "
+                       "the installed extension does not ship it")
     _open(sample)
     obj = bpy.data.objects["metarig"]
     hands, built = _hands_to_bake(obj, ["left", "right"], log)
