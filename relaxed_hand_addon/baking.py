@@ -191,29 +191,57 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
 
 
 def _write(obj, per_hand, mode):
-    """Write baked rotations into a copy of the active action (see module doc)."""
+    """Write baked rotations into a copy of the active action (see module doc).
+
+    All or nothing: if anything fails (or is interrupted) while writing, the
+    new action is removed and the object is left with its action, slot and
+    properties as they were.
+    """
     ad = obj.animation_data or obj.animation_data_create()
+    before = {"action": ad.action, "slot": getattr(ad, "action_slot", None), "key": obj.get(ORIGINAL_KEY)}
     original = ad.action
     if original is not None and original.get("relaxed_hand_bake"):
         # Re-baking: start again from the animator's action, not from an earlier bake.
         base_name = original.get("relaxed_hand_source", "")
         original = bpy.data.actions.get(base_name, original)
-    slot_like = getattr(ad, "action_slot", None)
+    fake_user = original.use_fake_user if original is not None else None
+    slot_like = before["slot"]
     previous = ad.action if ad.action is not None and ad.action.get("relaxed_hand_bake") else None
-    if original is not None:
-        action = original.copy()
-        action.name = f"{original.name} relaxed"
-        original.use_fake_user = True
-        obj[ORIGINAL_KEY] = original.name
-        action["relaxed_hand_source"] = original.name
-    else:
-        action = bpy.data.actions.new(f"{obj.name} relaxed")
-        obj[ORIGINAL_KEY] = ""
-    action["relaxed_hand_bake"] = mode
-    assign_action(obj, action, like=slot_like)
+    action = None
+    try:
+        if original is not None:
+            action = original.copy()
+            action.name = f"{original.name} relaxed"
+            original.use_fake_user = True
+            obj[ORIGINAL_KEY] = original.name
+            action["relaxed_hand_source"] = original.name
+        else:
+            action = bpy.data.actions.new(f"{obj.name} relaxed")
+            obj[ORIGINAL_KEY] = ""
+        action["relaxed_hand_bake"] = mode
+        assign_action(obj, action, like=slot_like)
+        keys = _write_channels(obj, action, per_hand)
+    except BaseException:
+        ad.action = before["action"]
+        if before["slot"] is not None and getattr(ad, "action_slot", None) != before["slot"]:
+            ad.action_slot = before["slot"]
+        if action is not None:
+            bpy.data.actions.remove(action)
+        if before["key"] is None:
+            obj.pop(ORIGINAL_KEY, None)
+        else:
+            obj[ORIGINAL_KEY] = before["key"]
+        if original is not None:
+            original.use_fake_user = fake_user
+        raise
     if previous is not None and previous.users == 0:
         bpy.data.actions.remove(previous)  # an earlier bake of the same action, now unused
         action.name = f"{original.name} relaxed" if original is not None else action.name
+    return keys, action
+
+
+def _write_channels(obj, action, per_hand):
+    """Replace the mapped bones' rotation channels in ``action``; returns the keys written."""
     existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
     keys = 0
     for hand, plan, track, q in per_hand:
@@ -230,7 +258,7 @@ def _write(obj, per_hand, mode):
                 fc = new_fcurve(obj, action, path, i, name)
                 write_keys(fc, track.key_frames.astype(np.float32), values[:, i])
                 keys += len(track.key_frames)
-    return keys, action
+    return keys
 
 
 def _channel_values(pb, quats):

@@ -73,6 +73,11 @@ def forearm_world_frame(obj_eval, rig_hand):
     """(3,3) forearm frame (distal, lateral, dorsal) in world space, from evaluated data."""
     name = rig_hand.mapping.forearm
     pb = obj_eval.pose.bones[name]
+    for what, m in (("forearm bone " + repr(name), pb.matrix), ("armature " + repr(obj_eval.name), obj_eval.matrix_world)):
+        m3 = m.to_3x3()
+        # mathutils "normalizes" a NaN matrix to zeros, so check before: a finite, invertible frame.
+        if not all(math.isfinite(v) for row in m3 for v in row) or not abs(m3.determinant()) > 1e-12:
+            raise GeometryError(f"The {what} has a non-finite pose.")
     rest = obj_eval.data.bones[name].matrix_local
     R_posed = _np3(_rot3(pb.matrix)) @ _np3(_rot3(rest)).T  # rest -> posed, armature space
     world = _np3(_rot3(obj_eval.matrix_world))

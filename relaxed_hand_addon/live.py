@@ -133,11 +133,9 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
 
 def apply_scene(scene, depsgraph):
     for obj in scene.objects:
-        if obj.type != "ARMATURE":
+        if not _live_hands(obj):
             continue
-        settings = getattr(obj, "relaxed_hand", None)
-        if settings is None or not any(h.enabled for h in settings.hands):
-            continue
+        settings = obj.relaxed_hand
         if obj.library is not None and obj.override_library is None:
             continue  # linked, read-only: nothing can be written
         obj_eval = obj.evaluated_get(depsgraph)
@@ -160,9 +158,65 @@ def frame_change_post(scene, depsgraph):
     apply_scene(scene, depsgraph)
 
 
+def _animators_pose(scene):
+    """Put the animator's pose back on every live hand: keyed rotations as their F-curves give
+    them at this frame, unkeyed ones from the toggle-on snapshot.  Used around saving, so a file
+    saved with the passive hand on holds the animator's pose (and opens with it where the
+    extension is not installed)."""
+    frame = scene.frame_current + scene.frame_subframe
+    for obj in scene.objects:
+        if not _live_hands(obj):
+            continue
+        settings = obj.relaxed_hand
+        if obj.library is not None and obj.override_library is None:
+            continue
+        names = set()
+        keyed = keyed_rotation_bones(obj)
+        for hand in settings.hands:
+            if not hand.enabled:
+                continue
+            base = _snapshot_of(hand.snapshot)
+            names |= set(base)
+            for name, q in base.items():
+                pb = obj.pose.bones.get(name)
+                if pb is not None and name not in keyed:
+                    blender_rig.set_basis(pb, Quaternion(q))
+        for fc in object_fcurves(obj):
+            path = fc.data_path
+            if not path.startswith('pose.bones["'):
+                continue
+            name = path[len('pose.bones["'):path.index('"]')]
+            prop = path.rsplit(".", 1)[-1]
+            pb = obj.pose.bones.get(name)
+            if name in names and pb is not None and prop.startswith("rotation_") and not fc.mute:
+                getattr(pb, prop)[fc.array_index] = fc.evaluate(frame)
+
+
+@persistent
+def save_pre(*_args):
+    for scene in bpy.data.scenes:
+        _animators_pose(scene)
+
+
+@persistent
+def save_post(*_args):
+    scene = bpy.context.scene
+    if scene is not None:
+        apply_scene(scene, bpy.context.evaluated_depsgraph_get())
+
+
 @persistent
 def load_post(*_args):
+    """A file saved with live hands resumes them at once (its models are decoded again)."""
     clear_cache()
+    scene = bpy.context.scene
+    if scene is not None and any(_live_hands(o) for o in scene.objects):
+        apply_scene(scene, bpy.context.evaluated_depsgraph_get())
+
+
+def _live_hands(obj):
+    settings = getattr(obj, "relaxed_hand", None) if obj.type == "ARMATURE" else None
+    return settings is not None and any(h.enabled for h in settings.hands)
 
 
 def _ours(handler, fn):
@@ -173,7 +227,9 @@ def _ours(handler, fn):
 
 
 def _handlers():
-    return ((bpy.app.handlers.frame_change_post, frame_change_post), (bpy.app.handlers.load_post, load_post))
+    h = bpy.app.handlers
+    return ((h.frame_change_post, frame_change_post), (h.load_post, load_post), (h.save_pre, save_pre),
+            (h.save_post, save_post))
 
 
 def register():

@@ -105,20 +105,35 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
             hands = [hands[self.hand_index]]
         return hands
 
+    @staticmethod
+    def _forget_fresh(obj, fresh):
+        """Undo the detection this call made itself, so a failed build leaves the file as it was."""
+        if fresh and obj is not None and bpy.data.objects.get(obj.name) == obj:
+            obj.relaxed_hand.hands.clear()
+
     def execute(self, context):
         obj = _armature(context)
         wm = context.window_manager
+        fresh = not len(obj.relaxed_hand.hands)
         try:
             hands = self._targets(obj)
             jobs = [(h, building.prepare(obj, h)) for h in hands]
             wm.progress_begin(0, 100 * len(jobs))
             for n, (hand, job) in enumerate(jobs):
                 building.compute(job, progress=lambda f, n=n: wm.progress_update(int(100 * (n + f))))
-            for hand, job in jobs:
+            for hand, job in jobs:  # only once every hand is computed: all or nothing
                 building.store(obj, hand, job)
         except RelaxedHandError as exc:
+            self._forget_fresh(obj, fresh)
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
+        except Exception as exc:  # a sentence, not a traceback
+            self._forget_fresh(obj, fresh)
+            self.report({"ERROR"}, f"The build failed: {exc or type(exc).__name__}.")
+            return {"CANCELLED"}
+        except BaseException:  # KeyboardInterrupt: nothing is kept
+            self._forget_fresh(obj, fresh)
+            raise
         finally:
             wm.progress_end()
         live.clear_cache()
@@ -127,10 +142,12 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
 
     def invoke(self, context, event):
         obj = _armature(context)
+        self._fresh = not len(obj.relaxed_hand.hands)
         try:
             hands = self._targets(obj)
             self._jobs = [(h.side, building.prepare(obj, h)) for h in hands]
         except RelaxedHandError as exc:
+            self._forget_fresh(obj, self._fresh)
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self._cancel = threading.Event()
@@ -164,6 +181,7 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
             return {"RUNNING_MODAL"}
         self._finish(context)
         if self._error:
+            self._forget_fresh(bpy.data.objects.get(self._jobs[0][1].object_name), self._fresh)
             if self._error[0] is None:
                 self.report({"WARNING"}, "Build cancelled; nothing was changed.")
             else:
@@ -286,6 +304,7 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
     def execute(self, context):
         wm = context.window_manager
         wm.progress_begin(0, 100)
+        steps = None
         try:
             steps = self._start(context)
             while True:
@@ -297,7 +316,12 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
         except RelaxedHandError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
+        except Exception as exc:  # a sentence, not a traceback; the bake cleaned up after itself
+            self.report({"ERROR"}, f"The bake failed: {exc or type(exc).__name__}.")
+            return {"CANCELLED"}
         finally:
+            if steps is not None:
+                steps.close()  # interrupted between steps: its clean-up puts the scene back
             wm.progress_end()
         self._report_done(report)
         return {"FINISHED"}
@@ -325,9 +349,10 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
             self._finish(context)
             self._report_done(done.value)
             return {"FINISHED"}
-        except RelaxedHandError as exc:
+        except Exception as exc:
+            self._steps.close()
             self._finish(context)
-            self.report({"ERROR"}, str(exc))
+            self.report({"ERROR"}, str(exc) if isinstance(exc, RelaxedHandError) else f"The bake failed: {exc}.")
             return {"CANCELLED"}
         return {"RUNNING_MODAL"}
 

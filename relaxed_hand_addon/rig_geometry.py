@@ -68,8 +68,9 @@ def measure(bones, mapping, scale=1.0):
         b = bones[name]
         if not (np.all(np.isfinite(b.head)) and np.all(np.isfinite(b.tail))):
             raise GeometryError(f"The bone {name!r} has a non-finite rest position.")
-        if np.linalg.norm(np.subtract(b.tail, b.head)) * scale < 1e-4:
-            raise GeometryError(f"The bone {name!r} has zero length.")
+        length = np.linalg.norm(np.subtract(b.tail, b.head)) * scale
+        if length < 1e-4:  # 0.1 mm: no hand bone is that short; the measurement would be noise
+            raise GeometryError(f"The bone {name!r} is degenerate: {1000 * length:.3g} mm long.")
     s = 1.0 if mapping.side == "right" else -1.0
     digits = mapping.digits
     wrist = _vec(bones, mapping.hand, "head")

@@ -111,5 +111,42 @@ def mixamo_name(n):
     return "mixamorig:" + n.replace(".", "_")
 
 
-__all__ = ["ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
+def file_state():
+    """Everything the animator made that Relaxed Hand could touch, as plain data: every action's
+    F-curves and keys, every object's transform, every armature's rest bones and pose channels, and
+    the add-on's settings (its status and message lines excepted)."""
+    import bpy
+
+    from relaxed_hand_addon.anim_compat import action_fcurves
+
+    def r(v):  # NaN as a string, so that an unchanged NaN compares equal
+        return tuple(round(float(x), 7) if math.isfinite(float(x)) else repr(float(x)) for x in v)
+
+    state = {"actions": {}, "objects": {}}
+    for act in bpy.data.actions:
+        state["actions"][act.name] = {
+            (fc.data_path, fc.array_index): [r(k.co) + r(k.handle_left) + r(k.handle_right)
+                                             for k in fc.keyframe_points]
+            for fc in action_fcurves(act)}
+    for obj in bpy.data.objects:
+        entry = {"matrix": [r(row) for row in obj.matrix_basis],
+                 "action": getattr(obj.animation_data, "action", None) and obj.animation_data.action.name,
+                 "props": sorted(k for k in obj.keys() if k != "relaxed_hand")}
+        if obj.type == "ARMATURE":
+            entry["bones"] = {b.name: r(b.head_local) + r(b.tail_local) + tuple(r(row) for row in b.matrix_local)
+                              for b in obj.data.bones}
+            entry["pose"] = {pb.name: r(pb.location) + r(pb.rotation_quaternion) + r(pb.rotation_euler)
+                             + r(pb.rotation_axis_angle) + r(pb.scale) for pb in obj.pose.bones}
+            settings = getattr(obj, "relaxed_hand", None)
+            if settings is not None:
+                entry["hands"] = [{k: (getattr(h, k) if isinstance(getattr(h, k), (str, bool, int, float))
+                                       else r(getattr(h, k)))
+                                   for k in h.bl_rna.properties.keys()
+                                   if k not in ("rna_type", "name", "status", "last_error")}
+                                  for h in settings.hands]
+        state["objects"][obj.name] = entry
+    return state
+
+
+__all__ = ["file_state", "ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
            "register_addon", "variant_rig", "os"]

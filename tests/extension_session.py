@@ -41,6 +41,7 @@ except ImportError:
 import bpy  # noqa: E402
 
 MODULE = "bl_ext.user_default.relaxed_hand"
+HANDLERS = ("frame_change_post", "load_post", "save_pre", "save_post")
 
 
 def ours(handlers):
@@ -48,8 +49,7 @@ def ours(handlers):
 
 
 def handler_counts():
-    return {"frame_change_post": len(ours(bpy.app.handlers.frame_change_post)),
-            "load_post": len(ours(bpy.app.handlers.load_post))}
+    return {name: len(ours(getattr(bpy.app.handlers, name))) for name in HANDLERS}
 
 
 seen["install"] = sorted(bpy.ops.extensions.package_install_files(

@@ -15,6 +15,7 @@ import build_extension  # noqa: E402
 
 LINE = f"{sys.version_info.major}.{sys.version_info.minor}"
 PLATFORM = "linux-x64"
+HANDLERS = ("frame_change_post", "load_post", "save_pre", "save_post")
 
 
 @pytest.fixture(scope="module")
@@ -72,13 +73,11 @@ def test_install_build_bake_and_reenable_with_the_bundled_mujoco(built_zip, tmp_
     assert os.path.realpath(seen["mujoco_file"]).startswith(os.path.realpath(user))
     assert seen["mujoco_modules_outside_extension"] == []
     assert not seen["development_package_imported"]
-    assert seen["handlers_after_install"] == {"frame_change_post": 1, "load_post": 1}
+    assert seen["handlers_after_install"] == dict.fromkeys(HANDLERS, 1)
     assert seen["detect"] == ["FINISHED"] and seen["build"] == ["FINISHED"] and seen["bake"] == ["FINISHED"]
     assert seen["model_bytes"] > 10000 and "relaxed" in seen["baked_action"]
     for cycle in seen["cycles"]:
-        assert cycle["off"] == {"handlers": {"frame_change_post": 0, "load_post": 0}, "property": False,
-                                "operators": False}
-        assert cycle["on"] == {"handlers": {"frame_change_post": 1, "load_post": 1}, "property": True,
-                               "operators": True}
+        assert cycle["off"] == {"handlers": dict.fromkeys(HANDLERS, 0), "property": False, "operators": False}
+        assert cycle["on"] == {"handlers": dict.fromkeys(HANDLERS, 1), "property": True, "operators": True}
     assert seen["live_after_reenable_changed_bones"] >= 10
     assert "Traceback" not in done.stderr, done.stderr[-3000:]

@@ -165,18 +165,42 @@ def drive_targets(times, positions, quaternions, step_times):
     return pos, vel, acc, R, omega, alpha
 
 
+# MuJoCo's joint limits are soft over a couple of timesteps, so a finger flung at
+# its limit (a dead stop of a 20 rad/s swing) can pass it by the distance it
+# travels in those steps.  A run that ends with any joint more than this past its
+# range is redone with the timestep halved (and the limits' time constant with
+# it), up to MAX_SUBSTEPS: ordinary motion costs one run, only violent shots more.
+LIMIT_OVERSHOOT_RAD = math.radians(0.4)
+MAX_SUBSTEPS = 8
+
+
 def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None, record_frames=False):
     """Simulate the hand with the forearm on a prescribed trajectory.
 
     Returns (q at ``times`` (T,23), forearm rotations at ``times`` (T,3,3)).
     The run starts at ``times[0] - preroll`` (holding the first pose during the
     pre-roll) from the static equilibrium of the first pose, or ``initial_q``.
+    The internal timestep is mjcf.TIMESTEP, whatever the sampling of the
+    trajectory, divided by 2, 4 or 8 where the motion is violent enough to push
+    a joint past its range (see LIMIT_OVERSHOOT_RAD).
     """
+    lo, hi = np.asarray(hand.ranges, dtype=float).T
+    substeps = 1
+    while True:
+        result = _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps)
+        q = result[1] if record_frames else result[0]
+        overshoot = float(np.max(np.maximum(lo - q, q - hi)))
+        if overshoot <= LIMIT_OVERSHOOT_RAD or substeps >= MAX_SUBSTEPS:
+            return result
+        substeps *= 2
+
+
+def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps):
     from .statics import equilibrium  # local: statics does not need dynamics
     from .forearm import orientation, gravity_vector
 
     t, p, qt = _validate_trajectory(times, positions, quaternions)
-    dt = mjcf.TIMESTEP
+    dt = mjcf.TIMESTEP / substeps
     t0 = t[0] - max(float(preroll), 0.0)
     n = int(math.ceil((t[-1] - t0) / dt - 1e-9))
     step_times = t0 + dt * np.arange(n + 1)
@@ -184,6 +208,9 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
 
     sim = HandSim(hand, forearm="free")
     m, d = sim.model, sim.data
+    if substeps > 1:
+        m.opt.timestep = dt
+        m.jnt_solref[:, 0] = np.minimum(m.jnt_solref[:, 0], 2 * dt)
     body = m.body("forearm").id
     if initial_q is None:
         inc, rot = orientation(R[0])
