@@ -37,8 +37,9 @@ LINES = {
 }
 
 # Blender platform -> the pip platform tag whose wheel it takes.  mujoco-core 4.0.1 publishes no
-# wheel for Intel macOS or Windows on ARM, so those platforms are not built.
-PLATFORMS = {
+# wheel for Intel macOS or Windows on ARM, so those platforms are not built.  The manifest's
+# ``platforms`` says which of these ship.
+PIP_PLATFORM = {
     "linux-x64": "manylinux_2_28_x86_64",
     "macos-arm64": "macosx_11_0_arm64",
     "windows-x64": "win_amd64",
@@ -71,7 +72,7 @@ def download_wheel(line, platform, wheels_dir):
     if not have:
         os.makedirs(folder, exist_ok=True)
         cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:",
-               "--platform", PLATFORMS[platform], "--python-version", line, "--implementation", "cp",
+               "--platform", PIP_PLATFORM[platform], "--python-version", line, "--implementation", "cp",
                "--dest", folder, MUJOCO]
         done = subprocess.run(cmd, capture_output=True, text=True)
         have = glob.glob(os.path.join(folder, "mujoco_core-*.whl"))
@@ -87,13 +88,17 @@ def staged_manifest(text, line, platforms, wheels):
     extra = [f'blender_version_min = "{vmin}"']
     if vmax:
         extra.append(f'blender_version_max = "{vmax}"')
-    extra.append("platforms = [" + ", ".join(f'"{p}"' for p in platforms) + "]")
     extra.append("wheels = [\n" + "".join(f'  "./wheels/{os.path.basename(w)}",\n' for w in wheels) + "]")
     out, n = re.subn(r'^blender_version_min\s*=.*$', "\n".join(extra), text, count=1, flags=re.M)
     if n != 1:
         raise BuildError("blender_manifest.toml has no blender_version_min line")
+    line_text = "platforms = [" + ", ".join(f'"{p}"' for p in platforms) + "]"
+    out, n = re.subn(r'^platforms\s*=.*$', line_text, out, count=1, flags=re.M)
+    if n != 1:
+        raise BuildError("blender_manifest.toml has no one-line platforms list")
     parsed = tomllib.loads(out)
-    assert parsed["blender_version_min"] == vmin and len(parsed["wheels"]) == len(wheels)
+    assert parsed["blender_version_min"] == vmin and parsed["platforms"] == list(platforms)
+    assert len(parsed["wheels"]) == len(wheels)
     return out
 
 
@@ -148,6 +153,16 @@ def build(lines, platforms, output_dir, wheels_dir, builder=None, log=print):
     return made
 
 
+def manifest_platforms():
+    """The platforms the top-level manifest ships (each must have a known MuJoCo wheel)."""
+    with open(MANIFEST, "rb") as f:
+        platforms = tomllib.load(f).get("platforms", [])
+    unknown = [p for p in platforms if p not in PIP_PLATFORM]
+    if unknown or not platforms:
+        raise BuildError(f"blender_manifest.toml lists platforms without a MuJoCo wheel: {unknown or 'none'}")
+    return platforms
+
+
 def _csv(text, known, what):
     items = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in items if s not in known]
@@ -159,13 +174,14 @@ def _csv(text, known, what):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", default=",".join(LINES), help="Python lines (default: all)")
-    parser.add_argument("--platforms", default=",".join(PLATFORMS), help="Blender platforms (default: all)")
+    parser.add_argument("--platforms", help="Blender platforms (default: the manifest's)")
     parser.add_argument("--output-dir", default=os.path.join(ROOT, "dist"))
     parser.add_argument("--wheels-dir", default=os.path.join(ROOT, "build", "wheels"))
     args = parser.parse_args(argv)
     try:
-        build(_csv(args.lines, LINES, "Python line"), _csv(args.platforms, PLATFORMS, "platform"),
-              args.output_dir, args.wheels_dir)
+        shipped = manifest_platforms()
+        platforms = _csv(args.platforms, shipped, "platform") if args.platforms else shipped
+        build(_csv(args.lines, LINES, "Python line"), platforms, args.output_dir, args.wheels_dir)
     except BuildError as exc:
         print(f"build_extension: error: {exc}", file=sys.stderr)
         return 2

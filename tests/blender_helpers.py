@@ -38,6 +38,18 @@ def open_sample(tmp_path):
     return bpy.data.objects["metarig"]
 
 
+def reopen(path):
+    """Open a saved file with the add-on registered; returns its "metarig" (active) or None."""
+    import bpy
+
+    register_addon()
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects.get("metarig")
+    if obj is not None:
+        activate(obj)
+    return obj
+
+
 def activate(obj):
     import bpy
 
@@ -148,5 +160,5 @@ def file_state():
     return state
 
 
-__all__ = ["file_state", "ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
+__all__ = ["file_state", "reopen", "ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
            "register_addon", "variant_rig", "os"]

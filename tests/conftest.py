@@ -29,3 +29,24 @@ def right_model(right_hand):
     from relaxed_hand_addon import core
 
     return core.sample(right_hand)
+
+
+@pytest.fixture(scope="session")
+def built_file(tmp_path_factory):
+    """The sample scene with both hands built on a 10-degree grid, saved once per session
+    (the tests of behaviour, not accuracy, open copies of it)."""
+    import bpy
+
+    from blender_helpers import activate, open_sample, register_addon
+
+    register_addon()
+    folder = tmp_path_factory.mktemp("built")
+    obj = open_sample(folder)
+    activate(obj)
+    bpy.ops.relaxed_hand.detect()
+    for h in obj.relaxed_hand.hands:
+        h.grid_step = "10"
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    path = str(folder / "built.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path

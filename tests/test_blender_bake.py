@@ -12,36 +12,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import ROOT, activate, open_sample, register_addon  # noqa: E402
+from blender_helpers import ROOT, activate, register_addon, reopen  # noqa: E402
 
 from relaxed_hand_addon import baking, cli  # noqa: E402
 from relaxed_hand_addon.anim_compat import action_fcurves, object_fcurves  # noqa: E402
 
 pytestmark = pytest.mark.blender
-
-
-@pytest.fixture(scope="module")
-def built_file(tmp_path_factory):
-    """The sample scene with both hands built on a 10-degree grid, saved once."""
-    register_addon()
-    folder = tmp_path_factory.mktemp("bake")
-    obj = open_sample(folder)
-    activate(obj)
-    bpy.ops.relaxed_hand.detect()
-    for h in obj.relaxed_hand.hands:
-        h.grid_step = "10"
-    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
-    path = str(folder / "built.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    return path
-
-
-def reopen(path):
-    register_addon()
-    bpy.ops.wm.open_mainfile(filepath=path)
-    obj = bpy.data.objects["metarig"]
-    activate(obj)
-    return obj
 
 
 def keys_of(fcurves):

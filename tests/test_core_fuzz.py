@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from relaxed_hand_addon import core
 from relaxed_hand_addon.core import paper_data

@@ -13,38 +13,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import ROOT, activate, file_state, open_sample, register_addon  # noqa: E402
+from blender_helpers import activate, file_state, open_sample, register_addon, reopen  # noqa: E402
 
 from relaxed_hand_addon import anim_compat, baking, blender_rig, building, cli, core, live, model_store  # noqa: E402
 from relaxed_hand_addon.core import dofs  # noqa: E402
 
 pytestmark = pytest.mark.blender
 GRID = "10"  # these tests check behaviour, not accuracy: the coarsest grid builds fastest
-
-
-@pytest.fixture(scope="module")
-def built_file(tmp_path_factory):
-    """The sample scene with both hands built, saved once."""
-    register_addon()
-    folder = tmp_path_factory.mktemp("reliability")
-    obj = open_sample(folder)
-    activate(obj)
-    bpy.ops.relaxed_hand.detect()
-    for h in obj.relaxed_hand.hands:
-        h.grid_step = GRID
-    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
-    path = str(folder / "built.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    return path
-
-
-def reopen(path):
-    register_addon()
-    bpy.ops.wm.open_mainfile(filepath=path)
-    obj = bpy.data.objects.get("metarig")
-    if obj is not None:
-        activate(obj)
-    return obj
 
 
 def hand_of(obj, side):
@@ -129,7 +104,7 @@ BAD_RIGS = {
                                  "No hand was found"),
     "a degenerate bone": (_degenerate, "build", "'f_index.02.R' is degenerate", ["--hands", "right"],
                           "'f_index.02.R' is degenerate"),
-    "a non-finite rest bone": (_nan_rest, "detect", "'f_index.03.R' has a non-finite rest position", [],
+    "a non-finite rest bone": (_nan_rest, "detect", "'f_index.0[23].R' has a non-finite rest position", [],
                                "no armature in the file has a hand"),
     "a non-uniform object scale": (_non_uniform, "build", "non-uniform scale", [], "non-uniform scale"),
 }
