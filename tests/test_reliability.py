@@ -437,13 +437,39 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     assert file_state() == before and scene.frame_current == 33 and _ours_registered() == 1
 
 
-def test_operators_that_change_data_are_undoable():
-    # Ctrl+Z itself needs a window (bpy.ops.ed.undo cannot run headless); what makes it work is
-    # that every operator that changes data registers an undo step.
+def _undo_context():
+    # bpy.ops.ed.undo needs a screen in the context; headless there is none unless given.
+    return bpy.context.temp_override(screen=bpy.data.screens[0])
+
+
+def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_file, tmp_path):
     from relaxed_hand_addon import operators
 
-    for cls in operators.CLASSES:
-        assert "UNDO" in cls.bl_options and "REGISTER" in cls.bl_options, cls.__name__
+    for cls in operators.CLASSES:  # every operator that changes data registers an undo step
+        assert {"REGISTER", "UNDO"} <= cls.bl_options, cls.__name__
+    obj = reopen(built_file)
+    with _undo_context():
+        bpy.ops.ed.undo_push(message="opened")
+        before = file_state()
+        # A bake, then Ctrl+Z.
+        assert bpy.ops.relaxed_hand.bake("EXEC_DEFAULT", True, mode="kinematic") == {"FINISHED"}
+        assert file_state() != before
+        bpy.ops.ed.undo()
+        assert file_state() == before
+        # A rebuild with another grid, then Ctrl+Z: the previous models are back.
+        obj = bpy.data.objects["metarig"]
+        activate(obj)
+        ids = [h.model_id for h in obj.relaxed_hand.hands]
+        obj.relaxed_hand.hands[0].grid_step = "6"
+        bpy.ops.ed.undo_push(message="grid")
+        before = file_state()
+        assert bpy.ops.relaxed_hand.build("EXEC_DEFAULT", True, hand_index=0) == {"FINISHED"}
+        assert bpy.data.objects["metarig"].relaxed_hand.hands[0].model_id != ids[0]
+        bpy.ops.ed.undo()
+        obj = bpy.data.objects["metarig"]
+        assert [h.model_id for h in obj.relaxed_hand.hands] == ids
+        assert file_state() == before
+    live.clear_cache()
 
 
 # --- files -------------------------------------------------------------------------------------
