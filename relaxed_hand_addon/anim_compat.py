@@ -26,14 +26,21 @@ def object_fcurves(obj):
     return action_fcurves(ad.action, getattr(ad, "action_slot", None))
 
 
-def keyed_rotation_bones(obj):
-    """Names of pose bones whose rotation is keyed in the object's active action."""
-    out = set()
+def bone_rotation_fcurves(obj):
+    """(bone name, rotation property, F-curve) of every pose-bone rotation channel in the
+    object's active action."""
+    out = []
     for fc in object_fcurves(obj):
         path = fc.data_path
-        if path.startswith('pose.bones["') and path.rsplit(".", 1)[-1].startswith("rotation_"):
-            out.add(path[len('pose.bones["'):path.index('"]')])
+        prop = path.rsplit(".", 1)[-1]
+        if path.startswith('pose.bones["') and prop.startswith("rotation_"):
+            out.append((path[len('pose.bones["'):path.index('"]')], prop, fc))
     return out
+
+
+def keyed_rotation_bones(obj):
+    """Names of pose bones whose rotation is keyed in the object's active action."""
+    return {name for name, _, _ in bone_rotation_fcurves(obj)}
 
 
 def assign_action(obj, action, like=None):

@@ -61,6 +61,10 @@ def _rot3(m):
     return m3.normalized()
 
 
+def _proper_frame(m3):
+    return all(math.isfinite(v) for row in m3 for v in row) and abs(m3.determinant()) > 1e-12
+
+
 def _np3(m):
     return np.array([[m[i][j] for j in range(3)] for i in range(3)])
 
@@ -72,15 +76,16 @@ def _mat3(a):
 def forearm_world_frame(obj_eval, rig_hand):
     """(3,3) forearm frame (distal, lateral, dorsal) in world space, from evaluated data."""
     name = rig_hand.mapping.forearm
-    pb = obj_eval.pose.bones[name]
-    for what, m in (("forearm bone " + repr(name), pb.matrix), ("armature " + repr(obj_eval.name), obj_eval.matrix_world)):
-        m3 = m.to_3x3()
-        # mathutils "normalizes" a NaN matrix to zeros, so check before: a finite, invertible frame.
-        if not all(math.isfinite(v) for row in m3 for v in row) or not abs(m3.determinant()) > 1e-12:
-            raise GeometryError(f"The {what} has a non-finite pose.")
+    posed = obj_eval.pose.bones[name].matrix.to_3x3()
+    world = obj_eval.matrix_world.to_3x3()
+    # mathutils "normalizes" a NaN matrix to zeros, so check before: a finite, invertible frame.
+    if not _proper_frame(posed):
+        raise GeometryError(f"The forearm bone {name!r} has a non-finite pose.")
+    if not _proper_frame(world):
+        raise GeometryError(f"The armature {obj_eval.name!r} has a non-finite pose.")
     rest = obj_eval.data.bones[name].matrix_local
-    R_posed = _np3(_rot3(pb.matrix)) @ _np3(_rot3(rest)).T  # rest -> posed, armature space
-    world = _np3(_rot3(obj_eval.matrix_world))
+    R_posed = _np3(posed.normalized()) @ _np3(_rot3(rest)).T  # rest -> posed, armature space
+    world = _np3(world.normalized())
     return world @ R_posed @ rig_hand.forearm_frame, R_posed
 
 

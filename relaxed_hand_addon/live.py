@@ -16,7 +16,7 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import blender_rig, model_store
-from .anim_compat import keyed_rotation_bones, object_fcurves
+from .anim_compat import bone_rotation_fcurves, keyed_rotation_bones, object_fcurves
 from .properties import mapping_from_props
 
 _LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
@@ -131,16 +131,23 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
         blender_rig.set_basis(pb, final)
 
 
-def apply_scene(scene, depsgraph):
+def _live_armatures(scene):
+    """The scene's writable armatures with at least one live hand (a linked, non-overridden
+    armature is read-only: nothing can be written to it)."""
     for obj in scene.objects:
-        if not _live_hands(obj):
+        settings = getattr(obj, "relaxed_hand", None) if obj.type == "ARMATURE" else None
+        if settings is None or not any(h.enabled for h in settings.hands):
             continue
-        settings = obj.relaxed_hand
         if obj.library is not None and obj.override_library is None:
-            continue  # linked, read-only: nothing can be written
+            continue
+        yield obj
+
+
+def apply_scene(scene, depsgraph):
+    for obj in _live_armatures(scene):
         obj_eval = obj.evaluated_get(depsgraph)
         keyed = keyed_rotation_bones(obj)
-        for index, hand in enumerate(settings.hands):
+        for index, hand in enumerate(obj.relaxed_hand.hands):
             if not hand.enabled:
                 continue
             try:
@@ -164,15 +171,11 @@ def _animators_pose(scene):
     saved with the passive hand on holds the animator's pose (and opens with it where the
     extension is not installed)."""
     frame = scene.frame_current + scene.frame_subframe
-    for obj in scene.objects:
-        if not _live_hands(obj):
-            continue
-        settings = obj.relaxed_hand
-        if obj.library is not None and obj.override_library is None:
-            continue
+    for obj in _live_armatures(scene):
         names = set()
-        keyed = keyed_rotation_bones(obj)
-        for hand in settings.hands:
+        channels = bone_rotation_fcurves(obj)
+        keyed = {name for name, _, _ in channels}
+        for hand in obj.relaxed_hand.hands:
             if not hand.enabled:
                 continue
             base = _snapshot_of(hand.snapshot)
@@ -181,14 +184,9 @@ def _animators_pose(scene):
                 pb = obj.pose.bones.get(name)
                 if pb is not None and name not in keyed:
                     blender_rig.set_basis(pb, Quaternion(q))
-        for fc in object_fcurves(obj):
-            path = fc.data_path
-            if not path.startswith('pose.bones["'):
-                continue
-            name = path[len('pose.bones["'):path.index('"]')]
-            prop = path.rsplit(".", 1)[-1]
+        for name, prop, fc in channels:
             pb = obj.pose.bones.get(name)
-            if name in names and pb is not None and prop.startswith("rotation_") and not fc.mute:
+            if name in names and pb is not None and not fc.mute:
                 getattr(pb, prop)[fc.array_index] = fc.evaluate(frame)
 
 
@@ -210,13 +208,8 @@ def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
     clear_cache()
     scene = bpy.context.scene
-    if scene is not None and any(_live_hands(o) for o in scene.objects):
+    if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())
-
-
-def _live_hands(obj):
-    settings = getattr(obj, "relaxed_hand", None) if obj.type == "ARMATURE" else None
-    return settings is not None and any(h.enabled for h in settings.hands)
 
 
 def _ours(handler, fn):

@@ -15,6 +15,14 @@ def _armature(context):
     return obj if obj is not None and obj.type == "ARMATURE" else None
 
 
+def _sentence(exc, doing):
+    """What the user reads for an error: our own sentence, or one naming an unexpected failure
+    (never a traceback)."""
+    if isinstance(exc, RelaxedHandError):
+        return str(exc)
+    return f"The {doing} failed: {exc or type(exc).__name__}."
+
+
 def _editable(obj):
     return obj is not None and (obj.library is None or obj.override_library is not None)
 
@@ -123,17 +131,12 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
                 building.compute(job, progress=lambda f, n=n: wm.progress_update(int(100 * (n + f))))
             for hand, job in jobs:  # only once every hand is computed: all or nothing
                 building.store(obj, hand, job)
-        except RelaxedHandError as exc:
+        except BaseException as exc:  # nothing is kept, whatever stopped the build
             self._forget_fresh(obj, fresh)
-            self.report({"ERROR"}, str(exc))
+            if not isinstance(exc, Exception):
+                raise  # KeyboardInterrupt and the like
+            self.report({"ERROR"}, _sentence(exc, "build"))
             return {"CANCELLED"}
-        except Exception as exc:  # a sentence, not a traceback
-            self._forget_fresh(obj, fresh)
-            self.report({"ERROR"}, f"The build failed: {exc or type(exc).__name__}.")
-            return {"CANCELLED"}
-        except BaseException:  # KeyboardInterrupt: nothing is kept
-            self._forget_fresh(obj, fresh)
-            raise
         finally:
             wm.progress_end()
         live.clear_cache()
@@ -313,11 +316,8 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
                 except StopIteration as done:
                     report = done.value
                     break
-        except RelaxedHandError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        except Exception as exc:  # a sentence, not a traceback; the bake cleaned up after itself
-            self.report({"ERROR"}, f"The bake failed: {exc or type(exc).__name__}.")
+        except Exception as exc:  # the bake cleaned up after itself
+            self.report({"ERROR"}, _sentence(exc, "bake"))
             return {"CANCELLED"}
         finally:
             if steps is not None:
@@ -352,7 +352,7 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
         except Exception as exc:
             self._steps.close()
             self._finish(context)
-            self.report({"ERROR"}, str(exc) if isinstance(exc, RelaxedHandError) else f"The bake failed: {exc}.")
+            self.report({"ERROR"}, _sentence(exc, "bake"))
             return {"CANCELLED"}
         return {"RUNNING_MODAL"}
 

@@ -327,14 +327,20 @@ def test_model_of_another_rig_is_flagged_not_used(built_file):
 # --- library data ------------------------------------------------------------------------------
 
 
-def test_linked_refused_override_works_append_keeps_the_model(built_file):
+def _from_library(path, link):
+    """The sample rig of ``path`` linked (or appended) into an empty file, in its scene."""
     register_addon()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     register_addon()
-    with bpy.data.libraries.load(built_file, link=True) as (_, dst):
+    with bpy.data.libraries.load(path, link=link) as (_, dst):
         dst.objects = ["metarig"]
-    linked = dst.objects[0]
-    bpy.context.scene.collection.objects.link(linked)
+    obj = dst.objects[0]
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def test_linked_refused_override_works_append_keeps_the_model(built_file):
+    linked = _from_library(built_file, link=True)
     activate(linked)
     with pytest.raises(RuntimeError, match="linked"):
         bpy.ops.relaxed_hand.detect()
@@ -353,12 +359,7 @@ def test_linked_refused_override_works_append_keeps_the_model(built_file):
     hand.enabled = False
     assert bpy.ops.relaxed_hand.bake(use_scene_range=False, frame_start=1, frame_end=20) == {"FINISHED"}
     # Appending copies the rig with its stored models.
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    register_addon()
-    with bpy.data.libraries.load(built_file, link=False) as (_, dst):
-        dst.objects = ["metarig"]
-    appended = dst.objects[0]
-    bpy.context.scene.collection.objects.link(appended)
+    appended = _from_library(built_file, link=False)
     assert appended.library is None and all(h.model_data for h in appended.relaxed_hand.hands)
     for h in appended.relaxed_hand.hands:
         km = live.hand_state(appended, h)[0]
