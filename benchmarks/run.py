@@ -59,7 +59,8 @@ def core_benchmarks(sweep=True):
     out["build_seconds_tune_plus_sample"] = out["tune_seconds"] + out["sample_static_seconds"]
     km = core.sample(hand)
     out["grid"] = list(km.shape)
-    out["refined_cells"] = int(len(km.refined_cells))
+    out["fine_strips"] = int(len(km.fine.strips))
+    out["fine_columns"] = int(km.fine.rotations.size)
     inc, rot = sphere(10000, 1)
     pairs = list(zip(inc.tolist(), rot.tolist()))
 

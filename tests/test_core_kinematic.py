@@ -76,34 +76,60 @@ def test_orientation_vectorised():
 # --- the static sampler and lookup ----------------------------------------------
 
 
-def snap_cells(km, inc, rot):
-    """True where a lookup interpolates across a snap (a sub-cell whose corners jump)."""
-    step = math.radians(km.step_deg)
-    n_i, n_r = km.shape
-    col = np.minimum((np.remainder(rot + math.pi, 2 * math.pi) / step).astype(int), n_r - 1)
-    row = np.clip(((inc + math.pi / 2) / step).astype(int), 0, n_i - 2)
-    m = km._cell_map[row, col]
-    out = np.zeros(len(inc), dtype=bool)
-    for n in np.nonzero(m >= 0)[0]:
-        s, ix, iy, _, _ = km._sub_coordinates(row[n], col[n], inc[n], np.remainder(rot[n] + math.pi, 2 * math.pi) - math.pi)
-        S = km.refined_angles[m[n]]
-        corners = np.stack([S[iy, ix], S[iy, ix + 1], S[iy + 1, ix], S[iy + 1, ix + 1]])
-        out[n] = np.max(corners.max(0) - corners.min(0)) > sampling.JUMP_RAD
-    return out
-
-
 def test_static_sampler_accuracy_at_1000_orientations(right_model, right_hand):
     inc, rot = sphere_points(1000, seed=0)
     ref = core.steady_states(right_hand, inc, rot)
-    got = right_model.lookup_many(inc, rot)
-    err = np.degrees(np.abs(got - ref))
-    at_snap = snap_cells(right_model, inc, rot)
+    err = np.degrees(np.abs(right_model.lookup_many(inc, rot) - ref))
     assert np.median(err) <= 0.2
-    # Everywhere the relaxed pose is continuous, the lookup is within 1 degree;
-    # the few points inside a 1/4-degree sub-cell that straddles a snap of the
-    # bistable palm-up region are counted, not hidden.
-    assert err[~at_snap].max() <= 1.0, err[~at_snap].max()
-    assert at_snap.sum() <= 5
+    assert err.max() <= 1.0, err.max()
+
+
+def _fold_points(km, n=40, seed=5):
+    """Queries just below and just above paired folds, midway between two fine columns."""
+    fine = km.fine
+    rng = np.random.default_rng(seed)
+    pairs = [(g, e) for _, _, _, first, count in fine.strips for g in range(first, first + count - 1)
+             if km._fine["paired"][g] for e in range(fine.folds.shape[1]) if fine.folds[g, e] < 5]
+    pick = [pairs[k] for k in rng.choice(len(pairs), size=min(n, len(pairs)), replace=False)]
+    inc, rot = [], []
+    for g, e in pick:
+        f = 0.5 * (fine.folds[g, e] + fine.folds[g + 1, e])
+        r = 0.5 * (fine.rotations[g] + fine.rotations[g + 1])
+        for d in (-0.1, 0.1):
+            inc.append(f + math.radians(d))
+            rot.append(math.remainder(r, 2 * math.pi))
+    return np.array(inc), np.array(rot)
+
+
+def test_lookup_keeps_each_side_of_a_snap(right_model, right_hand):
+    # The tuned hand is bistable palm-up: the steady state snaps where a branch
+    # ends.  A tenth of a degree either side of a fold, the lookup follows the
+    # side the query is on instead of averaging the two.  Where the fingers'
+    # folds cross between two fine columns a few such points are still read
+    # on the wrong side (counted: at most 1 in 20 of these worst-case points).
+    assert len(right_model.fine.strips) > 10
+    inc, rot = _fold_points(right_model)
+    ref = core.steady_states(right_hand, inc, rot)
+    got = right_model.lookup_many(inc, rot)
+    jumps = np.degrees(np.abs(ref[1::2] - ref[0::2])).max(axis=1)
+    assert np.median(jumps) > 10.0  # these really are snaps
+    err = np.degrees(np.abs(got - ref)).max(axis=1)
+    assert np.mean(err <= 1.0) >= 0.95, np.sort(err)[-10:]
+    assert np.median(err) < 0.1
+
+
+def test_steady_state_snaps_where_its_branch_ends(right_model, right_hand):
+    # A fine column's fold is where the climbing branch really ends: the
+    # steady state just below keeps the fallen-back finger, just above it
+    # has snapped, at that column's own rotation.
+    fine = right_model.fine
+    g = np.nonzero(np.sum(fine.folds < 5, axis=1) > 0)[0][0]
+    f = fine.folds[g, 0]
+    r = math.remainder(fine.rotations[g], 2 * math.pi)
+    below, above = core.steady_states(right_hand, [f - 3e-4, f + 3e-4], [r, r])
+    assert np.degrees(np.abs(above - below)).max() > 5.0
+    assert np.degrees(np.abs(right_model.lookup(f - 3e-4, r) - below)).max() < 0.5
+    assert np.degrees(np.abs(right_model.lookup(f + 3e-4, r) - above)).max() < 0.5
 
 
 def test_grid_nodes_are_steady_states(right_model, right_hand):
@@ -246,6 +272,23 @@ def test_load_refuses_future_versions_and_bad_shapes(right_model, tmp_path):
         core.load_model(p)
     p = rewrite(data, tmp_path, edit_meta=lambda m: m.update(dof_names=m["dof_names"][::-1]))
     with pytest.raises(core.ModelFileError, match="joints"):
+        core.load_model(p)
+    p = rewrite(data, tmp_path, edit_meta=lambda m: m.update(format_version=1))
+    with pytest.raises(core.ModelFileError, match="older Relaxed Hand; rebuild"):
+        core.load_model(p)
+    # Fine columns cut short, with a checksum to match: refused as inconsistent.
+    import json
+
+    def cut(a):
+        a["fine_angles"] = a["fine_angles"][:, :, :-1]
+
+    p = rewrite(data, tmp_path, edit_arrays=cut)
+    z = dict(np.load(p))
+    meta = json.loads(str(z.pop("metadata")))
+    meta["checksum_sha256"] = kinematic_model._checksum(*(z[k] for k in kinematic_model._ARRAYS))
+    with open(p, "wb") as f:
+        np.savez(f, metadata=np.array(json.dumps(meta)), **z)
+    with pytest.raises(core.ModelFileError, match="fine columns are inconsistent"):
         core.load_model(p)
 
 

@@ -393,9 +393,9 @@ def test_interrupted_build_leaves_everything_as_before(tmp_path, monkeypatch, ex
     activate(obj)
     before = file_state()
     # Mid-sampling: the equilibrium solver fails on its 40th batch.
-    from relaxed_hand_addon.core import sampling
+    from relaxed_hand_addon.core import branches
 
-    monkeypatch.setattr(sampling, "equilibrium", _Interrupt(sampling.equilibrium, 40, exc))
+    monkeypatch.setattr(branches, "equilibrium", _Interrupt(branches.equilibrium, 40, exc))
     with pytest.raises(RuntimeError, match="KeyboardInterrupt|injected failure"):
         bpy.ops.relaxed_hand.build(hand_index=-1)
     assert file_state() == before  # not even the detected hands are kept

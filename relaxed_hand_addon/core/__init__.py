@@ -28,7 +28,8 @@ from .geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand,
 from .kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
 from .forearm import forearm_rotation, gravity_vector, orientation
 from .sampling import sample
-from .statics import equilibrium, relaxed_poses
+from .branches import relaxed_poses
+from .statics import equilibrium
 from .tuning import TunedHand, scaled_stiffness, tune
 
 

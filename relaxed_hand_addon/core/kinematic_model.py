@@ -26,12 +26,15 @@ import numpy as np
 
 from .dofs import DOF_NAMES, N_DOF
 from .errors import ModelFileError, RelaxedHandError
+from .fold_columns import FoldColumns, evaluate as evaluate_fine
 from .sampling import grid_axes
 from .tuning import TunedHand
 
 FORMAT_NAME = "relaxed-hand-kinematic-model"
-FORMAT_VERSION = 1
-_ARRAYS = ("inclinations", "rotations", "angles", "refined_cells", "refined_angles")
+FORMAT_VERSION = 2
+_GRID_ARRAYS = ("inclinations", "rotations", "angles")
+_FINE_PREFIX = "fine_"
+_ARRAYS = _GRID_ARRAYS + tuple(_FINE_PREFIX + k for k in FoldColumns.ARRAYS)
 TWO_PI = 2.0 * math.pi
 
 
@@ -47,8 +50,7 @@ class KinematicModel:
     sampler: str
     build_seconds: float = 0.0
     metadata: dict = field(default_factory=dict)
-    refined_cells: np.ndarray = None  # (M, 2) row, column of cells resampled finer
-    refined_angles: np.ndarray = None  # (M, S+1, S+1, 23) nominal sub-grid of each
+    fine: FoldColumns = None  # fine columns across the snaps (static sampler)
 
     def __post_init__(self):
         n_i, n_r = self.inclinations.shape
@@ -63,20 +65,10 @@ class KinematicModel:
         inc_x = np.concatenate([self.inclinations, self.inclinations[:, :1]], axis=1)
         ang_x = np.concatenate([self.angles, self.angles[:, :1]], axis=1)
         put = object.__setattr__
-        cells = np.zeros((0, 2), dtype=np.intp) if self.refined_cells is None else np.asarray(self.refined_cells)
-        sub = np.zeros((0, 2, 2, N_DOF)) if self.refined_angles is None else np.asarray(self.refined_angles, float)
-        if cells.ndim != 2 or cells.shape[1] != 2 or sub.ndim != 4 or sub.shape[0] != len(cells):
-            raise RelaxedHandError("The kinematic model's refined cells are inconsistent.")
-        if sub.shape[1] != sub.shape[2] or sub.shape[1] < 2 or sub.shape[3] != N_DOF:
-            raise RelaxedHandError("The kinematic model's refined cells are inconsistent.")
-        if len(cells) and (cells.min() < 0 or cells[:, 0].max() > n_i - 2 or cells[:, 1].max() > n_r - 1):
-            raise RelaxedHandError("The kinematic model's refined cells lie outside its grid.")
-        cell_map = np.full((n_i - 1, n_r), -1, dtype=np.intp)
-        cell_map[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
-        put(self, "refined_cells", cells.astype(np.intp))
-        put(self, "refined_angles", sub)
-        put(self, "_cell_map", cell_map)
-        put(self, "_sub_flat", sub.reshape(-1, N_DOF))
+        fine = FoldColumns.empty() if self.fine is None else self.fine
+        fine.check(n_i, n_r)
+        put(self, "fine", fine)
+        put(self, "_fine", fine.tables(n_i, n_r, step))
         put(self, "_step", step)
         put(self, "_n", (n_i, n_r))
         put(self, "_rot", rot_x)
@@ -106,9 +98,9 @@ class KinematicModel:
         r = -math.pi + (rotation + math.pi) % TWO_PI
         row = int((inclination + 0.5 * math.pi) / step)
         row = 0 if row < 0 else (n_i - 2 if row > n_i - 2 else row)
-        m = self._cell_map[row, col]
-        if m >= 0:
-            return self._lookup_refined(m, row, col, inclination, r)
+        s = self._fine["strip_map"][row, col]
+        if s >= 0:
+            return evaluate_fine(self._fine, np.array([s]), np.array([float(inclination)]), np.array([r]))[0]
         R, Inc, A = self._rot, self._inc, self._ang
         r00, r01, r10, r11 = R[row, col], R[row, col + 1], R[row + 1, col], R[row + 1, col + 1]
         u0 = (r - r00) / (r01 - r00)
@@ -148,39 +140,11 @@ class KinematicModel:
         q0 = a00 + u0[:, None] * (a01 - a00)
         q1 = a10 + u1[:, None] * (a11 - a10)
         q0 += v * (q1 - q0)
-        m = self._cell_map[row, col]
-        fine = np.nonzero(m >= 0)[0]
+        s = self._fine["strip_map"][row, col]
+        fine = np.nonzero(s >= 0)[0]
         if len(fine):
-            q0[fine] = self._lookup_refined_many(m[fine], row[fine], col[fine], inc[fine], r[fine])
+            q0[fine] = evaluate_fine(self._fine, s[fine], inc[fine], r[fine])
         return q0
-
-    def _sub_coordinates(self, row, col, inclination, r):
-        s = self.refined_angles.shape[1] - 1
-        step = self._step
-        x = np.clip((r - (-math.pi + col * step)) / step * s, 0.0, s)
-        y = np.clip((inclination - (-0.5 * math.pi + row * step)) / step * s, 0.0, s)
-        ix = np.minimum(np.asarray(x, dtype=np.intp), s - 1)
-        iy = np.minimum(np.asarray(y, dtype=np.intp), s - 1)
-        return s, ix, iy, x - ix, y - iy
-
-    def _lookup_refined(self, m, row, col, inclination, r):
-        # Refined cells come from the static sampler, whose samples sit on the nominal grid.
-        s, ix, iy, u, v = self._sub_coordinates(row, col, inclination, r)
-        S = self.refined_angles[m]
-        q0 = S[iy, ix] + u * (S[iy, ix + 1] - S[iy, ix])
-        q1 = S[iy + 1, ix] + u * (S[iy + 1, ix + 1] - S[iy + 1, ix])
-        return q0 + v * (q1 - q0)
-
-    def _lookup_refined_many(self, m, row, col, inclination, r):
-        s, ix, iy, u, v = self._sub_coordinates(row, col, inclination, r)
-        width = s + 1
-        f00 = (m * width + iy) * width + ix
-        f10 = f00 + width
-        A = self._sub_flat
-        u, v = u[:, None], v[:, None]
-        q0 = A[f00] + u * (A[f00 + 1] - A[f00])
-        q1 = A[f10] + u * (A[f10 + 1] - A[f10])
-        return q0 + v * (q1 - q0)
 
     # --- storage -------------------------------------------------------------
 
@@ -194,25 +158,20 @@ class KinematicModel:
             "sampler": self.sampler,
             "build_seconds": self.build_seconds,
             "hand": self.hand.to_dict(),
-            "checksum_sha256": _checksum(
-                self.inclinations, self.rotations, self.angles, self.refined_cells, self.refined_angles
-            ),
+            "checksum_sha256": _checksum(*self._arrays().values()),
             **({"extra": self.metadata} if self.metadata else {}),
         }
+
+    def _arrays(self):
+        out = {k: getattr(self, k) for k in _GRID_ARRAYS}
+        out.update({_FINE_PREFIX + k: getattr(self.fine, k) for k in FoldColumns.ARRAYS})
+        return out
 
     def to_bytes(self):
         """The model file's bytes (see module doc)."""
         buf = io.BytesIO()
         meta = json.dumps(self._metadata(), sort_keys=True)
-        np.savez_compressed(
-            buf,
-            inclinations=_stored(self.inclinations),
-            rotations=_stored(self.rotations),
-            angles=_stored(self.angles),
-            refined_cells=_stored(self.refined_cells),
-            refined_angles=_stored(self.refined_angles),
-            metadata=np.array(meta),
-        )
+        np.savez_compressed(buf, **{k: _stored(v) for k, v in self._arrays().items()}, metadata=np.array(meta))
         return buf.getvalue()
 
     def save(self, path):
@@ -283,6 +242,10 @@ def model_from_bytes(data, source="The model data"):
                 f"{source} uses format version {version}, newer than this Relaxed Hand reads "
                 f"({FORMAT_VERSION}); update the add-on or rebuild the model."
             )
+        if isinstance(version, int) and 0 < version < FORMAT_VERSION:
+            raise ModelFileError(
+                f"{source} uses format version {version}, from an older Relaxed Hand; rebuild the model."
+            )
         raise ModelFileError(f"{source} has an unsupported format version {version!r}.")
     if meta.get("dof_names") != list(DOF_NAMES):
         raise ModelFileError(f"{source} was made for a different set of joints.")
@@ -298,12 +261,12 @@ def model_from_bytes(data, source="The model data"):
             f"{source} has arrays of the wrong shape for a {step:g}-degree grid "
             f"(expected {shape[0]}x{shape[1]}x{N_DOF}, got {'x'.join(map(str, A.shape))})."
         )
-    cells, sub = arrays["refined_cells"], arrays["refined_angles"]
+    integer = {_FINE_PREFIX + k for k in ("strips", "segments", "signatures")}
     for name, arr in arrays.items():
-        kind = "i" if name == "refined_cells" else "f"
+        kind = "i" if name in integer else "f"
         if arr.dtype.kind != kind or not np.all(np.isfinite(arr)):
             raise ModelFileError(f"{source} has non-finite or non-numeric {name.replace('_', ' ')}.")
-    if meta.get("checksum_sha256") != _checksum(I, R, A, cells, sub):
+    if meta.get("checksum_sha256") != _checksum(*(arrays[k] for k in _ARRAYS)):
         raise ModelFileError(f"{source} is corrupted (its checksum does not match its data).")
     try:
         hand = TunedHand.from_dict(meta["hand"])
@@ -320,8 +283,10 @@ def model_from_bytes(data, source="The model data"):
             inclinations=I.astype(float),
             rotations=R.astype(float),
             angles=A.astype(float),
-            refined_cells=cells,
-            refined_angles=sub,
+            fine=FoldColumns(**{
+                k: arrays[_FINE_PREFIX + k].astype(np.intp if _FINE_PREFIX + k in integer else float)
+                for k in FoldColumns.ARRAYS
+            }),
             step_deg=step,
             sampler=sampler,
             build_seconds=float(meta.get("build_seconds", 0.0)),

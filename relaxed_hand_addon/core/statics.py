@@ -9,13 +9,10 @@ projected Newton on V with an Armijo line search, for many configurations at
 once, with the exact gravity Hessian from :mod:`tree`.
 """
 
-import math
 
 import numpy as np
 
 from .dofs import N_DOF
-from .forearm import gravity_vectors
-from .paper_data import GRAVITY_M_S2
 
 MAX_ITERATIONS = 60
 STEP_TOLERANCE = 1e-11  # rad
@@ -41,6 +38,7 @@ def equilibrium(
     limit_stiffness=None,
     q0=None,
     fixed=None,
+    max_iterations=MAX_ITERATIONS,
 ):
     """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
 
@@ -71,7 +69,7 @@ def equilibrium(
 
     eye = np.eye(N_DOF)
     todo = np.arange(N)  # samples still iterating
-    for _ in range(MAX_ITERATIONS):
+    for _ in range(max_iterations):
         if len(todo) == 0:
             break
         q, G = q_all[todo], G_all[todo]
@@ -124,80 +122,6 @@ def equilibrium(
     return q_all, converged, residual
 
 
-# The relaxed pose of an orientation is reached along the paper's sweep:
-# from the hanging hand, raising the forearm at constant rotation, through
-# inclinations at this spacing.  The tuned PD hand of the paper is bistable
-# for a raised, palm-up forearm (the fingers either rest fallen back on their
-# limits or flop forward, curled), so "the" steady state depends on the path;
-# this one is the paper's, and the sweep sampler's.
-CONTINUATION_STEP = math.radians(2.0)
-
-
-def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
-                  limit_stiffness=None):
-    """Steady states (N,23) at N orientations, by continuation from hanging along the sweep path.
-
-    Every point climbs from inclination -90 degrees through the multiples of
-    CONTINUATION_STEP below its own inclination (at its own rotation), each
-    solve warm-started from the last.  Returns (q, converged).
-    """
-    inc = np.atleast_1d(np.asarray(inclinations, dtype=float))
-    rot = np.atleast_1d(np.asarray(rotations, dtype=float))
-    inc, rot = np.broadcast_arrays(inc, rot)
-    inc, rot = inc.ravel(), rot.ravel()
-    args = (tree,)
-    params = (set_points, stiffness, ranges, limit_mode, limit_stiffness)
-    n_steps = int(round(math.pi / CONTINUATION_STEP))
-    q = np.broadcast_to(np.asarray(set_points, dtype=float), (len(inc), N_DOF)).copy()
-    path = Continuation(len(inc))
-    converged = np.ones(len(inc), dtype=bool)
-    for k in range(n_steps + 1):
-        level = -0.5 * math.pi + k * CONTINUATION_STEP
-        if k > 0:
-            previous = level - CONTINUATION_STEP
-            moving = inc > previous + 1e-12
-        else:
-            moving = np.ones(len(inc), dtype=bool)
-        if not moving.any():
-            break
-        target = np.minimum(inc[moving], level)
-        G = gravity_vectors(target, rot[moving]) * GRAVITY_M_S2
-        qm, ok, _ = equilibrium(*args, G, *params, q0=path.predict(q, moving, target))
-        q[moving] = qm
-        path.advance(q, moving, target)
-        converged[moving] &= ok
-    return q, converged
-
-
-class Continuation:
-    """Start poses for a march in inclination: the last pose plus its last change,
-    scaled to the step (a secant predictor), which cuts the Newton iterations."""
-
-    def __init__(self, n):
-        self.last_q = None
-        self.prev_q = None
-        self.prev_level = np.full(n, np.nan)
-        self.level = np.full(n, np.nan)
-
-    def predict(self, q, which, target):
-        start = q[which].copy()
-        if self.prev_q is None:
-            return start
-        step_prev = self.level[which] - self.prev_level[which]
-        ok = np.isfinite(step_prev) & (step_prev > 1e-12)
-        scale = np.where(ok, (target - self.level[which]) / np.where(ok, step_prev, 1.0), 0.0)[:, None]
-        return start + scale * (self.last_q[which] - self.prev_q[which])
-
-    def advance(self, q_new, which, target):
-        if self.last_q is None:
-            self.last_q = q_new.copy()
-            self.prev_q = q_new.copy()
-        self.prev_q[which] = self.last_q[which]
-        self.last_q[which] = q_new[which]
-        self.prev_level[which] = self.level[which]
-        self.level[which] = target
-
-
 def _newton_step(H, g):
     """Descent direction: Newton where H is positive definite, else eigenvalue-modified Newton."""
     try:
@@ -205,7 +129,7 @@ def _newton_step(H, g):
         return -np.linalg.solve(H, g[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
         pass
-    ok = np.array([_is_pd(h) for h in H])
+    ok = np.linalg.eigvalsh(H)[:, 0] > 0.0
     step = np.empty_like(g)
     if ok.any():
         step[ok] = -np.linalg.solve(H[ok], g[ok][:, :, None])[:, :, 0]
@@ -217,11 +141,3 @@ def _newton_step(H, g):
     w = np.maximum(np.abs(w), floor)
     step[bad] = -np.einsum("nij,nj->ni", V, np.einsum("nji,nj->ni", V, g[bad]) / w)
     return step
-
-
-def _is_pd(h):
-    try:
-        np.linalg.cholesky(h)
-        return True
-    except np.linalg.LinAlgError:
-        return False

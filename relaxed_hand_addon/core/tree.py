@@ -109,9 +109,10 @@ class Tree:
                 R = R @ local[:, k]
             Rb[i] = R
             pb[i] = pos
-        axes = np.einsum("nkij,kj->nki", frame_before, self.joint_axis)
+        # matmul, not einsum: several times faster for these small stacked products.
+        axes = np.matmul(frame_before, self.joint_axis[:, :, None])[..., 0]
         Rs = np.stack(Rb, axis=1)
-        com = np.stack(pb, axis=1) + np.einsum("nbij,bj->nbi", Rs, self.body_com)
+        com = np.stack(pb, axis=1) + np.matmul(Rs, self.body_com[:, :, None])[..., 0]
         if with_frames:
             return axes, anchors, com, Rs, np.stack(pb, axis=1)
         return axes, anchors, com
@@ -143,7 +144,7 @@ class Tree:
         axes, anchors, com = self.forward(q)
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (axes.shape[0], 3))
         u = np.cross(axes, self._moments(anchors, com))
-        return np.einsum("nji,ni->nj", u, G)
+        return np.matmul(u, G[:, :, None])[..., 0]
 
     def statics(self, q, gravity):
         """(torques (N,23), Jacobian d torque / d q (N,23,23), potential energy (N,))."""
@@ -151,18 +152,18 @@ class Tree:
         N = axes.shape[0]
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (N, 3))
         u = np.cross(axes, self._moments(anchors, com))
-        tau = np.einsum("nji,ni->nj", u, G)
+        tau = np.matmul(u, G[:, :, None])[..., 0]
         w = np.cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
-        T = np.einsum("nji,nki->njk", u, w) * self.ancestor[None]
+        T = np.matmul(u, np.swapaxes(w, 1, 2)) * self.ancestor[None]
         J = T + np.swapaxes(T, 1, 2)
         diag = np.arange(N_DOF)
         J[:, diag, diag] -= T[:, diag, diag]
-        energy = -np.einsum("b,nbi,ni->n", self.body_mass, com, G)
+        energy = -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
         return tau, J, energy
 
     def energy(self, q, gravity):
         """Gravitational potential energy (N,) of configurations q."""
         _, _, com = self.forward(q)
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (com.shape[0], 3))
-        return -np.einsum("b,nbi,ni->n", self.body_mass, com, G)
+        return -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
 

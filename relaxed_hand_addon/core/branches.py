@@ -1,0 +1,227 @@
+"""Following one branch of static equilibria up in inclination, with its folds located.
+
+The tuned hand of the paper is bistable for a raised, palm-up forearm: a
+finger either rests fallen back on its limits or flops forward, curled.
+Raising the forearm at a fixed rotation (the paper's sweep, done
+quasi-statically), the hand stays on its branch until that branch ends at a
+fold and then snaps to the other one.  ``climb`` moves a batch of poses up
+to new inclinations along their branches; where a solve lands far from the
+prediction it bisects the step until the fold is bracketed to
+FOLD_TOLERANCE, so the snap happens where the branch really ends, not where
+one Newton step happened to leave its basin.  The steady state
+(:func:`relaxed_poses`) and the static sampler share this code, so they
+snap at the same inclinations.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dofs import N_DOF
+from .forearm import gravity_vectors
+from .paper_data import GRAVITY_M_S2
+from .statics import MAX_ITERATIONS, equilibrium
+
+# The relaxed pose of an orientation is reached along the paper's sweep:
+# from the hanging hand, raising the forearm at constant rotation through
+# inclinations at this spacing.
+CONTINUATION_STEP = math.radians(2.0)
+# A solve this far from its prediction may have left its branch: bisect.
+DETECT_RAD = math.radians(3.0)
+# A bracketed change larger than this is a snap (a fold), not a steep slope.
+SNAP_RAD = math.radians(1.0)
+# Without locating folds, a whole step that changes the pose this much jumped.
+JUMP_RAD = math.radians(8.0)
+# The climb needs only the branch at each target (checked exactly there);
+# the fine columns also store where each fold lies, to this precision.
+BRANCH_TOLERANCE = math.radians(0.1)
+FOLD_TOLERANCE = 1e-4  # rad (about 0.006 degree)
+MAX_SNAPS_PER_STEP = 8
+# A bisection probe only asks whether the branch still exists there: a solve
+# that has not settled near the branch in this many Newton steps has left it.
+PROBE_ITERATIONS = 6
+
+
+@dataclass
+class Snaps:
+    """Folds met by a climb: member index, bracket (lo, hi), poses at both ends,
+    and the lower-branch poses the bisection visited (member, inclination, pose)."""
+
+    member: list = field(default_factory=list)
+    lo: list = field(default_factory=list)
+    hi: list = field(default_factory=list)
+    q_lo: list = field(default_factory=list)
+    q_hi: list = field(default_factory=list)
+    approach: list = field(default_factory=list)
+
+
+class Solver:
+    """Batched equilibria of one tuned hand at given rotations (one per member)."""
+
+    def __init__(self, tree, params, rotations):
+        self.tree = tree
+        self.params = params  # set points, stiffness, ranges, limit mode, limit stiffness
+        self.rotations = np.asarray(rotations, dtype=float)
+
+    @classmethod
+    def of_hand(cls, hand, rotations):
+        params = (hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness)
+        return cls(hand.tree, params, rotations)
+
+    def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS):
+        G = gravity_vectors(levels, self.rotations[members]) * GRAVITY_M_S2
+        q, ok, _ = equilibrium(self.tree, G, *self.params, q0=q0, max_iterations=max_iterations)
+        return q, ok
+
+
+def _dist(a, b):
+    return np.max(np.abs(a - b), axis=-1)
+
+
+def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH_TOLERANCE, locate=True):
+    """Move ``members`` (index array) from ``levels`` to ``targets`` along their branches.
+
+    ``q``: (N, 23) poses of the whole batch, updated in place for ``members``.
+    ``path``: the batch's :class:`Continuation` (its prediction, and its
+    history reset where a member snapped).  Returns (converged (len(members),) bool).
+    """
+    members = np.asarray(members, dtype=np.intp)
+    targets = np.asarray(targets, dtype=float)
+    start = q[members].copy()
+    pred = path.predict(q, members, targets)
+    x, ok = solve(members, targets, pred)
+    lo = np.asarray(levels, dtype=float).copy()
+    q_lo = start
+    pending = np.nonzero(_dist(x, pred) > DETECT_RAD)[0]
+    snapped = np.zeros(len(members), dtype=bool)
+    if not locate:
+        # Only note the steps that jumped (whole steps, folds not located).
+        jumped = pending[_dist(x[pending], start[pending]) > JUMP_RAD]
+        if snaps is not None:
+            for k in jumped:
+                snaps.member.append(int(members[k]))
+                snaps.lo.append(float(lo[k]))
+                snaps.hi.append(float(targets[k]))
+                snaps.q_lo.append(start[k].copy())
+                snaps.q_hi.append(x[k].copy())
+                snaps.approach.append([])
+        snapped[jumped] = True
+        pending = pending[:0]
+    for _ in range(MAX_SNAPS_PER_STEP):
+        if len(pending) == 0:
+            break
+        m_idx = members[pending]
+        a, b = lo[pending], targets[pending]
+        qa, x_up = q_lo[pending], x[pending]
+        jump = _dist(x_up, qa)
+        visited = []
+        while np.max(b - a) > tolerance:
+            mid = 0.5 * (a + b)
+            y, settled = solve(m_idx, mid, qa, PROBE_ITERATIONS)
+            below = settled & (_dist(y, qa) < 0.5 * jump)
+            visited.append((mid[below], y[below], pending[below]))
+            a = np.where(below, mid, a)
+            qa = np.where(below[:, None], y, qa)
+            b = np.where(below, b, mid)
+        # The upper end of the bracket, on the branch the long step found.
+        qb, _ = solve(m_idx, b, x_up)
+        snap = _dist(qb, qa) > SNAP_RAD
+        # Never bracketed below the target: the target itself decides (a
+        # solve from a step below may stay on the branch the long step left).
+        top = b >= targets[pending]
+        if top.any():
+            y, _ = solve(m_idx[top], targets[pending][top], qa[top])
+            stays = _dist(y, qa[top]) < 0.5 * jump[top]
+            idx = np.nonzero(top)[0][stays]
+            qb[idx] = y[stays]
+            snap[idx] = False
+        if snaps is not None:
+            for n in np.nonzero(snap)[0]:
+                k = pending[n]
+                snaps.member.append(int(members[k]))
+                snaps.lo.append(float(a[n]))
+                snaps.hi.append(float(b[n]))
+                snaps.q_lo.append(qa[n].copy())
+                snaps.q_hi.append(qb[n].copy())
+                snaps.approach.append([(float(lv[j]), yy[j].copy()) for lv, yy, pk in visited
+                                       for j in np.nonzero(pk == k)[0]])
+        # Past a snap (or a steep stretch) go on from the bracket's upper end.
+        y, ok_y = solve(m_idx, targets[pending], qb)
+        x[pending] = y
+        ok[pending] = ok_y
+        snapped[pending[snap]] = True
+        lo[pending] = b
+        q_lo[pending] = qb
+        again = snap & (_dist(y, qb) > DETECT_RAD)
+        pending = pending[again]
+    q[members] = x
+    path.advance(q, members, targets)
+    path.forget(members[snapped])
+    return ok
+
+
+class Continuation:
+    """Start poses for a march in inclination: the last pose plus its last change,
+    scaled to the step (a secant predictor), which cuts the Newton iterations."""
+
+    def __init__(self, n):
+        self.last_q = None
+        self.prev_q = None
+        self.prev_level = np.full(n, np.nan)
+        self.level = np.full(n, np.nan)
+
+    def predict(self, q, which, target):
+        start = q[which].copy()
+        if self.prev_q is None:
+            return start
+        step_prev = self.level[which] - self.prev_level[which]
+        ok = np.isfinite(step_prev) & (step_prev > 1e-12)
+        scale = np.where(ok, (target - self.level[which]) / np.where(ok, step_prev, 1.0), 0.0)[:, None]
+        return start + scale * (self.last_q[which] - self.prev_q[which])
+
+    def advance(self, q_new, which, target):
+        if self.last_q is None:
+            self.last_q = q_new.copy()
+            self.prev_q = q_new.copy()
+        self.prev_q[which] = self.last_q[which]
+        self.last_q[which] = q_new[which]
+        self.prev_level[which] = self.level[which]
+        self.level[which] = target
+
+    def forget(self, which):
+        """No secant across a snap: the branch's slope does not carry over."""
+        self.prev_level[which] = np.nan
+
+
+def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
+                  limit_stiffness=None):
+    """Steady states (N,23) at N orientations, by continuation from hanging along the sweep path.
+
+    Every point climbs from inclination -90 degrees through the multiples of
+    CONTINUATION_STEP below its own inclination (at its own rotation), each
+    step warm-started from the last and snapping only where its branch ends.
+    Returns (q, converged).
+    """
+    inc = np.atleast_1d(np.asarray(inclinations, dtype=float))
+    rot = np.atleast_1d(np.asarray(rotations, dtype=float))
+    inc, rot = np.broadcast_arrays(inc, rot)
+    inc, rot = inc.ravel(), rot.ravel()
+    solve = Solver(tree, (set_points, stiffness, ranges, limit_mode, limit_stiffness), rot)
+    n = len(inc)
+    everyone = np.arange(n)
+    level0 = np.full(n, -0.5 * math.pi)
+    q, converged = solve(everyone, level0, np.broadcast_to(np.asarray(set_points, dtype=float), (n, N_DOF)))
+    path = Continuation(n)
+    path.advance(q, everyone, level0)
+    level = level0[0]
+    n_steps = int(round(math.pi / CONTINUATION_STEP))
+    for k in range(1, n_steps + 1):
+        moving = np.nonzero(inc > level + 1e-12)[0]
+        if len(moving) == 0:
+            break
+        nxt = -0.5 * math.pi + k * CONTINUATION_STEP
+        target = np.minimum(inc[moving], nxt)
+        converged[moving] &= climb(solve, q, moving, np.full(len(moving), level), target, path)
+        level = nxt
+    return q, converged

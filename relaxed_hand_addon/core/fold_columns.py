@@ -1,0 +1,400 @@
+"""Fine columns across the snaps of a bistable hand: where the grid alone would blur a jump.
+
+Where the relaxed pose snaps between branches (a raised, palm-up forearm),
+bilinear interpolation across the 2-degree grid would average a curled and
+an uncurled finger, and the lower branch steepens like a square root just
+before its fold.  So the static sampler resamples every grid strip (two
+neighbouring columns) that holds a snap with FINE_COLUMNS columns of its
+own, each climbed exactly as the steady state is (branches.climb), keeping
+for each column:
+
+* nodes along the inclination: the grid rows, poses closing in on each fold
+  from below (where the branch steepens) and the poses on both sides of it;
+* its folds (the inclination where a branch ends) and, for each, the group of
+  DOFs that jumps most (to pair the folds of neighbouring columns).
+
+Where two neighbouring fine columns disagree on their folds, columns are
+added between them until they agree (or MAX_SPLITS halvings).
+
+Lookup (:func:`evaluate`) interpolates between two fine columns on the
+query's side of the folds: the paired folds are interpolated in rotation,
+the query is placed between them, and each column is read on that same
+branch, shifted so the query sits as far from each column's fold as from
+the interpolated one.  Nothing is averaged across a snap.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .branches import CONTINUATION_STEP, FOLD_TOLERANCE, Continuation, Snaps, Solver, climb
+from .dofs import N_DOF
+from .errors import RelaxedHandError
+
+FINE_COLUMNS = 5  # per strip at first, both grid columns included: 4 sub-strips
+# Where two neighbouring fine columns meet different folds (fingers snapping
+# together in one and apart in the other), a column is added between them,
+# halving the gap, up to this many times.
+MAX_SPLITS = 3
+# Rows of the grid kept fine below the lowest and above the highest snap of a strip.
+MARGIN_ROWS = 2
+# A stretch of a column between nodes is halved while its pose changes by
+# more than REFINE_CHANGE_RAD across it and its midpoint is more than
+# REFINE_ERROR_RAD from the straight line (the lower branch steepens like a
+# square root into its fold).
+REFINE_CHANGE_RAD = math.radians(2.0)
+REFINE_ERROR_RAD = math.radians(0.25)
+MAX_REFINE_ROUNDS = 12
+MIN_NODE_GAP = 1e-6  # rad
+# Within this distance of an interpolated fold, columns are read fold-aligned.
+ALIGN_RAD = math.radians(1.0)
+PAD = 10.0  # radians; pads inclinations and folds beyond any real value
+# Where grid corners differ by more than this, a strip holds a jump even if no
+# column climb saw a fold (the branches part between two columns).
+JUMP_RAD = math.radians(8.0)
+# Group of each DOF, for pairing folds: wrist, thumb, index, middle, ring, little.
+_GROUP_OF_DOF = np.array([0, 0] + [1] * 5 + [2] * 4 + [3] * 4 + [4] * 4 + [5] * 4)
+
+
+@dataclass(frozen=True)
+class FoldColumns:
+    """Fine columns of a grid: S strips holding G columns in all (N nodes, E folds at most)."""
+
+    strips: np.ndarray  # (S, 5) int: grid column, first row, last row, first fine column, count
+    rotations: np.ndarray  # (G,) actual rotation of each fine column, increasing within a strip
+    inclinations: np.ndarray  # (G, N) node inclinations, increasing, padded with PAD
+    angles: np.ndarray  # (G, N, 23)
+    segments: np.ndarray  # (G, N) int: folds below each node
+    folds: np.ndarray  # (G, E) fold inclinations, increasing, padded with PAD
+    signatures: np.ndarray  # (G, E) int: group that jumps most at each fold, -1 pad
+
+    ARRAYS = ("strips", "rotations", "inclinations", "angles", "segments", "folds", "signatures")
+
+    @classmethod
+    def empty(cls):
+        return cls(np.zeros((0, 5), np.intp), np.zeros(0), np.zeros((0, 1)), np.zeros((0, 1, N_DOF)),
+                   np.zeros((0, 1), np.intp), np.zeros((0, 1)), np.zeros((0, 1), np.intp))
+
+    def check(self, n_rows, n_cols):
+        """Raise RelaxedHandError unless the arrays are consistent with an n_rows x n_cols grid."""
+        bad = RelaxedHandError("The kinematic model's fine columns are inconsistent.")
+        if self.strips.ndim != 2 or self.strips.shape[1] != 5 or self.rotations.ndim != 1:
+            raise bad
+        G = len(self.rotations)
+        N = self.inclinations.shape[-1]
+        E = self.folds.shape[-1]
+        shapes = {
+            "inclinations": (G, N), "angles": (G, N, N_DOF), "segments": (G, N), "folds": (G, E),
+            "signatures": (G, E),
+        }
+        if any(getattr(self, k).shape != v for k, v in shapes.items()):
+            raise bad
+        if len(self.strips) == 0:
+            if G:
+                raise bad
+            return
+        c, k0, k1, first, count = self.strips.T
+        if c.min() < 0 or c.max() >= n_cols or k0.min() < 0 or k1.max() > n_rows - 1 or np.any(k1 <= k0):
+            raise RelaxedHandError("The kinematic model's fine columns lie outside its grid.")
+        if np.any(count < 2) or np.any(first != np.concatenate([[0], np.cumsum(count)[:-1]])) or count.sum() != G:
+            raise bad
+        for f, n in zip(first, count):
+            if np.any(np.diff(self.rotations[f:f + n]) <= 0):
+                raise bad
+        if np.any(np.diff(self.inclinations, axis=-1) < 0) or np.any(np.diff(self.folds, axis=-1) < 0):
+            raise RelaxedHandError("The kinematic model's fine columns are not in order.")
+        if self.segments.min() < 0 or self.segments.max() > E:
+            raise bad
+
+    def tables(self, n_rows, n_cols, step):
+        """Lookup tables (a dict) for :func:`evaluate`."""
+        G, N = self.inclinations.shape
+        E = self.folds.shape[-1]
+        strip_map = np.full((n_rows - 1, n_cols), -1, dtype=np.intp)
+        for s, (c, k0, k1, _, _) in enumerate(self.strips):
+            strip_map[k0:k1, c] = s
+        inc, seg = self.inclinations, self.segments
+        n_folds = np.sum(self.folds < PAD - 1, axis=1)
+        # First and last node of each segment (segments past a column's folds reuse its last).
+        first = np.zeros((G, E + 1), dtype=np.intp)
+        last = np.zeros((G, E + 1), dtype=np.intp)
+        valid = inc < PAD - 1
+        for g in range(G):
+            for n in range(E + 1):
+                idx = np.nonzero(valid[g] & (seg[g] == min(n, n_folds[g])))[0]
+                first[g, n], last[g, n] = idx[0], idx[-1]
+        paired = np.zeros(G, dtype=bool)  # column g with column g + 1
+        strip_of = np.zeros(G, dtype=np.intp)
+        for s, (_, _, _, f, n) in enumerate(self.strips):
+            strip_of[f:f + n] = s
+            for g in range(f, f + n - 1):
+                paired[g] = _same_folds(self.folds[g], self.signatures[g], self.folds[g + 1], self.signatures[g + 1])
+        # Rotations within each strip, offset per strip so one sorted search finds the column.
+        rot_key = strip_of * 4 * PAD + (self.rotations - self.rotations[self.strips[strip_of, 3]])
+        return {
+            "strip_map": strip_map,
+            "strips": self.strips,
+            "rot": self.rotations,
+            "rot_key": rot_key,
+            "inc_flat": inc.ravel(),
+            "key": (np.arange(G)[:, None] * 4 * PAD + inc + PAD).ravel(),
+            "ang_flat": self.angles.reshape(G * N, N_DOF),
+            "N": N,
+            "first": first,
+            "last": last,
+            "folds": self.folds,
+            "n_folds": n_folds,
+            "paired": paired,
+        }
+
+
+def _same_folds(fa, sa, fb, sb):
+    na, nb = np.sum(fa < PAD - 1), np.sum(fb < PAD - 1)
+    return bool(na == nb and np.all(sa[:na] == sb[:nb]))
+
+
+def evaluate(t, strip, inclination, rotation):
+    """Relaxed poses (M, 23) of M queries in fine strips (``strip`` from t['strip_map'])."""
+    first, count = t["strips"][strip, 3], t["strips"][strip, 4]
+    rot = t["rot"]
+    offset = rotation - rot[first]
+    j = np.searchsorted(t["rot_key"], strip * 4 * PAD + offset, side="right") - 1 - first
+    j = np.clip(j, 0, count - 2)
+    g0 = first + j
+    g1 = g0 + 1
+    u = np.clip((rotation - rot[g0]) / (rot[g1] - rot[g0]), 0.0, 1.0)
+    f0, f1 = t["folds"][g0], t["folds"][g1]
+    paired = t["paired"][g0]
+    f_u = (1.0 - u)[:, None] * f0 + u[:, None] * f1
+    n_u = np.sum(f_u <= inclination[:, None], axis=1)
+    n0 = np.where(paired, n_u, np.sum(f0 <= inclination[:, None], axis=1))
+    n1 = np.where(paired, n_u, np.sum(f1 <= inclination[:, None], axis=1))
+    # Fold-aligned reading near a paired fold, fading out over ALIGN_RAD.
+    dist = np.abs(inclination[:, None] - f_u)
+    e = np.argmin(dist, axis=1)
+    rows = np.arange(len(e))
+    w = np.where(paired & (t["n_folds"][g0] > 0), np.clip(1.0 - dist[rows, e] / ALIGN_RAD, 0.0, 1.0), 0.0)
+    y0 = inclination + w * (f0[rows, e] - f_u[rows, e])
+    y1 = inclination + w * (f1[rows, e] - f_u[rows, e])
+    q0 = _column(t, g0, n0, y0)
+    q1 = _column(t, g1, n1, y1)
+    return q0 + u[:, None] * (q1 - q0)
+
+
+def _column(t, g, n, y):
+    """Pose of fine column g on its segment n at inclination y (clamped to the segment)."""
+    N = t["N"]
+    n = np.minimum(n, t["n_folds"][g])
+    first = t["first"][g, n]
+    last = t["last"][g, n]
+    inc = t["inc_flat"]
+    base = g * N
+    yc = np.clip(y, inc[base + first], inc[base + last])
+    p = np.searchsorted(t["key"], g * 4 * PAD + yc + PAD, side="right") - 1 - base
+    p = np.clip(p, first, np.maximum(last - 1, first))
+    nxt = np.minimum(p + 1, last)
+    a, b = inc[base + p], inc[base + nxt]
+    span = b - a
+    v = np.where(span > 0, (yc - a) / np.where(span > 0, span, 1.0), 0.0)[:, None]
+    A = t["ang_flat"]
+    return A[base + p] + v * (A[base + nxt] - A[base + p])
+
+
+def signature(q_lo, q_hi):
+    """The group of DOFs that jumps most at a fold."""
+    jump = np.abs(np.asarray(q_hi) - np.asarray(q_lo))
+    per_group = np.array([jump[_GROUP_OF_DOF == k].max() for k in range(6)])
+    return int(np.argmax(per_group))
+
+
+def strips_to_refine(inc, Q, snaps_by_column):
+    """(S, 3) [column, first row, last row] of the grid strips that hold a snap or a jump."""
+    n_i, n_r = Q.shape[:2]
+    step = inc[1] - inc[0]
+    rows_of = [[] for _ in range(n_r)]
+    for c, folds in enumerate(snaps_by_column):
+        for f in folds:
+            k = int(np.clip(math.floor((f - inc[0]) / step), 0, n_i - 2))
+            rows_of[c].append(k)
+            rows_of[(c - 1) % n_r].append(k)  # column c is the right edge of strip c-1
+    Qx = np.concatenate([Q, Q[:, :1]], axis=1)
+    corners = np.stack([Qx[:-1, :-1], Qx[:-1, 1:], Qx[1:, :-1], Qx[1:, 1:]])
+    spread = np.max(np.max(corners, axis=0) - np.min(corners, axis=0), axis=-1)
+    for k, c in np.argwhere(spread > JUMP_RAD):
+        rows_of[c].append(int(k))
+    out = []
+    for c, rows in enumerate(rows_of):
+        if rows:
+            out.append((c, max(0, min(rows) - MARGIN_ROWS), min(n_i - 1, max(rows) + 1 + MARGIN_ROWS)))
+    return np.array(out, dtype=np.intp).reshape(-1, 3)
+
+
+def build(hand, inc, rot, Q, snaps_by_column, progress=None):
+    """The fine columns of a static grid (inc, rot axes; Q its poses; folds seen per column)."""
+    strips = strips_to_refine(inc, Q, snaps_by_column)
+    if len(strips) == 0:
+        return FoldColumns.empty()
+    step = inc[1] - inc[0]
+    # Per strip, the fractions (0..1 across the strip) of its fine columns and their climbs.
+    fractions = [list(np.linspace(0.0, 1.0, FINE_COLUMNS)) for _ in strips]
+    climbed = {}
+    todo = [(s, f) for s in range(len(strips)) for f in fractions[s]]
+    for round_ in range(MAX_SPLITS + 1):
+        climbed.update(_climb_columns(hand, inc, rot, Q, strips, todo))
+        if progress is not None:
+            progress(0.8 * (round_ + 1) / (MAX_SPLITS + 1))
+        if round_ == MAX_SPLITS:
+            break
+        todo = []
+        for s in range(len(strips)):
+            fr = fractions[s]
+            new = [0.5 * (a + b) for a, b in zip(fr[:-1], fr[1:])
+                   if not _same_folds(*_fold_rows(climbed[(s, a)]), *_fold_rows(climbed[(s, b)]))]
+            todo += [(s, f) for f in new]
+            fractions[s] = sorted(fr + new)
+        if not todo:
+            break
+    members = [(s, f) for s in range(len(strips)) for f in fractions[s]]
+    solve = Solver.of_hand(hand, np.array([rot[strips[s, 0]] + step * f for s, f in members]))
+    nodes = _refine_nodes(solve, [climbed[m][0] for m in members], [[hi for hi, _ in climbed[m][1]] for m in members])
+    if progress is not None:
+        progress(0.95)
+    counts = np.array([len(fr) for fr in fractions])
+    table = np.column_stack([strips, np.concatenate([[0], np.cumsum(counts)[:-1]]), counts])
+    rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
+    return _assemble(table, rotations, nodes, [climbed[m][1] for m in members])
+
+
+def _fold_rows(climb_result):
+    folds = climb_result[1]
+    E = max(1, len(folds))
+    f = np.full(E, PAD)
+    sg = np.full(E, -1)
+    for e, (hi, sig) in enumerate(folds):
+        f[e], sg[e] = hi, sig
+    return f, sg
+
+
+def _climb_columns(hand, inc, rot, Q, strips, todo):
+    """Climb the fine columns ``todo`` ((strip, fraction) pairs) through their strips' rows.
+
+    Returns {(strip, fraction): (nodes [(inclination, pose)], folds [(inclination, signature)])}.
+    """
+    if not todo:
+        return {}
+    n_r = len(rot)
+    step = inc[1] - inc[0]
+    s_idx = np.array([s for s, _ in todo])
+    frac = np.array([f for _, f in todo])
+    col, k0, k1 = strips[s_idx, 0], strips[s_idx, 1], strips[s_idx, 2]
+    members = len(todo)
+    w = frac[:, None]
+    q = (1 - w) * Q[k0, col] + w * Q[k0, (col + 1) % n_r]
+    solve = Solver.of_hand(hand, rot[col] + step * frac)
+    everyone = np.arange(members)
+    q, ok = solve(everyone, inc[k0], q)
+    if not ok.all():
+        raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
+    path = Continuation(members)
+    path.advance(q, everyone, inc[k0])
+    # Levels: the grid rows and the continuation levels (the steady state's path).
+    n_levels = int(round(math.pi / CONTINUATION_STEP))
+    levels = np.union1d(np.round(-0.5 * math.pi + CONTINUATION_STEP * np.arange(n_levels + 1), 12), np.round(inc, 12))
+    rows = set(np.round(inc, 12).tolist())
+    current = inc[k0].copy()
+    history = [[(float(current[m]), q[m].copy())] for m in range(members)]
+    snaps = Snaps()
+    for level in levels[(levels > inc[k0.min()] + 1e-12) & (levels <= inc[k1.max()] + 1e-12)]:
+        moving = np.nonzero((current < level - 1e-12) & (inc[k1] >= level - 1e-12))[0]
+        if len(moving) == 0:
+            continue
+        ok = climb(solve, q, moving, current[moving], np.full(len(moving), level), path, snaps, FOLD_TOLERANCE)
+        if not ok.all():
+            raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
+        current[moving] = level
+        if round(float(level), 12) in rows:
+            for m in moving:
+                history[m].append((float(level), q[m].copy()))
+    folds = [[] for _ in range(members)]
+    for k, m in enumerate(snaps.member):
+        history[m].extend(snaps.approach[k])
+        history[m].append((snaps.lo[k], snaps.q_lo[k]))
+        history[m].append((snaps.hi[k], snaps.q_hi[k]))
+        folds[m].append((snaps.hi[k], signature(snaps.q_lo[k], snaps.q_hi[k])))
+    return {todo[m]: (history[m], sorted(folds[m])) for m in range(members)}
+
+
+def _refine_nodes(solve, nodes, folds):
+    """Bisect every stretch of a column where its pose changes fast until linear interpolation holds.
+
+    ``nodes[m]``: sorted (inclination, pose) of member m; ``folds[m]`` its fold
+    inclinations.  Returns the refined node lists.  Each round solves the
+    midpoints of all stretches still in question in one batch.
+    """
+    nodes = [sorted(n, key=lambda p: p[0]) for n in nodes]
+    fold_at = [np.array(sorted(f)) for f in folds]
+
+    def stretches(m, pts):
+        seg = [int(np.sum(fold_at[m] <= lv + 1e-15)) for lv, _ in pts]
+        return [(pts[k], pts[k + 1]) for k in range(len(pts) - 1)
+                if seg[k] == seg[k + 1] and np.max(np.abs(pts[k + 1][1] - pts[k][1])) > REFINE_CHANGE_RAD
+                and pts[k + 1][0] - pts[k][0] > 4 * MIN_NODE_GAP]
+
+    work = [(m, a, b) for m, pts in enumerate(nodes) for a, b in stretches(m, pts)]
+    for _ in range(MAX_REFINE_ROUNDS):
+        if not work:
+            break
+        member = np.array([m for m, _, _ in work])
+        la = np.array([a[0] for _, a, _ in work])
+        lb = np.array([b[0] for _, _, b in work])
+        qa = np.array([a[1] for _, a, _ in work])
+        qb = np.array([b[1] for _, _, b in work])
+        mid = 0.5 * (la + lb)
+        guess = 0.5 * (qa + qb)
+        y, ok = solve(member, mid, guess)
+        margin = math.radians(5.0)
+        on_branch = ok & np.all((y > np.minimum(qa, qb) - margin) & (y < np.maximum(qa, qb) + margin), axis=1)
+        error = np.max(np.abs(y - guess), axis=1)
+        nxt = []
+        for n in np.nonzero(on_branch)[0]:
+            m = member[n]
+            p = (float(mid[n]), y[n].copy())
+            nodes[m].append(p)
+            if error[n] > REFINE_ERROR_RAD:
+                for a, b in ((work[n][1], p), (p, work[n][2])):
+                    if np.max(np.abs(b[1] - a[1])) > REFINE_CHANGE_RAD and b[0] - a[0] > 4 * MIN_NODE_GAP:
+                        nxt.append((m, a, b))
+        work = nxt
+    return nodes
+
+
+def _assemble(strips, rotations, nodes, folds):
+    G = len(rotations)
+    E = max(1, max(len(f) for f in folds))
+    cleaned = []
+    N = 1
+    for m in range(G):
+        fold_at = np.array([f for f, _ in folds[m]])
+        out = []
+        for lv, qq in sorted(nodes[m], key=lambda p: p[0]):
+            seg = int(np.sum(fold_at <= lv + 1e-15))
+            if out and abs(lv - out[-1][0]) < MIN_NODE_GAP and seg == out[-1][2]:
+                continue
+            out.append((lv, qq, seg))
+        cleaned.append(out)
+        N = max(N, len(out))
+    inclinations = np.full((G, N), PAD)
+    angles = np.zeros((G, N, N_DOF))
+    segments = np.zeros((G, N), dtype=np.intp)
+    fold_arr = np.full((G, E), PAD)
+    sig_arr = np.full((G, E), -1, dtype=np.intp)
+    for m, out in enumerate(cleaned):
+        for n, (lv, qq, seg) in enumerate(out):
+            inclinations[m, n], angles[m, n], segments[m, n] = lv, qq, seg
+        angles[m, len(out):] = out[-1][1]
+        segments[m, len(out):] = out[-1][2]
+        for e, (f, sg) in enumerate(folds[m]):
+            fold_arr[m, e], sig_arr[m, e] = f, sg
+    return FoldColumns(strips=strips, rotations=rotations, inclinations=inclinations, angles=angles,
+                       segments=segments, folds=fold_arr, signatures=sig_arr)
