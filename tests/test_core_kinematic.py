@@ -118,6 +118,12 @@ def test_lookup_keeps_each_side_of_a_snap(right_model, right_hand):
     assert np.median(err) < 0.1
 
 
+def test_scalar_lookup_in_fine_strips_matches_the_vectorised_one(right_model):
+    inc, rot = _fold_points(right_model, n=60, seed=2)
+    one = np.array([right_model.lookup(i, r) for i, r in zip(inc, rot)])
+    assert np.abs(one - right_model.lookup_many(inc, rot)).max() < 1e-12
+
+
 def test_steady_state_snaps_where_its_branch_ends(right_model, right_hand):
     # A fine column's fold is where the climbing branch really ends: the
     # steady state just below keeps the fallen-back finger, just above it

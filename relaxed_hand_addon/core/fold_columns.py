@@ -23,6 +23,7 @@ branch, shifted so the query sits as far from each column's fold as from
 the interpolated one.  Nothing is averaged across a snap.
 """
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -132,8 +133,16 @@ class FoldColumns:
                 paired[g] = _same_folds(self.folds[g], self.signatures[g], self.folds[g + 1], self.signatures[g + 1])
         # Rotations within each strip, offset per strip so one sorted search finds the column.
         rot_key = strip_of * 4 * PAD + (self.rotations - self.rotations[self.strips[strip_of, 3]])
+        # Plain lists for the one-query path (numpy calls on 1-element arrays cost more).
+        fold_lists = [[float(f) for f in self.folds[g, : n_folds[g]]] for g in range(G)]
         return {
             "strip_map": strip_map,
+            "strip_list": [(int(f), int(n), self.rotations[f:f + n].tolist()) for f, n in self.strips[:, 3:5]],
+            "fold_list": fold_lists,
+            "inc_list": [inc[g].tolist() for g in range(G)],
+            "first_list": first.tolist(),
+            "last_list": last.tolist(),
+            "angles": self.angles,
             "strips": self.strips,
             "rot": self.rotations,
             "rot_key": rot_key,
@@ -180,6 +189,45 @@ def evaluate(t, strip, inclination, rotation):
     q0 = _column(t, g0, n0, y0)
     q1 = _column(t, g1, n1, y1)
     return q0 + u[:, None] * (q1 - q0)
+
+
+def evaluate_one(t, strip, inclination, rotation):
+    """:func:`evaluate` for one query, in plain Python (the same arithmetic)."""
+    first, count, rots = t["strip_list"][strip]
+    j = min(max(bisect.bisect_right(rots, rotation) - 1, 0), count - 2)
+    g0, g1 = first + j, first + j + 1
+    r0, r1 = rots[j], rots[j + 1]
+    u = min(max((rotation - r0) / (r1 - r0), 0.0), 1.0)
+    f0, f1 = t["fold_list"][g0], t["fold_list"][g1]
+    y0 = y1 = inclination
+    if t["paired"][g0]:
+        f_u = [(1.0 - u) * a + u * b for a, b in zip(f0, f1)]
+        n0 = n1 = sum(f <= inclination for f in f_u)
+        if f_u:
+            e = min(range(len(f_u)), key=lambda k: abs(inclination - f_u[k]))
+            w = min(max(1.0 - abs(inclination - f_u[e]) / ALIGN_RAD, 0.0), 1.0)
+            y0 = inclination + w * (f0[e] - f_u[e])
+            y1 = inclination + w * (f1[e] - f_u[e])
+    else:
+        n0 = sum(f <= inclination for f in f0)
+        n1 = sum(f <= inclination for f in f1)
+    q0 = _column_one(t, g0, n0, y0)
+    q1 = _column_one(t, g1, n1, y1)
+    return q0 + u * (q1 - q0)
+
+
+def _column_one(t, g, n, y):
+    n = min(n, len(t["fold_list"][g]))
+    first, last = t["first_list"][g][n], t["last_list"][g][n]
+    inc = t["inc_list"][g]
+    yc = min(max(y, inc[first]), inc[last])
+    p = bisect.bisect_right(inc, yc, first, last + 1) - 1
+    p = min(max(p, first), max(last - 1, first))
+    nxt = min(p + 1, last)
+    span = inc[nxt] - inc[p]
+    v = (yc - inc[p]) / span if span > 0 else 0.0
+    A = t["angles"][g]
+    return A[p] + v * (A[nxt] - A[p])
 
 
 def _column(t, g, n, y):

@@ -26,7 +26,7 @@ import numpy as np
 
 from .dofs import DOF_NAMES, N_DOF
 from .errors import ModelFileError, RelaxedHandError
-from .fold_columns import FoldColumns, evaluate as evaluate_fine
+from .fold_columns import FoldColumns, evaluate as evaluate_fine, evaluate_one as evaluate_fine_one
 from .sampling import grid_axes
 from .tuning import TunedHand
 
@@ -100,7 +100,7 @@ class KinematicModel:
         row = 0 if row < 0 else (n_i - 2 if row > n_i - 2 else row)
         s = self._fine["strip_map"][row, col]
         if s >= 0:
-            return evaluate_fine(self._fine, np.array([s]), np.array([float(inclination)]), np.array([r]))[0]
+            return evaluate_fine_one(self._fine, s, float(inclination), r)
         R, Inc, A = self._rot, self._inc, self._ang
         r00, r01, r10, r11 = R[row, col], R[row, col + 1], R[row + 1, col], R[row + 1, col + 1]
         u0 = (r - r00) / (r01 - r00)
