@@ -39,7 +39,7 @@ def steady_state(model, inclination, rotation):
     The free static equilibrium under gravity.  Where the tuned hand is
     bistable (raised forearm, palm up), the one reached along the paper's
     sweep: from hanging, raising the forearm at this rotation
-    (statics.relaxed_poses).
+    (branches.relaxed_poses).
 
     ``inclination``/``rotation`` in radians as in DESIGN.md 1 (rotation 0 = palm
     down at a horizontal forearm, positive right-handed about the distal axis).

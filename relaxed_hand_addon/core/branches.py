@@ -161,6 +161,14 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
     return ok
 
 
+def climb_levels(rows):
+    """The levels a grid's columns climb through: every continuation level (the
+    steady state's path) and the grid's own rows, up to the top row, sorted."""
+    n_levels = int(round(math.pi / CONTINUATION_STEP))
+    levels = np.union1d(np.round(-0.5 * math.pi + CONTINUATION_STEP * np.arange(n_levels + 1), 12), np.round(rows, 12))
+    return levels[levels <= rows[-1] + 1e-12]
+
+
 class Continuation:
     """Start poses for a march in inclination: the last pose plus its last change,
     scaled to the step (a secant predictor), which cuts the Newton iterations."""

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .branches import CONTINUATION_STEP, FOLD_TOLERANCE, Continuation, Snaps, Solver, climb
-from .dofs import N_DOF
+from .branches import FOLD_TOLERANCE, JUMP_RAD, Continuation, Snaps, Solver, climb, climb_levels
+from .dofs import DOF_NAMES, FINGERS, N_DOF
 from .errors import RelaxedHandError
 
 FINE_COLUMNS = 5  # per strip at first, both grid columns included: 4 sub-strips
@@ -51,11 +51,9 @@ MIN_NODE_GAP = 1e-6  # rad
 # Within this distance of an interpolated fold, columns are read fold-aligned.
 ALIGN_RAD = math.radians(1.0)
 PAD = 10.0  # radians; pads inclinations and folds beyond any real value
-# Where grid corners differ by more than this, a strip holds a jump even if no
-# column climb saw a fold (the branches part between two columns).
-JUMP_RAD = math.radians(8.0)
 # Group of each DOF, for pairing folds: wrist, thumb, index, middle, ring, little.
-_GROUP_OF_DOF = np.array([0, 0] + [1] * 5 + [2] * 4 + [3] * 4 + [4] * 4 + [5] * 4)
+_GROUP_NAMES = ("wrist", "thumb") + FINGERS
+_GROUP_OF_DOF = np.array([_GROUP_NAMES.index(name.split("_", 1)[0]) for name in DOF_NAMES])
 
 
 @dataclass(frozen=True)
@@ -108,7 +106,7 @@ class FoldColumns:
         if self.segments.min() < 0 or self.segments.max() > E:
             raise bad
 
-    def tables(self, n_rows, n_cols, step):
+    def tables(self, n_rows, n_cols):
         """Lookup tables (a dict) for :func:`evaluate`."""
         G, N = self.inclinations.shape
         E = self.folds.shape[-1]
@@ -252,7 +250,7 @@ def _column(t, g, n, y):
 def signature(q_lo, q_hi):
     """The group of DOFs that jumps most at a fold."""
     jump = np.abs(np.asarray(q_hi) - np.asarray(q_lo))
-    per_group = np.array([jump[_GROUP_OF_DOF == k].max() for k in range(6)])
+    per_group = np.array([jump[_GROUP_OF_DOF == k].max() for k in range(len(_GROUP_NAMES))])
     return int(np.argmax(per_group))
 
 
@@ -269,6 +267,8 @@ def strips_to_refine(inc, Q, snaps_by_column):
     Qx = np.concatenate([Q, Q[:, :1]], axis=1)
     corners = np.stack([Qx[:-1, :-1], Qx[:-1, 1:], Qx[1:, :-1], Qx[1:, 1:]])
     spread = np.max(np.max(corners, axis=0) - np.min(corners, axis=0), axis=-1)
+    # Corners this far apart hold a jump even where no column climb saw one
+    # (the branches part between two columns).
     for k, c in np.argwhere(spread > JUMP_RAD):
         rows_of[c].append(int(k))
     out = []
@@ -304,13 +304,13 @@ def build(hand, inc, rot, Q, snaps_by_column, progress=None):
         if not todo:
             break
     members = [(s, f) for s in range(len(strips)) for f in fractions[s]]
-    solve = Solver.of_hand(hand, np.array([rot[strips[s, 0]] + step * f for s, f in members]))
+    rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
+    solve = Solver.of_hand(hand, rotations)
     nodes = _refine_nodes(solve, [climbed[m][0] for m in members], [[hi for hi, _ in climbed[m][1]] for m in members])
     if progress is not None:
         progress(0.95)
     counts = np.array([len(fr) for fr in fractions])
     table = np.column_stack([strips, np.concatenate([[0], np.cumsum(counts)[:-1]]), counts])
-    rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
     return _assemble(table, rotations, nodes, [climbed[m][1] for m in members])
 
 
@@ -346,9 +346,7 @@ def _climb_columns(hand, inc, rot, Q, strips, todo):
         raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
     path = Continuation(members)
     path.advance(q, everyone, inc[k0])
-    # Levels: the grid rows and the continuation levels (the steady state's path).
-    n_levels = int(round(math.pi / CONTINUATION_STEP))
-    levels = np.union1d(np.round(-0.5 * math.pi + CONTINUATION_STEP * np.arange(n_levels + 1), 12), np.round(inc, 12))
+    levels = climb_levels(inc)
     rows = set(np.round(inc, 12).tolist())
     current = inc[k0].copy()
     history = [[(float(current[m]), q[m].copy())] for m in range(members)]

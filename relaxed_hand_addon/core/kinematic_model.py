@@ -68,7 +68,7 @@ class KinematicModel:
         fine = FoldColumns.empty() if self.fine is None else self.fine
         fine.check(n_i, n_r)
         put(self, "fine", fine)
-        put(self, "_fine", fine.tables(n_i, n_r, step))
+        put(self, "_fine", fine.tables(n_i, n_r))
         put(self, "_step", step)
         put(self, "_n", (n_i, n_r))
         put(self, "_rot", rot_x)

@@ -25,7 +25,7 @@ from .dofs import N_DOF
 from .errors import RelaxedHandError
 from .forearm import forearm_rotation, orientation
 from . import fold_columns
-from .branches import CONTINUATION_STEP, Continuation, Snaps, Solver, climb
+from .branches import Continuation, Snaps, Solver, climb, climb_levels
 
 SWEEP_SECONDS = 8.0
 
@@ -52,10 +52,7 @@ def _march_rows(hand, incs, rots, progress=None, share=1.0):
     them (fold_columns.py).  Returns the poses and, per column, the
     inclinations at the top of each step that jumped.
     """
-    n_levels = int(round(math.pi / CONTINUATION_STEP))
-    levels = set(np.round(-0.5 * math.pi + CONTINUATION_STEP * np.arange(n_levels + 1), 12))
-    levels |= set(np.round(incs, 12))
-    levels = sorted(v for v in levels if v <= incs[-1] + 1e-12)
+    levels = [float(v) for v in climb_levels(incs)]
     n_r = len(rots)
     Q = np.empty((len(incs), n_r, N_DOF))
     rows = {round(float(x), 12): i for i, x in enumerate(incs)}
