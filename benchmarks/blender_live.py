@@ -82,6 +82,38 @@ def live_benchmarks(frames=250, repeats=3):
     return out
 
 
+def _conventional_bake(scene, obj, hand, start, end):
+    """Seconds for the same kinematic bake written the way bone-physics add-ons bake:
+    per frame, evaluate the scene, look the pose up, set the bones, keyframe_insert each."""
+    import bpy
+
+    from relaxed_hand_addon import blender_rig, core, live
+
+    km, rig_hand, plan = live.hand_state(obj, hand)
+    token = live.suspend()
+    ad = obj.animation_data
+    saved = ad.action
+    scratch = saved.copy()
+    ad.action = scratch
+    try:
+        t = time.perf_counter()
+        for f in range(start, end + 1):
+            scene.frame_set(f)
+            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            q = km.lookup(*blender_rig.forearm_orientation(obj_eval, rig_hand))
+            bases = plan.bases(obj, obj_eval, q)
+            for name, _ in plan.mapped:
+                pb = obj.pose.bones[name]
+                blender_rig.set_basis(pb, bases[name])
+                pb.keyframe_insert(blender_rig.rotation_channels(pb)[0], frame=f)
+        return time.perf_counter() - t
+    finally:
+        ad.action = saved
+        bpy.data.actions.remove(scratch)
+        live.resume(token)
+        scene.frame_set(start)
+
+
 def bake_benchmarks():
     """Bakes on the sample scene (after live_benchmarks built its hands in this session)."""
     import bpy
@@ -131,12 +163,16 @@ def bake_benchmarks():
     insert = time.perf_counter() - t
     ad.action = saved
     bpy.data.actions.remove(scratch)
+    conventional = _conventional_bake(scene, obj, hand[0], 1, 1000)
     out.update({
         "kinematic_bake_1000_frames_one_hand_seconds": bulk,
         "keyframe_insert_same_keys_seconds": insert,
         "bulk_speedup_over_keyframe_insert": insert / bulk,
         # The same bake with keyframe_insert doing the writing: our reading and posing time plus theirs.
         "bake_speedup_over_keyframe_insert_bake": (bulk - rep["key_writing_seconds"] + insert) / bulk,
+        # A whole bake done the usual way (frame_set, pose the bones, keyframe_insert each, frame by frame).
+        "conventional_keyframe_insert_bake_seconds": conventional,
+        "bake_speedup_over_conventional_keyframe_insert_bake": conventional / bulk,
         "key_writing_seconds_bulk": rep["key_writing_seconds"],
         "key_writing_speedup": insert / rep["key_writing_seconds"],
         "keys_1000_frames": rep["keys_written"],

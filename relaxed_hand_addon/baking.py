@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
+from mathutils import Quaternion
 
 from . import blender_rig, core, live
 from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
@@ -38,15 +39,6 @@ class Track:
     rotations: np.ndarray  # (T,3,3) forearm frames, world
     captured: list = field(default_factory=list)  # at whole frames only
     key_frames: np.ndarray = None  # the whole frames keys are written at
-
-
-def _rot_paths(pb):
-    mode = pb.rotation_mode
-    if mode == "QUATERNION":
-        return "rotation_quaternion", 4
-    if mode == "AXIS_ANGLE":
-        return "rotation_axis_angle", 4
-    return "rotation_euler", 3
 
 
 def frame_range(scene, frames=None):
@@ -245,12 +237,12 @@ def _write_channels(obj, action, per_hand):
     existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
     keys = 0
     for hand, plan, track, q in per_hand:
-        bases = [plan.bases_from(track.captured[n], q[n]) for n in range(len(track.key_frames))]
+        bases = plan.bases_many(track.captured, q)
         for name, _ in plan.mapped:
             pb = obj.pose.bones[name]
-            path_attr, size = _rot_paths(pb)
+            path_attr, size = blender_rig.rotation_channels(pb)
             path = f'pose.bones["{name}"].{path_attr}'
-            values = _channel_values(pb, [b[name] for b in bases])
+            values = _channel_values(pb, bases[name])
             for i in range(size):
                 old = existing.get((path, i))
                 if old is not None:
@@ -262,18 +254,19 @@ def _write_channels(obj, action, per_hand):
 
 
 def _channel_values(pb, quats):
-    """(T, size) channel values in the bone's rotation mode, sign/wrap-continuous."""
+    """(T, size) channel values in the bone's rotation mode, sign/wrap-continuous.
+
+    ``quats``: (T, 4) quaternions (w, x, y, z)."""
+    quats = np.asarray(quats, dtype=float)
     mode = pb.rotation_mode
+    if mode == "QUATERNION":
+        # Flip signs so that consecutive keys interpolate the short way round.
+        flips = np.concatenate([[False], np.sum(quats[1:] * quats[:-1], axis=1) < 0])
+        return quats * np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)[:, None]
     out = []
     prev = None
-    for q in quats:
-        if mode == "QUATERNION":
-            v = q.copy()
-            if prev is not None and v.dot(prev) < 0:
-                v.negate()
-            prev = v
-            out.append(tuple(v))
-        elif mode == "AXIS_ANGLE":
+    for q in map(Quaternion, quats):
+        if mode == "AXIS_ANGLE":
             axis, angle = q.to_axis_angle()
             out.append((angle, axis[0], axis[1], axis[2]))
         else:

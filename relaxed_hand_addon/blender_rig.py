@@ -12,6 +12,7 @@ from mathutils import Matrix, Quaternion, Vector
 
 from . import core
 from .core.errors import GeometryError
+from .core.rotations import matrix_to_quat
 from .rig_geometry import measure
 from .rig_mapping import Bone, HandMapping, detect_hands
 
@@ -211,6 +212,55 @@ class PosePlan:
         return out
 
 
+    def bases_many(self, captured, Q):
+        """:meth:`bases_from` for many frames at once: {bone: (T, 4) quaternions (w, x, y, z)}.
+
+        ``captured``: what :meth:`capture` returned at each of T frames; ``Q``:
+        (T, 23) angles.  The same products as :meth:`bases_from`, stacked in
+        numpy (a bake of a thousand frames costs about as much as a few frames
+        done one by one); the quaternions have w >= 0.
+        """
+        T = len(captured)
+        if T == 0:
+            return {name: np.zeros((0, 4)) for name, _ in self.mapped}
+        ev = {n: np.array([c[0][n] for c in captured]) for n in self.need_eval}
+        ba = {n: np.array([c[1][n] for c in captured]) for n in self.need_basis}
+        rest = {n: _np3(self.rest[n]) for n in self.parent}
+        F = _np3(self.F)
+        seg = self.tree.body_frames(Q)[0]
+        R_rest_T = np.array([_np3(r) for r in self.R_rest_T])
+        A = ev[self.forearm] @ (rest[self.forearm].T @ F)
+        desired = {name: A @ seg[:, k] @ (R_rest_T[k] @ F.T @ rest[name]) for name, k in self.mapped}
+        hand_turn = desired[self.hand] @ np.swapaxes(ev[self.hand], 1, 2)
+        posed = {}
+
+        def posed_rotation(name):
+            R = posed.get(name)
+            if R is None:
+                R = desired.get(name)
+                if R is None:
+                    p = self.parent[name]
+                    if name in ba:
+                        R = posed_rotation(p) @ (rest[p].T @ rest[name]) @ ba[name]
+                    else:
+                        R = ev[name]
+                        if name not in self.hand_ancestors and name != self.forearm:
+                            R = hand_turn @ R
+                posed[name] = R
+            return R
+
+        out = {}
+        for name, _ in self.mapped:
+            p = self.parent[name]
+            R = desired[name]
+            if p is None:
+                local = rest[name].T @ R
+            else:
+                local = (rest[name].T @ rest[p]) @ np.swapaxes(posed_rotation(p), 1, 2) @ R
+            out[name] = matrix_to_quat(local)
+        return out
+
+
 def _under_any(bone, names):
     p = bone.parent
     while p is not None:
@@ -228,6 +278,16 @@ def get_basis(pb):
         w = pb.rotation_axis_angle
         return Quaternion((w[1], w[2], w[3]), w[0])
     return pb.rotation_euler.to_quaternion()
+
+
+def rotation_channels(pb):
+    """(property name, channel count) of a pose bone's rotation in its rotation mode."""
+    mode = pb.rotation_mode
+    if mode == "QUATERNION":
+        return "rotation_quaternion", 4
+    if mode == "AXIS_ANGLE":
+        return "rotation_axis_angle", 4
+    return "rotation_euler", 3
 
 
 def set_basis(pb, quat):
@@ -268,5 +328,6 @@ __all__ = [
     "forearm_orientation",
     "get_basis",
     "measure_hand",
+    "rotation_channels",
     "set_basis",
 ]

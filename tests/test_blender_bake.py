@@ -42,17 +42,63 @@ def test_kinematic_bake_keeps_the_animators_keys(built_file):
             assert len(pts) == 250  # one key per frame
         else:
             assert pts == before[key]  # everything else exactly as the animator keyed it
-    # The baked pose is the live pose.
-    sc = bpy.context.scene
-    sc.frame_set(144)
-    baked_q = obj.pose.bones["f_index.02.R"].rotation_quaternion.copy()
+    # The baked pose is the live pose, bone for bone.
+    baked_pose = posed(obj, sorted(mapped), FRAMES)
     assert bpy.ops.relaxed_hand.restore_action() == {"FINISHED"}
     assert obj.animation_data.action == original
-    obj.relaxed_hand.hands[1].enabled = True
-    sc.frame_set(144)
-    live_q = obj.pose.bones["f_index.02.R"].rotation_quaternion.copy()
-    obj.relaxed_hand.hands[1].enabled = False
-    assert baked_q.rotation_difference(live_q).angle < math.radians(0.05)
+    assert_live_pose_matches(obj, baked_pose)
+
+
+FRAMES = (1, 60, 105, 144, 200)
+
+
+def posed(obj, bones, frames):
+    """{(frame, bone): evaluated 3x3 rotation in armature space} as numpy."""
+    sc = bpy.context.scene
+    out = {}
+    for f in frames:
+        sc.frame_set(f)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        for b in bones:
+            out[(f, b)] = np.array(ev.pose.bones[b].matrix.to_3x3().normalized())
+    return out
+
+
+def assert_live_pose_matches(obj, baked_pose, sides=("left", "right"), tolerance_deg=0.05):
+    """The live handler (these hands on) poses the bones as the bake played back did."""
+    for h in obj.relaxed_hand.hands:
+        h.enabled = h.side in sides
+    bones = sorted({b for _, b in baked_pose})
+    live_pose = posed(obj, bones, sorted({f for f, _ in baked_pose}))
+    for h in obj.relaxed_hand.hands:
+        h.enabled = False
+    for key, R in baked_pose.items():
+        cos = np.clip((np.trace(R.T @ live_pose[key]) - 1.0) / 2.0, -1.0, 1.0)
+        assert math.degrees(math.acos(cos)) < tolerance_deg, key
+
+
+def test_bake_writes_each_bones_own_rotation_mode(built_file):
+    # Euler and axis-angle bones get keys in their own channels, continuous
+    # across frames, and play back the same pose as quaternion bones do.
+    obj = reopen(built_file)
+    modes = {"f_index.02.R": "XYZ", "f_middle.01.R": "ZXY", "thumb.02.R": "AXIS_ANGLE"}
+    for name, mode in modes.items():
+        obj.pose.bones[name].rotation_mode = mode
+    assert bpy.ops.relaxed_hand.bake(mode="kinematic", hands="right") == {"FINISHED"}
+    paths = {fc.data_path for fc in object_fcurves(obj)}
+    assert 'pose.bones["f_index.02.R"].rotation_euler' in paths
+    assert 'pose.bones["thumb.02.R"].rotation_axis_angle' in paths
+    assert 'pose.bones["f_index.02.R"].rotation_quaternion' not in paths
+    euler = [fc for fc in object_fcurves(obj) if fc.data_path == 'pose.bones["f_index.02.R"].rotation_euler']
+    for fc in euler:
+        values = np.array([k.co[1] for k in fc.keyframe_points])
+        assert np.max(np.abs(np.diff(values))) < math.radians(90)  # no wrap-around jumps
+    right = [h for h in obj.relaxed_hand.hands if h.side == "right"][0]
+    bones = [right.bone_hand] + [getattr(right, f"bone_{d}_{i}") for d in ("thumb", "index", "middle", "ring", "little")
+                                 for i in (1, 2, 3)]
+    baked_pose = posed(obj, bones, FRAMES)
+    assert bpy.ops.relaxed_hand.restore_action() == {"FINISHED"}
+    assert_live_pose_matches(obj, baked_pose, sides=("right",))
 
 
 def test_dynamic_bake_lags_in_the_flick_and_starts_relaxed(built_file):

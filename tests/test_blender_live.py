@@ -20,6 +20,7 @@ from blender_helpers import (  # noqa: E402
 from relaxed_hand_addon import blender_rig, core, live  # noqa: E402
 from relaxed_hand_addon.core import paper_data  # noqa: E402
 from relaxed_hand_addon.core.dofs import DOF_INDEX  # noqa: E402
+from mathutils import Quaternion  # noqa: E402
 
 pytestmark = pytest.mark.blender
 GRID = "6"  # calibration orientations are grid nodes at 6 degrees too; builds 4x faster
@@ -254,6 +255,33 @@ def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
     R_core, _ = tuned.tree.body_frames(q[None])
     for k, R in enumerate(plan.segment_rotations(q)):
         assert np.allclose(np.array(R), R_core[0, k], atol=1e-6)
+
+
+
+def test_pose_plan_batch_matches_one_frame_at_a_time(tmp_path):
+    # Bakes pose a thousand frames at once (numpy); the live handler one at a
+    # time (mathutils).  Same rig, frames and angles: the same local rotations.
+    register_addon()
+    obj = open_sample(tmp_path)
+    mapping = [m for m in blender_rig.find_hands(obj) if m.side == "right"][0]
+    rig_hand = blender_rig.measure_hand(obj, mapping)
+    tuned = core.tune(rig_hand.geometry, fit_damping=False)
+    plan = blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+    assert plan.need_basis  # the metarig's palm bones sit between the hand and the fingers
+    scene = bpy.context.scene
+    frames = (1, 60, 105, 144, 200)
+    captured = []
+    for f in frames:
+        scene.frame_set(f)
+        captured.append(plan.capture(obj, obj.evaluated_get(bpy.context.evaluated_depsgraph_get())))
+    Q = np.random.default_rng(7).uniform(-0.6, 1.2, (len(frames), 23))
+    batch = plan.bases_many(captured, Q)
+    for n in range(len(frames)):
+        one = plan.bases_from(captured[n], Q[n])
+        for name, _ in plan.mapped:
+            q = Quaternion(batch[name][n])
+            assert q.rotation_difference(one[name]).angle < 1e-6, (name, frames[n])
+    assert all(v.shape == (0, 4) for v in plan.bases_many([], Q[:0]).values())
 
 
 RIGIFY_SCRIPT = r"""
