@@ -12,10 +12,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import ROOT, activate, register_addon, reopen  # noqa: E402
+from blender_helpers import ROOT, activate, pose_forearm, register_addon, reopen  # noqa: E402
 
-from relaxed_hand_addon import baking, cli  # noqa: E402
-from relaxed_hand_addon.anim_compat import action_fcurves, object_fcurves  # noqa: E402
+from relaxed_hand_addon import baking, blender_rig, cli, core, live  # noqa: E402
+from relaxed_hand_addon.anim_compat import action_fcurves, assign_action, object_fcurves  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -306,3 +306,43 @@ def test_baked_action_survives_fbx_and_gltf_round_trips(built_file, tmp_path, fm
     assert worst < 0.5, worst
     # and the hands really move over these frames (the comparison is not trivially zero)
     assert max(math.degrees(q.angle) for q in before.values()) > 5.0
+
+
+def test_dynamic_bake_settles_after_the_arm_stops(built_file):
+    # A brisk raise (about 50 degrees in a quarter second) that stops dead and
+    # holds for two seconds.  During the move the hand lags its relaxed pose;
+    # after the stop it settles at the rate Table 1's relaxation times set
+    # (wrist 0.48 s, fingers 0.38 s to 5 %): the lag at the stop falls below a
+    # fifth by 0.5 s and below 1 degree by 1 s, without overshooting back.
+    obj = reopen(built_file)
+    scene = bpy.context.scene
+    fps = scene.render.fps / scene.render.fps_base
+    hand = [h for h in obj.relaxed_hand.hands if h.side == "right"][0]
+    km, rig_hand, _ = live.hand_state(obj, hand)
+    assign_action(obj, bpy.data.actions.new("raise and hold"))
+    stop = 7
+    end = stop + int(2 * fps)
+    for f, (inc, rot) in ((1, (-5.0, 0.0)), (stop, (45.0, 60.0)), (end, (45.0, 60.0))):
+        scene.frame_set(f)
+        pose_forearm(obj, rig_hand, math.radians(inc), math.radians(rot))
+        obj.pose.bones[rig_hand.mapping.forearm].keyframe_insert("rotation_quaternion", frame=f)
+    assert bpy.ops.relaxed_hand.bake(mode="dynamic", hands="right", use_scene_range=False, frame_start=1,
+                                     frame_end=end) == {"FINISHED"}
+    angles = {}
+    for f in range(stop, end + 1):
+        scene.frame_set(f)
+        angles[f] = blender_rig.bone_angles(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
+    settled = angles[end]
+    # Settled where the kinematic model says (this 10-degree test grid interpolates to a few degrees).
+    ref = core.steady_state(km.hand, *blender_rig.forearm_orientation(
+        obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand))
+    assert math.degrees(np.nanmax(np.abs(settled - ref))) < 3.0
+
+    def residual(f):
+        return math.degrees(np.nanmax(np.abs(angles[f] - settled)))
+
+    after = lambda seconds: stop + int(round(seconds * fps))  # noqa: E731
+    assert residual(stop) > 10.0  # the hand lags a brisk move
+    assert residual(after(0.5)) < 0.2 * residual(stop)
+    assert residual(after(1.0)) < 1.0
+    assert max(residual(f) for f in range(after(1.0), end + 1)) < 1.0  # no swing back
