@@ -21,7 +21,7 @@ import numpy as np
 from .dofs import N_DOF
 from .forearm import gravity_vectors
 from .paper_data import GRAVITY_M_S2
-from .statics import MAX_ITERATIONS, equilibrium
+from .statics import MAX_ITERATIONS, equilibrium, tangents
 
 # The relaxed pose of an orientation is reached along the paper's sweep:
 # from the hanging hand, raising the forearm at constant rotation through
@@ -38,6 +38,9 @@ JUMP_RAD = math.radians(8.0)
 BRANCH_TOLERANCE = math.radians(0.1)
 FOLD_TOLERANCE = 1e-4  # rad (about 0.006 degree)
 MAX_SNAPS_PER_STEP = 8
+# A bisection's first probe this close (relative to the step's jump) to the
+# middle of the step's chord says the step only crossed a steep stretch.
+SMOOTH_FRACTION = 0.25
 # A bisection probe only asks whether the branch still exists there: a solve
 # that has not settled near the branch in this many Newton steps has left it.
 PROBE_ITERATIONS = 6
@@ -73,6 +76,15 @@ class Solver:
         G = gravity_vectors(levels, self.rotations[members]) * GRAVITY_M_S2
         q, ok, _ = equilibrium(self.tree, G, *self.params, q0=q0, max_iterations=max_iterations)
         return q, ok
+
+    def tangents(self, members, levels, q):
+        """dq/d(inclination) (N,23) of equilibria q at these members' levels (NaN at a fold)."""
+        levels = np.asarray(levels, dtype=float)
+        r = self.rotations[members]
+        G = gravity_vectors(levels, r) * GRAVITY_M_S2
+        si = np.sin(levels)
+        dG = np.stack([-np.cos(levels), np.sin(r) * si, np.cos(r) * si], axis=-1) * GRAVITY_M_S2
+        return tangents(self.tree, q, G, dG, *self.params)
 
 
 def _dist(a, b):
@@ -116,14 +128,26 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
         qa, x_up = q_lo[pending], x[pending]
         jump = _dist(x_up, qa)
         visited = []
+        first = True
         while np.max(b - a) > tolerance:
-            mid = 0.5 * (a + b)
-            y, settled = solve(m_idx, mid, qa, PROBE_ITERATIONS)
-            below = settled & (_dist(y, qa) < 0.5 * jump)
-            visited.append((mid[below], y[below], pending[below]))
-            a = np.where(below, mid, a)
-            qa = np.where(below[:, None], y, qa)
-            b = np.where(below, b, mid)
+            wide = np.nonzero(b - a > tolerance)[0]
+            mid = 0.5 * (a[wide] + b[wide])
+            y, settled = solve(m_idx[wide], mid, qa[wide], PROBE_ITERATIONS)
+            below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
+            if first:
+                # Halfway up the step the pose is halfway between its ends: a
+                # steep stretch of one branch, not a fold (nothing to bracket).
+                smooth = settled & (_dist(y, 0.5 * (qa[wide] + x_up[wide])) < SMOOTH_FRACTION * jump[wide])
+                a[wide[smooth]] = b[wide[smooth]]
+                qa[wide[smooth]] = x_up[wide[smooth]]
+                below &= ~smooth
+                first = False
+            above = ~below & (b[wide] - a[wide] > tolerance)  # smooth ones are closed already
+            hit = wide[below]
+            visited.append((mid[below], y[below], pending[hit]))
+            a[hit] = mid[below]
+            qa[hit] = y[below]
+            b[wide[above]] = mid[above]
         # The upper end of the bracket, on the branch the long step found.
         qb, _ = solve(m_idx, b, x_up)
         snap = _dist(qb, qa) > SNAP_RAD
@@ -159,6 +183,40 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
     path.advance(q, members, targets)
     path.forget(members[snapped])
     return ok
+
+
+def sharpen(solve, snaps, tolerance=FOLD_TOLERANCE):
+    """Narrow every fold bracket in ``snaps`` to ``tolerance``, all folds in one batch.
+
+    A climb brackets each fold only as finely as its branch decision needs;
+    where the folds themselves are stored, this bisects further along the
+    lower branch (the same probes as the climb's) and solves the upper end
+    afresh from the upper branch.  Updates ``snaps`` in place.
+    """
+    if not snaps.member:
+        return
+    member = np.array(snaps.member, dtype=np.intp)
+    a, b = np.array(snaps.lo), np.array(snaps.hi)
+    qa, qb = np.array(snaps.q_lo), np.array(snaps.q_hi)
+    jump = _dist(qb, qa)
+    hi_before = b.copy()
+    while np.max(b - a) > tolerance:
+        wide = np.nonzero(b - a > tolerance)[0]
+        mid = 0.5 * (a[wide] + b[wide])
+        y, settled = solve(member[wide], mid, qa[wide], PROBE_ITERATIONS)
+        below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
+        for n in np.nonzero(below)[0]:
+            snaps.approach[wide[n]].append((float(mid[n]), y[n].copy()))
+        a[wide[below]] = mid[below]
+        qa[wide[below]] = y[below]
+        b[wide[~below]] = mid[~below]
+    moved = np.nonzero(b < hi_before)[0]
+    if len(moved):
+        y, _ = solve(member[moved], b[moved], qb[moved])
+        qb[moved] = y
+    for k in range(len(member)):
+        snaps.lo[k], snaps.hi[k] = float(a[k]), float(b[k])
+        snaps.q_lo[k], snaps.q_hi[k] = qa[k].copy(), qb[k].copy()
 
 
 def climb_levels(rows):

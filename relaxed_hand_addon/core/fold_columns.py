@@ -388,17 +388,30 @@ def _refine_nodes(solve, nodes, folds):
                 and pts[k + 1][0] - pts[k][0] > 4 * MIN_NODE_GAP]
 
     work = [(m, a, b) for m, pts in enumerate(nodes) for a, b in stretches(m, pts)]
+    slope = {}  # id(node) -> dq/d(inclination), computed for the nodes that end a stretch
     for _ in range(MAX_REFINE_ROUNDS):
         if not work:
             break
         member = np.array([m for m, _, _ in work])
+        need = {id(p): (m, p) for m, a, b in work for p in (a, b) if id(p) not in slope}
+        if need:
+            mm = np.array([m for m, _ in need.values()])
+            t = solve.tangents(mm, np.array([p[0] for _, p in need.values()]), np.array([p[1] for _, p in need.values()]))
+            slope.update(zip(need.keys(), t))
         la = np.array([a[0] for _, a, _ in work])
         lb = np.array([b[0] for _, _, b in work])
         qa = np.array([a[1] for _, a, _ in work])
         qb = np.array([b[1] for _, _, b in work])
         mid = 0.5 * (la + lb)
         guess = 0.5 * (qa + qb)
-        y, ok = solve(member, mid, guess)
+        # Start Newton from the cubic Hermite midpoint (the ends' slopes), unless
+        # a slope is steep beyond the stretch itself (a fold's square root).
+        ta = np.array([slope[id(a)] for _, a, _ in work])
+        tb = np.array([slope[id(b)] for _, _, b in work])
+        bend = (lb - la)[:, None] / 8.0 * (ta - tb)
+        tame = np.all(np.isfinite(bend), axis=1) & (np.max(np.abs(np.nan_to_num(bend)), axis=1)
+                                                    < 0.5 * np.max(np.abs(qb - qa), axis=1))
+        y, ok = solve(member, mid, np.where(tame[:, None], guess + np.nan_to_num(bend), guess))
         margin = math.radians(5.0)
         on_branch = ok & np.all((y > np.minimum(qa, qb) - margin) & (y < np.maximum(qa, qb) + margin), axis=1)
         error = np.max(np.abs(y - guess), axis=1)

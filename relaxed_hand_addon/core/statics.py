@@ -67,32 +67,23 @@ def equilibrium(
             V = V + _penalty(qq, lo, hi, k_lim)[0]
         return V
 
-    eye = np.eye(N_DOF)
+    # Torques, their Jacobian and the potential at the current poses.  The line
+    # search evaluates all three at its trial point, so an accepted step has
+    # them ready for the next iteration: one tree evaluation per Newton step.
+    tau_all, J_all, U_all = tree.statics(q_all, G_all)
     todo = np.arange(N)  # samples still iterating
     for _ in range(max_iterations):
         if len(todo) == 0:
             break
         q, G = q_all[todo], G_all[todo]
         n = len(todo)
-        tau, J, U = tree.statics(q, G)
-        grad = -tau + ks * (q - qd)
-        H = -J + np.diag(ks)
-        if not hard:
-            _, pg, ph = _penalty(q, lo, hi, k_lim)
-            grad = grad + pg
-            H = H + ph[:, :, None] * eye
-        active = np.broadcast_to(fixed, (n, N_DOF)).copy()
-        if hard:
-            active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
-        g = np.where(active, 0.0, grad)
+        g, Hf, active = _free_system(tau_all[todo], J_all[todo], q, qd, ks, lo, hi, hard, k_lim, fixed)
         done = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
-        mask = active[:, :, None] | active[:, None, :]
-        Hf = np.where(mask, 0.0, H) + active[:, :, None] * eye
         step = np.where(active, 0.0, _newton_step(Hf, g))
-        V0 = V_of(q, U)
+        V0 = V_of(q, U_all[todo])
         slope = np.sum(g * step, axis=1)
         alpha = np.ones(n)
-        q_new = q.copy()
+        moved = np.zeros(n)
         pending = ~done
         for _ls in range(40):
             idx = np.nonzero(pending)[0]
@@ -101,17 +92,17 @@ def equilibrium(
             trial = q[idx] + alpha[idx, None] * step[idx]
             if hard:
                 trial = np.where(fixed, trial, np.clip(trial, lo, hi))
-            V1 = V_of(trial, tree.energy(trial, G[idx]))
-            ok = V1 <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
-            q_new[idx[ok]] = trial[ok]
-            pending[idx[ok]] = False
+            t_tau, t_J, t_U = tree.statics(trial, G[idx])
+            ok = V_of(trial, t_U) <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
+            took = idx[ok]
+            moved[took] = np.max(np.abs(trial[ok] - q[took]), axis=1)
+            at = todo[took]
+            q_all[at], tau_all[at], J_all[at], U_all[at] = trial[ok], t_tau[ok], t_J[ok], t_U[ok]
+            pending[took] = False
             alpha[idx[~ok]] *= 0.5
-        moved = np.max(np.abs(q_new - q), axis=1)
-        q_all[todo] = q_new
         done |= moved < STEP_TOLERANCE
         todo = todo[~done]
-    tau = tree.gravity_torques(q_all, G_all)
-    grad = -tau + ks * (q_all - qd)
+    grad = -tau_all + ks * (q_all - qd)
     if not hard:
         grad = grad + _penalty(q_all, lo, hi, k_lim)[1]
     free = ~np.broadcast_to(fixed, (N, N_DOF))
@@ -120,6 +111,51 @@ def equilibrium(
     residual = np.max(np.abs(np.where(free, grad, 0.0)), axis=1)
     converged = residual < 1e-8
     return q_all, converged, residual
+
+
+def _free_system(tau, J, q, qd, ks, lo, hi, hard, k_lim, fixed):
+    """Gradient and Hessian of V restricted to the free DOFs: (g, Hf, active).
+
+    Active DOFs (fixed, or pressed onto a hard limit) get a zero gradient and
+    an identity row and column, so a Newton step or a tangent leaves them be.
+    """
+    n = q.shape[0]
+    eye = np.eye(N_DOF)
+    grad = -tau + ks * (q - qd)
+    H = -J + np.diag(ks)
+    if not hard:
+        _, pg, ph = _penalty(q, lo, hi, k_lim)
+        grad = grad + pg
+        H = H + ph[:, :, None] * eye
+    active = np.broadcast_to(fixed, (n, N_DOF)).copy()
+    if hard:
+        active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
+    g = np.where(active, 0.0, grad)
+    mask = active[:, :, None] | active[:, None, :]
+    Hf = np.where(mask, 0.0, H) + active[:, :, None] * eye
+    return g, Hf, active
+
+
+def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limit_mode="mujoco",
+             limit_stiffness=None):
+    """dq/ds (N,23) of equilibria q (N,23) as gravity changes at ``gravity_rate`` = dG/ds (N,3).
+
+    Differentiating ks (q - qd) - tau(q, G) = 0: H dq/ds = tau(q, dG/ds) on the
+    free DOFs (tau is linear in G); DOFs held on a limit stay there.  Where H
+    is singular (at a fold) the tangent is not finite: NaN rows.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    rng = np.asarray(ranges, dtype=float)
+    k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
+    tau, J, _ = tree.statics(q, gravity)
+    _, Hf, active = _free_system(tau, J, q, np.asarray(set_points, dtype=float), np.asarray(stiffness, dtype=float),
+                                 rng[:, 0], rng[:, 1], limit_mode == "mujoco", k_lim, np.zeros(N_DOF, dtype=bool))
+    rhs = np.where(active, 0.0, tree.gravity_torques(q, gravity_rate))
+    out = np.full(q.shape, np.nan)
+    ok = np.linalg.cond(Hf) < 1e12
+    if ok.any():
+        out[ok] = np.linalg.solve(Hf[ok], rhs[ok][:, :, None])[:, :, 0]
+    return out
 
 
 def _newton_step(H, g):

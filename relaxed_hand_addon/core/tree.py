@@ -87,35 +87,63 @@ class Tree:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         N = q.shape[0]
         B = len(self.parent)
-        K, K2, eye = self._axis_matrices
-        # Rodrigues about each joint's fixed local axis, all joints at once; applied
-        # on the right (MuJoCo's order: body frame first, then each joint in turn).
-        local = eye + np.sin(q)[:, :, None, None] * K + (1.0 - np.cos(q))[:, :, None, None] * K2
-        Rb = [None] * B
-        pb = [None] * B
-        frame_before = np.empty((N, N_DOF, 3, 3))
-        anchors = np.empty((N, N_DOF, 3))
-        for i in range(B):
-            p = self.parent[i]
-            if p < 0:
-                R = np.broadcast_to(self.body_R0[i], (N, 3, 3))
-                pos = np.broadcast_to(self.body_p0[i], (N, 3))
+        basis = self._axis_matrices
+        # Rodrigues about each joint's fixed local axis, all joints at once, as one
+        # product with [1, sin, 1 - cos]; an identity "joint" (index N_DOF) pads
+        # bodies with fewer joints.
+        coef = np.ones((N, N_DOF + 1, 1, 3))
+        coef[:, :N_DOF, 0, 1] = np.sin(q)
+        coef[:, :N_DOF, 0, 2] = 1.0 - np.cos(q)
+        coef[:, N_DOF, 0, 1:] = 0.0
+        local = np.matmul(coef, basis).reshape(N, N_DOF + 1, 3, 3)
+        Rb = np.empty((N, B, 3, 3))
+        pb = np.empty((N, B, 3))
+        frame_before = np.empty((N, N_DOF + 1, 3, 3))
+        anchors = np.empty((N, N_DOF + 1, 3))
+        # One depth of the tree at a time (a handful of batched products instead
+        # of a Python loop over bodies: this runs thousands of times per build).
+        # Joints apply on the right, in order: MuJoCo's body frame, then each joint.
+        for bodies, parents, slots in self._levels:
+            if parents is None:
+                R = np.broadcast_to(self.body_R0[bodies], (N, len(bodies), 3, 3))
+                pos = np.broadcast_to(self.body_p0[bodies], (N, len(bodies), 3))
             else:
-                R = Rb[p] @ self.body_R0[i]
-                pos = pb[p] + Rb[p] @ self.body_p0[i]
-            for k in self.body_joints[i]:
-                frame_before[:, k] = R
-                anchors[:, k] = pos
-                R = R @ local[:, k]
-            Rb[i] = R
-            pb[i] = pos
+                Rp = Rb[:, parents]
+                R = np.matmul(Rp, self.body_R0[bodies])
+                pos = pb[:, parents] + np.matmul(Rp, self.body_p0[bodies][:, :, None])[..., 0]
+            for ks in slots:
+                frame_before[:, ks] = R
+                anchors[:, ks] = pos
+                R = np.matmul(R, local[:, ks])
+            Rb[:, bodies] = R
+            pb[:, bodies] = pos
         # matmul, not einsum: several times faster for these small stacked products.
-        axes = np.matmul(frame_before, self.joint_axis[:, :, None])[..., 0]
-        Rs = np.stack(Rb, axis=1)
-        com = np.stack(pb, axis=1) + np.matmul(Rs, self.body_com[:, :, None])[..., 0]
+        axes = np.matmul(frame_before[:, :N_DOF], self.joint_axis[:, :, None])[..., 0]
+        com = pb + np.matmul(Rb, self.body_com[:, :, None])[..., 0]
+        anchors = anchors[:, :N_DOF]
         if with_frames:
-            return axes, anchors, com, Rs, np.stack(pb, axis=1)
+            return axes, anchors, com, Rb, pb
         return axes, anchors, com
+
+    @property
+    def _levels(self):
+        """Per depth: (bodies, their parents or None at the root, joint slots padded with N_DOF)."""
+        cached = self.__dict__.get("_lv")
+        if cached is None:
+            depth = np.zeros(len(self.parent), dtype=int)
+            for i, p in enumerate(self.parent):
+                depth[i] = 0 if p < 0 else depth[p] + 1  # parents precede children (MuJoCo order)
+            cached = []
+            for d in range(depth.max() + 1):
+                bodies = np.nonzero(depth == d)[0]
+                width = max(len(self.body_joints[b]) for b in bodies)
+                slots = np.full((width, len(bodies)), N_DOF, dtype=np.intp)
+                for n, b in enumerate(bodies):
+                    slots[:len(self.body_joints[b]), n] = self.body_joints[b]
+                cached.append((bodies, None if d == 0 else self.parent[bodies], [s for s in slots]))
+            cached = tuple(cached)
+            object.__setattr__(self, "_lv", cached)
+        return cached
 
     def body_frames(self, q):
         """(rotations (N,B,3,3), origins (N,B,3)) of every body in the forearm frame."""
@@ -124,12 +152,15 @@ class Tree:
 
     @property
     def _axis_matrices(self):
+        """(N_DOF + 1, 3, 9): per joint the flattened [I, K, K^2] of its axis (identity last)."""
         cached = self.__dict__.get("_K")
         if cached is None:
-            K = np.zeros((N_DOF, 3, 3))
+            cached = np.zeros((N_DOF + 1, 3, 9))
+            cached[:, 0] = np.eye(3).ravel()
             for k, (x, y, z) in enumerate(self.joint_axis):
-                K[k] = [[0, -z, y], [z, 0, -x], [-y, x, 0]]
-            cached = (K, K @ K, np.eye(3))
+                K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+                cached[k, 1] = K.ravel()
+                cached[k, 2] = (K @ K).ravel()
             object.__setattr__(self, "_K", cached)
         return cached
 
