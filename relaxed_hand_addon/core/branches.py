@@ -73,6 +73,7 @@ class Solver:
         return cls(hand.tree, params, rotations)
 
     def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS):
+        """(q, converged) at these members' levels, Newton from q0."""
         G = gravity_vectors(levels, self.rotations[members]) * GRAVITY_M_S2
         q, ok, _ = equilibrium(self.tree, G, *self.params, q0=q0, max_iterations=max_iterations)
         return q, ok
@@ -89,6 +90,41 @@ class Solver:
 
 def _dist(a, b):
     return np.max(np.abs(a - b), axis=-1)
+
+
+def _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance):
+    """Bracket the end of each member's lower branch in [a, b] to ``tolerance`` by bisection.
+
+    ``qa``: the branch's poses at ``a``; ``x_up``: the long step's result at
+    ``b``; ``jump``: how far apart they are.  A probe solves from the last
+    lower-branch pose and is "below" when it settles near it.  The first
+    probe (the middle of the step) also tells a steep stretch from a fold:
+    there the bracket is closed at once (a = b, on the long step's pose).
+    Returns (a, qa, b, visited [(inclinations, poses, member positions)]).
+    """
+    a, b, qa = a.copy(), b.copy(), qa.copy()
+    visited = []
+    first = True
+    while np.max(b - a) > tolerance:
+        wide = np.nonzero(b - a > tolerance)[0]
+        x = 0.5 * (a[wide] + b[wide])
+        y, settled = solve(m_idx[wide], x, qa[wide], PROBE_ITERATIONS)
+        below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
+        smooth = np.zeros(len(wide), dtype=bool)
+        if first:
+            # Halfway up the step the pose is halfway between its ends: a
+            # steep stretch of one branch, not a fold (nothing to bracket).
+            smooth = settled & (_dist(y, 0.5 * (qa[wide] + x_up[wide])) < SMOOTH_FRACTION * jump[wide])
+            a[wide[smooth]] = b[wide[smooth]]
+            qa[wide[smooth]] = x_up[wide[smooth]]
+            below &= ~smooth
+            first = False
+        hit = wide[below]
+        visited.append((x[below], y[below], hit))
+        a[hit], qa[hit] = x[below], y[below]
+        above = ~below & ~smooth
+        b[wide[above]] = x[above]
+    return a, qa, b, visited
 
 
 def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH_TOLERANCE, locate=True):
@@ -127,27 +163,8 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
         a, b = lo[pending], targets[pending]
         qa, x_up = q_lo[pending], x[pending]
         jump = _dist(x_up, qa)
-        visited = []
-        first = True
-        while np.max(b - a) > tolerance:
-            wide = np.nonzero(b - a > tolerance)[0]
-            mid = 0.5 * (a[wide] + b[wide])
-            y, settled = solve(m_idx[wide], mid, qa[wide], PROBE_ITERATIONS)
-            below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
-            if first:
-                # Halfway up the step the pose is halfway between its ends: a
-                # steep stretch of one branch, not a fold (nothing to bracket).
-                smooth = settled & (_dist(y, 0.5 * (qa[wide] + x_up[wide])) < SMOOTH_FRACTION * jump[wide])
-                a[wide[smooth]] = b[wide[smooth]]
-                qa[wide[smooth]] = x_up[wide[smooth]]
-                below &= ~smooth
-                first = False
-            above = ~below & (b[wide] - a[wide] > tolerance)  # smooth ones are closed already
-            hit = wide[below]
-            visited.append((mid[below], y[below], pending[hit]))
-            a[hit] = mid[below]
-            qa[hit] = y[below]
-            b[wide[above]] = mid[above]
+        a, qa, b, visited = _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance)
+        visited = [(lv, yy, pending[idx]) for lv, yy, idx in visited]
         # The upper end of the bracket, on the branch the long step found.
         qb, _ = solve(m_idx, b, x_up)
         snap = _dist(qb, qa) > SNAP_RAD
@@ -183,40 +200,6 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
     path.advance(q, members, targets)
     path.forget(members[snapped])
     return ok
-
-
-def sharpen(solve, snaps, tolerance=FOLD_TOLERANCE):
-    """Narrow every fold bracket in ``snaps`` to ``tolerance``, all folds in one batch.
-
-    A climb brackets each fold only as finely as its branch decision needs;
-    where the folds themselves are stored, this bisects further along the
-    lower branch (the same probes as the climb's) and solves the upper end
-    afresh from the upper branch.  Updates ``snaps`` in place.
-    """
-    if not snaps.member:
-        return
-    member = np.array(snaps.member, dtype=np.intp)
-    a, b = np.array(snaps.lo), np.array(snaps.hi)
-    qa, qb = np.array(snaps.q_lo), np.array(snaps.q_hi)
-    jump = _dist(qb, qa)
-    hi_before = b.copy()
-    while np.max(b - a) > tolerance:
-        wide = np.nonzero(b - a > tolerance)[0]
-        mid = 0.5 * (a[wide] + b[wide])
-        y, settled = solve(member[wide], mid, qa[wide], PROBE_ITERATIONS)
-        below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
-        for n in np.nonzero(below)[0]:
-            snaps.approach[wide[n]].append((float(mid[n]), y[n].copy()))
-        a[wide[below]] = mid[below]
-        qa[wide[below]] = y[below]
-        b[wide[~below]] = mid[~below]
-    moved = np.nonzero(b < hi_before)[0]
-    if len(moved):
-        y, _ = solve(member[moved], b[moved], qb[moved])
-        qb[moved] = y
-    for k in range(len(member)):
-        snaps.lo[k], snaps.hi[k] = float(a[k]), float(b[k])
-        snaps.q_lo[k], snaps.q_hi[k] = qa[k].copy(), qb[k].copy()
 
 
 def climb_levels(rows):
