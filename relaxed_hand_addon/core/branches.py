@@ -127,12 +127,18 @@ def _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance):
     return a, qa, b, visited
 
 
-def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH_TOLERANCE, locate=True):
+def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH_TOLERANCE, locate=True,
+          deferred=None):
     """Move ``members`` (index array) from ``levels`` to ``targets`` along their branches.
 
     ``q``: (N, 23) poses of the whole batch, updated in place for ``members``.
-    ``path``: the batch's :class:`Continuation` (its prediction, and its
-    history reset where a member snapped).  Returns (converged (len(members),) bool).
+    ``path``: the batch's :class:`Continuation` (its prediction; its history is
+    reset wherever the prediction failed).  Steps whose solve lands far from
+    the prediction are resolved by :func:`resolve_steps`, or, given a
+    ``deferred`` list, recorded there as (members, levels, targets, start poses,
+    long-step poses) and continued speculatively from the long step's pose
+    (the fine columns resolve all of them in one batch afterwards).
+    Returns (converged (len(members),) bool).
     """
     members = np.asarray(members, dtype=np.intp)
     targets = np.asarray(targets, dtype=float)
@@ -140,31 +146,55 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
     pred = path.predict(q, members, targets)
     x, ok = solve(members, targets, pred)
     lo = np.asarray(levels, dtype=float).copy()
-    q_lo = start
     pending = np.nonzero(_dist(x, pred) > DETECT_RAD)[0]
-    snapped = np.zeros(len(members), dtype=bool)
     if not locate:
         # Only note the steps that jumped (whole steps, folds not located).
-        jumped = pending[_dist(x[pending], start[pending]) > JUMP_RAD]
+        pending = pending[_dist(x[pending], start[pending]) > JUMP_RAD]
         if snaps is not None:
-            for k in jumped:
+            for k in pending:
                 snaps.member.append(int(members[k]))
                 snaps.lo.append(float(lo[k]))
                 snaps.hi.append(float(targets[k]))
                 snaps.q_lo.append(start[k].copy())
                 snaps.q_hi.append(x[k].copy())
                 snaps.approach.append([])
-        snapped[jumped] = True
-        pending = pending[:0]
+    elif deferred is not None:
+        if len(pending):
+            deferred.append((members[pending], lo[pending], targets[pending], start[pending], x[pending].copy()))
+            ok[pending] = True  # the resolution decides
+    elif len(pending):
+        x[pending], ok_p = resolve_steps(solve, members[pending], lo[pending], targets[pending], start[pending],
+                                         x[pending], snaps, tolerance)
+        ok[pending] = ok_p
+    q[members] = x
+    path.advance(q, members, targets)
+    path.forget(members[pending])
+    return ok
+
+
+def resolve_steps(solve, m_idx, lo, targets, q_lo, x, snaps=None, tolerance=BRANCH_TOLERANCE):
+    """The poses at ``targets`` of steps from (``lo``, ``q_lo``) whose long solve gave ``x``.
+
+    Each step follows its branch: where the long step jumped, the end of the
+    lower branch is bracketed (:func:`_bracket`); a snap is where it ends, and
+    the step goes on from the other side (again, if it jumps again).  Folds
+    go into ``snaps`` (member = the solver's member index).  Returns (poses, converged).
+    """
+    m_all = np.asarray(m_idx, dtype=np.intp)
+    targets = np.asarray(targets, dtype=float)
+    lo = np.asarray(lo, dtype=float).copy()
+    q_lo = np.asarray(q_lo, dtype=float).copy()
+    x = np.asarray(x, dtype=float).copy()
+    ok = np.ones(len(m_all), dtype=bool)
+    pending = np.arange(len(m_all))
     for _ in range(MAX_SNAPS_PER_STEP):
         if len(pending) == 0:
             break
-        m_idx = members[pending]
+        m_idx = m_all[pending]
         a, b = lo[pending], targets[pending]
         qa, x_up = q_lo[pending], x[pending]
         jump = _dist(x_up, qa)
         a, qa, b, visited = _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance)
-        visited = [(lv, yy, pending[idx]) for lv, yy, idx in visited]
         # The upper end of the bracket, on the branch the long step found.
         qb, _ = solve(m_idx, b, x_up)
         snap = _dist(qb, qa) > SNAP_RAD
@@ -179,27 +209,22 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
             snap[idx] = False
         if snaps is not None:
             for n in np.nonzero(snap)[0]:
-                k = pending[n]
-                snaps.member.append(int(members[k]))
+                snaps.member.append(int(m_idx[n]))
                 snaps.lo.append(float(a[n]))
                 snaps.hi.append(float(b[n]))
                 snaps.q_lo.append(qa[n].copy())
                 snaps.q_hi.append(qb[n].copy())
                 snaps.approach.append([(float(lv[j]), yy[j].copy()) for lv, yy, pk in visited
-                                       for j in np.nonzero(pk == k)[0]])
+                                       for j in np.nonzero(pk == n)[0]])
         # Past a snap (or a steep stretch) go on from the bracket's upper end.
         y, ok_y = solve(m_idx, targets[pending], qb)
         x[pending] = y
         ok[pending] = ok_y
-        snapped[pending[snap]] = True
         lo[pending] = b
         q_lo[pending] = qb
         again = snap & (_dist(y, qb) > DETECT_RAD)
         pending = pending[again]
-    q[members] = x
-    path.advance(q, members, targets)
-    path.forget(members[snapped])
-    return ok
+    return x, ok
 
 
 def climb_levels(rows):

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .branches import FOLD_TOLERANCE, JUMP_RAD, Continuation, Snaps, Solver, climb, climb_levels
+from .branches import FOLD_TOLERANCE, JUMP_RAD, Continuation, Snaps, Solver, climb, climb_levels, resolve_steps
 from .dofs import DOF_NAMES, FINGERS, N_DOF
 from .errors import RelaxedHandError
 
@@ -50,6 +50,8 @@ MAX_REFINE_ROUNDS = 12
 MIN_NODE_GAP = 1e-6  # rad
 # Within this distance of an interpolated fold, columns are read fold-aligned.
 ALIGN_RAD = math.radians(1.0)
+# A speculative climb (see _climb_columns) stands where its resolved step lands this close.
+SPECULATION_MATCH_RAD = 1e-7
 PAD = 10.0  # radians; pads inclinations and folds beyond any real value
 # Group of each DOF, for pairing folds: wrist, thumb, index, middle, ring, little.
 _GROUP_NAMES = ("wrist", "thumb") + FINGERS
@@ -327,6 +329,11 @@ def _fold_rows(climb_result):
 def _climb_columns(hand, inc, rot, Q, strips, todo):
     """Climb the fine columns ``todo`` ((strip, fraction) pairs) through their strips' rows.
 
+    Each column climbs exactly as the steady state does (branches.climb), but
+    speculatively: a step that needs its fold located goes on from the long
+    step's pose and is recorded; all recorded steps of all columns are then
+    resolved in one batch (branches.resolve_steps), and a column whose
+    resolved pose differs from its speculation climbs again from there.
     Returns {(strip, fraction): (nodes [(inclination, pose)], folds [(inclination, signature)])}.
     """
     if not todo:
@@ -344,24 +351,38 @@ def _climb_columns(hand, inc, rot, Q, strips, todo):
     q, ok = solve(everyone, inc[k0], q)
     if not ok.all():
         raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
-    path = Continuation(members)
-    path.advance(q, everyone, inc[k0])
-    levels = climb_levels(inc)
     rows = set(np.round(inc, 12).tolist())
-    current = inc[k0].copy()
-    history = [[(float(current[m]), q[m].copy())] for m in range(members)]
+    history = [[(float(inc[k0[m]]), q[m].copy())] for m in range(members)]
     snaps = Snaps()
-    for level in levels[(levels > inc[k0.min()] + 1e-12) & (levels <= inc[k1.max()] + 1e-12)]:
-        moving = np.nonzero((current < level - 1e-12) & (inc[k1] >= level - 1e-12))[0]
-        if len(moving) == 0:
-            continue
-        ok = climb(solve, q, moving, current[moving], np.full(len(moving), level), path, snaps, FOLD_TOLERANCE)
-        if not ok.all():
-            raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
-        current[moving] = level
-        if round(float(level), 12) in rows:
-            for m in moving:
-                history[m].append((float(level), q[m].copy()))
+    restart, start_level, start_q = everyone, inc[k0].copy(), q
+    while len(restart):
+        seen, steps = _speculate(solve, climb_levels(inc), restart, start_level, start_q, inc[k1], rows)
+        cut = {}  # member -> (level, pose) of its first step that the speculation got wrong
+        found = Snaps()
+        if steps:
+            m_s, lo_s, hi_s, q_lo_s, x_s = (np.concatenate(parts) for parts in zip(*steps))
+            final, ok = resolve_steps(solve, m_s, lo_s, hi_s, q_lo_s, x_s, found, FOLD_TOLERANCE)
+            if not ok.all():
+                raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
+            for r in np.nonzero(np.max(np.abs(final - x_s), axis=1) > SPECULATION_MATCH_RAD)[0]:
+                m = int(m_s[r])
+                if m not in cut or hi_s[r] < cut[m][0]:
+                    cut[m] = (float(hi_s[r]), final[r].copy())
+        for m, level, pose in seen:
+            if m not in cut or level < cut[m][0] - 1e-12:
+                history[m].append((level, pose))
+        for m, (level, pose) in cut.items():
+            if round(level, 12) in rows:
+                history[m].append((level, pose))
+        for k, m in enumerate(found.member):
+            if m not in cut or found.hi[k] <= cut[m][0] + 1e-12:
+                for name in ("member", "lo", "hi", "q_lo", "q_hi", "approach"):
+                    getattr(snaps, name).append(getattr(found, name)[k])
+        restart = np.array(sorted(cut), dtype=np.intp)
+        start_level = start_level.copy()
+        start_q = start_q.copy()
+        for m in restart:
+            start_level[m], start_q[m] = cut[m]
     folds = [[] for _ in range(members)]
     for k, m in enumerate(snaps.member):
         history[m].extend(snaps.approach[k])
@@ -369,6 +390,30 @@ def _climb_columns(hand, inc, rot, Q, strips, todo):
         history[m].append((snaps.hi[k], snaps.q_hi[k]))
         folds[m].append((snaps.hi[k], signature(snaps.q_lo[k], snaps.q_hi[k])))
     return {todo[m]: (history[m], sorted(folds[m])) for m in range(members)}
+
+
+def _speculate(solve, levels, members, start_level, start_q, top, rows):
+    """Climb ``members`` from (start_level, start_q) (indexed by solver member) up to ``top``,
+    deferring every step that needs a fold located.  Returns (row poses [(member, level,
+    pose)], deferred steps as branches.climb records them)."""
+    q = np.array(start_q, dtype=float)
+    current = np.full(len(q), np.inf)
+    current[members] = start_level[members]
+    path = Continuation(len(q))
+    path.advance(q, members, current[members])
+    seen, steps = [], []
+    lowest, highest = current[members].min(), top[members].max()
+    for level in levels[(levels > lowest + 1e-12) & (levels <= highest + 1e-12)]:
+        moving = np.nonzero((current < level - 1e-12) & (top >= level - 1e-12))[0]
+        if len(moving) == 0:
+            continue
+        ok = climb(solve, q, moving, current[moving], np.full(len(moving), level), path, deferred=steps)
+        if not ok.all():
+            raise RelaxedHandError("The static equilibrium did not converge in a fine column.")
+        current[moving] = level
+        if round(float(level), 12) in rows:
+            seen += [(int(m), float(level), q[m].copy()) for m in moving]
+    return seen, steps
 
 
 def _refine_nodes(solve, nodes, folds):
