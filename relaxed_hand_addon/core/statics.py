@@ -72,6 +72,7 @@ def equilibrium(
     # them ready for the next iteration: one tree evaluation per Newton step.
     tau_all, J_all, U_all = tree.statics(q_all, G_all)
     todo = np.arange(N)  # samples still iterating
+    definite = np.ones(N, dtype=bool)  # Hessian positive definite at the last iteration
     for _ in range(max_iterations):
         if len(todo) == 0:
             break
@@ -79,7 +80,8 @@ def equilibrium(
         n = len(todo)
         g, Hf, active = _free_system(tau_all[todo], J_all[todo], q, qd, ks, lo, hi, hard, k_lim, fixed)
         done = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
-        step = np.where(active, 0.0, _newton_step(Hf, g))
+        step, definite[todo] = _newton_step(Hf, g, definite[todo])
+        step = np.where(active, 0.0, step)
         V0 = V_of(q, U_all[todo])
         slope = np.sum(g * step, axis=1)
         alpha = np.ones(n)
@@ -120,19 +122,23 @@ def _free_system(tau, J, q, qd, ks, lo, hi, hard, k_lim, fixed):
     an identity row and column, so a Newton step or a tangent leaves them be.
     """
     n = q.shape[0]
-    eye = np.eye(N_DOF)
+    diag = np.arange(N_DOF)
     grad = -tau + ks * (q - qd)
-    H = -J + np.diag(ks)
+    Hf = -J
+    Hf[:, diag, diag] += ks
     if not hard:
         _, pg, ph = _penalty(q, lo, hi, k_lim)
         grad = grad + pg
-        H = H + ph[:, :, None] * eye
+        Hf[:, diag, diag] += ph
     active = np.broadcast_to(fixed, (n, N_DOF)).copy()
     if hard:
         active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
     g = np.where(active, 0.0, grad)
-    mask = active[:, :, None] | active[:, None, :]
-    Hf = np.where(mask, 0.0, H) + active[:, :, None] * eye
+    if active.any():
+        keep = (~active).astype(float)
+        Hf *= keep[:, :, None]
+        Hf *= keep[:, None, :]
+        Hf[:, diag, diag] += active
     return g, Hf, active
 
 
@@ -142,7 +148,7 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
 
     Differentiating ks (q - qd) - tau(q, G) = 0: H dq/ds = tau(q, dG/ds) on the
     free DOFs (tau is linear in G); DOFs held on a limit stay there.  Where H
-    is singular (at a fold) the tangent is not finite: NaN rows.
+    is singular (at a fold) the tangent is not finite: NaN rows (near one, very large).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     rng = np.asarray(ranges, dtype=float)
@@ -151,29 +157,63 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
     _, Hf, active = _free_system(tau, J, q, np.asarray(set_points, dtype=float), np.asarray(stiffness, dtype=float),
                                  rng[:, 0], rng[:, 1], limit_mode == "mujoco", k_lim, np.zeros(N_DOF, dtype=bool))
     rhs = np.where(active, 0.0, tree.gravity_torques(q, gravity_rate))
-    out = np.full(q.shape, np.nan)
-    ok = np.linalg.cond(Hf) < 1e12
-    if ok.any():
-        out[ok] = np.linalg.solve(Hf[ok], rhs[ok][:, :, None])[:, :, 0]
+    try:
+        out = np.linalg.solve(Hf, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:  # an exactly singular member: solve them one by one
+        out = np.full(q.shape, np.nan)
+        for n in range(len(q)):
+            try:
+                out[n] = np.linalg.solve(Hf[n], rhs[n])
+            except np.linalg.LinAlgError:
+                pass
+    out[~np.all(np.isfinite(out), axis=1)] = np.nan
     return out
 
 
-def _newton_step(H, g):
-    """Descent direction: Newton where H is positive definite, else eigenvalue-modified Newton."""
+def _positive_definite(H):
+    """(N,) bool: which stacked matrices are positive definite.
+
+    A batched Cholesky fails as a whole; halving a failing batch finds its
+    few indefinite members, and small batches are settled by eigenvalues.
+    """
     try:
         np.linalg.cholesky(H)
-        return -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+        return np.ones(len(H), dtype=bool)
     except np.linalg.LinAlgError:
         pass
-    ok = np.linalg.eigvalsh(H)[:, 0] > 0.0
+    if len(H) <= 32:
+        return np.linalg.eigvalsh(H)[:, 0] > 0.0
+    half = len(H) // 2
+    return np.concatenate([_positive_definite(H[:half]), _positive_definite(H[half:])])
+
+
+def _newton_step(H, g, hint):
+    """Descent directions for stacked Hessians ``H`` and gradients ``g``.
+
+    Newton where H is positive definite, else eigenvalue-modified Newton.
+    ``hint``: which members were positive definite at the last iteration: a
+    batched Cholesky of those confirms them all at once (an eigenvalue
+    decomposition of every member, whenever one of them is indefinite,
+    would cost more than the rest of the iteration).  Returns (steps, which
+    members are positive definite now).
+    """
+    pd = np.asarray(hint, dtype=bool).copy()
     step = np.empty_like(g)
-    if ok.any():
-        step[ok] = -np.linalg.solve(H[ok], g[ok][:, :, None])[:, :, 0]
-    bad = ~ok
-    # Where gravity out-pulls the springs (H indefinite), flip and floor the
-    # eigenvalues so the step still goes downhill.
-    w, V = np.linalg.eigh(H[bad])
-    floor = 1e-6 * np.maximum(np.max(np.abs(w), axis=1, keepdims=True), 1e-12)
-    w = np.maximum(np.abs(w), floor)
-    step[bad] = -np.einsum("nij,nj->ni", V, np.einsum("nji,nj->ni", V, g[bad]) / w)
-    return step
+    idx = np.nonzero(pd)[0]
+    if len(idx):
+        ok = _positive_definite(H[idx])
+        pd[idx[~ok]] = False
+        idx = idx[ok]
+        if len(idx):
+            step[idx] = -np.linalg.solve(H[idx], g[idx][:, :, None])[:, :, 0]
+    bad = np.nonzero(~pd)[0]
+    if len(bad):
+        # Where gravity out-pulls the springs (H indefinite), flip and floor the
+        # eigenvalues so the step still goes downhill (where they are all
+        # positive this is the Newton step itself).
+        w, V = np.linalg.eigh(H[bad])
+        pd[bad] = w[:, 0] > 0.0
+        floor = 1e-6 * np.maximum(np.max(np.abs(w), axis=1, keepdims=True), 1e-12)
+        w = np.maximum(np.abs(w), floor)
+        step[bad] = -np.matmul(V, (np.matmul(g[bad][:, None, :], V)[:, 0] / w)[:, :, None])[:, :, 0]
+    return step, pd
