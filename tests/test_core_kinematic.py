@@ -308,3 +308,21 @@ def test_model_file_is_a_zip_with_metadata(right_model, tmp_path):
     assert meta["units"]["angles"] == "rad" and meta["dof_names"] == list(core.DOF_NAMES)
     assert meta["grid"]["step_deg"] == 2.0 and meta["sampler"] == "static"
     assert meta["hand"]["geometry"]["side"] == "right"
+
+
+def test_threaded_solves_equal_serial_ones(right_hand, monkeypatch):
+    # Large batches of equilibria are split across threads; every member's
+    # result is its own, so the split changes nothing, bit for bit.
+    from relaxed_hand_addon.core import branches
+
+    rng = np.random.default_rng(11)
+    n = 4 * branches.PARALLEL_MIN
+    solve = branches.Solver.of_hand(right_hand, rng.uniform(-math.pi, math.pi, n))
+    levels = rng.uniform(-1.5, 1.5, n)
+    start = np.broadcast_to(right_hand.set_points, (n, core.N_DOF))
+    monkeypatch.setattr(branches, "WORKERS", 4)
+    threaded = solve(np.arange(n), levels, start)
+    monkeypatch.setattr(branches, "WORKERS", 1)
+    serial = solve(np.arange(n), levels, start)
+    assert np.array_equal(threaded[0], serial[0]) and np.array_equal(threaded[1], serial[1])
+    assert serial[1].all()
