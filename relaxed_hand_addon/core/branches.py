@@ -111,23 +111,19 @@ PARALLEL_MIN = 250
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
-def _in_parallel(fn, *batch):
-    """fn(*batch) -> tuple of arrays, on chunks of the batch (arrays of one length) in threads, joined."""
-    chunks = min(WORKERS, len(batch[0]) // PARALLEL_MIN)
-    if chunks < 2:
-        return fn(*batch)
-    bounds = np.linspace(0, len(batch[0]), chunks + 1).astype(int)
-    results = [None] * chunks
+def run_in_threads(tasks):
+    """Results of the callables ``tasks``, the first in this thread and the rest in their own
+    threads; the first exception raised by any of them is raised here."""
+    results = [None] * len(tasks)
     errors = []
 
     def run(k):
         try:
-            a, b = bounds[k], bounds[k + 1]
-            results[k] = fn(*(x[a:b] for x in batch))
+            results[k] = tasks[k]()
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
-    threads = [threading.Thread(target=run, args=(k,), daemon=True) for k in range(1, chunks)]
+    threads = [threading.Thread(target=run, args=(k,), daemon=True) for k in range(1, len(tasks))]
     for t in threads:
         t.start()
     run(0)
@@ -135,6 +131,16 @@ def _in_parallel(fn, *batch):
         t.join()
     if errors:
         raise errors[0]
+    return results
+
+
+def _in_parallel(fn, *batch):
+    """fn(*batch) -> tuple of arrays, on chunks of the batch (arrays of one length) in threads, joined."""
+    chunks = min(WORKERS, len(batch[0]) // PARALLEL_MIN)
+    if chunks < 2:
+        return fn(*batch)
+    bounds = np.linspace(0, len(batch[0]), chunks + 1).astype(int)
+    results = run_in_threads([lambda a=a, b=b: fn(*(x[a:b] for x in batch)) for a, b in zip(bounds[:-1], bounds[1:])])
     return tuple(np.concatenate(parts) for parts in zip(*results))
 
 
