@@ -89,6 +89,9 @@ CONVENTIONS = {
     "mpfb": (namer({"upper_arm": "upperarm01", "forearm": "lowerarm01", "hand": "wrist"},
                    lambda d, i: f"finger{(['thumb'] + FINGER_ORDER).index(d) + 1}-{i}",
                    lambda d: f"metacarpal{FINGER_ORDER.index(d) + 1}", lambda b, s: f"{b}.{s}"), True),
+    # BVH exports in the HumanIK / Motionbuilder style (CMU conversions, Rokoko, Vicon).
+    "bvh": (namer({"upper_arm": "Arm", "forearm": "ForeArm", "hand": "Hand"}, lambda d, i: f"Hand{CAP[d]}{i}",
+                  None, lambda b, s: ("Left" if s == "L" else "Right") + b), False),
     "daz": (namer({"upper_arm": "ShldrBend", "forearm": "ForearmBend", "hand": "Hand"},
                   lambda d, i: f"{ {'middle': 'Mid'}.get(d, CAP[d]) }{i}".replace(" ", ""),
                   lambda d: f"Carpal{FINGER_ORDER.index(d) + 1}", lambda b, s: f"{s.lower()}{b}"), True),
@@ -126,6 +129,30 @@ def test_partial_hand_maps_what_it_has():
     h = hands[0]
     assert "thumb" not in h.digits and all(len(h.digits[f]) == 2 for f in ("index", "middle", "ring", "little"))
     assert "thumb (no bones)" in h.skipped and "index (2 of 3 bones)" in h.skipped
+
+
+def test_cmu_bvh_hands_map_their_two_digits():
+    # The CMU motion-capture skeleton: LeftForeArm > LeftHand > LeftFingerBase >
+    # LeftHandIndex1, and LeftHand > LThumb; one bone per digit, a palm bone
+    # that is not a DOF.
+    arm = {"upper_arm": "Arm", "forearm": "ForeArm", "hand": "Hand", "index_meta": "FingerBase",
+           "index1": "HandIndex1"}
+
+    def cmu(role, side):
+        if role == "thumb1":
+            return f"{side}Thumb"
+        return ("Left" if side == "L" else "Right") + arm[role] if role else ""
+
+    keep = {"upper_arm", "forearm", "hand", "index_meta", "index1", "thumb1"}
+    drop = [r for r in HAND if r not in keep]
+    hands = detect_hands(table(cmu, drop=drop))
+    assert sorted(h.side for h in hands) == ["left", "right"]
+    for h in hands:
+        s = "L" if h.side == "left" else "R"
+        side = "Left" if s == "L" else "Right"
+        assert (h.source, h.forearm, h.hand) == ("names", f"{side}ForeArm", f"{side}Hand")
+        assert h.digits == {"thumb": [f"{s}Thumb"], "index": [f"{side}HandIndex1"]}
+        assert "middle (no bones)" in h.skipped and "index (1 of 3 bones)" in h.skipped
 
 
 def test_side_of():
