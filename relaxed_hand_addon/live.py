@@ -16,7 +16,7 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import blender_rig, model_store
-from .anim_compat import bone_rotation_fcurves, keyed_rotation_bones, object_fcurves
+from .anim_compat import action_fcurves, bone_rotation_fcurves, keyed_rotation_bones, object_fcurves
 from .properties import mapping_from_props
 
 _LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
@@ -143,9 +143,74 @@ def _live_armatures(scene):
         yield obj
 
 
+def _animated_channels(obj):
+    """(data path, index) of every channel the object's animation drives: its action's
+    F-curves and those of its NLA strips' actions."""
+    ad = obj.animation_data
+    channels = {(fc.data_path, fc.array_index) for fc in object_fcurves(obj)}
+    for track in (ad.nla_tracks if ad is not None else ()):
+        for strip in track.strips:
+            channels |= {(fc.data_path, fc.array_index) for fc in action_fcurves(strip.action)}
+    return sorted(channels)
+
+
+def _write_channel(obj, data_path, index, value):
+    """Set ``obj``'s channel ``data_path``[index] (an F-curve's target) to ``value``."""
+    if data_path.endswith('"]'):  # a custom property: owner["name"]
+        cut = data_path.rindex('["')
+        owner = obj.path_resolve(data_path[:cut]) if cut else obj
+        key = data_path[cut + 2:-2]
+        current = owner[key]
+        if hasattr(current, "__len__") and not isinstance(current, str):
+            current[index] = value
+        else:
+            owner[key] = type(current)(value)
+        return
+    owner_path, _, prop = data_path.rpartition(".")
+    owner = obj.path_resolve(owner_path) if owner_path else obj
+    current = getattr(owner, prop)
+    if hasattr(current, "__len__") and not isinstance(current, str):
+        current[index] = value
+    else:
+        setattr(owner, prop, type(current)(value))
+
+
+def _sync_animation(obj, obj_eval):
+    """Copy this depsgraph's animated values into the original armature.
+
+    A render evaluates a depsgraph of its own and, unlike the viewport's, does
+    not write animated values back to the original data.  Posing the hand
+    writes original data, and the render then re-copies the whole armature
+    from it: without this its arms would be at the viewport's frame."""
+    for path, index in _animated_channels(obj):
+        try:
+            value = obj_eval.path_resolve(path)
+            if hasattr(value, "__len__") and not isinstance(value, str):
+                value = value[index]
+            _write_channel(obj, path, index, value)
+        except (AttributeError, KeyError, IndexError, TypeError, ValueError):
+            continue  # a channel whose target is gone: Blender ignores it too
+
+
+def _resync_to_frame(scene):
+    """After a render, give the live armatures their animated values at the viewport's frame."""
+    frame = scene.frame_current + scene.frame_subframe
+    for obj in _live_armatures(scene):
+        for fc in object_fcurves(obj):
+            if fc.mute:
+                continue
+            try:
+                _write_channel(obj, fc.data_path, fc.array_index, fc.evaluate(frame))
+            except (AttributeError, KeyError, IndexError, TypeError, ValueError):
+                continue
+
+
 def apply_scene(scene, depsgraph):
+    rendering = getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
     for obj in _live_armatures(scene):
         obj_eval = obj.evaluated_get(depsgraph)
+        if rendering:
+            _sync_animation(obj, obj_eval)
         keyed = keyed_rotation_bones(obj)
         for index, hand in enumerate(obj.relaxed_hand.hands):
             if not hand.enabled:
@@ -191,6 +256,11 @@ def _animators_pose(scene):
 
 
 @persistent
+def render_done(scene, *_args):
+    _resync_to_frame(scene)
+
+
+@persistent
 def save_pre(*_args):
     for scene in bpy.data.scenes:
         _animators_pose(scene)
@@ -222,7 +292,7 @@ def _ours(handler, fn):
 def _handlers():
     h = bpy.app.handlers
     return ((h.frame_change_post, frame_change_post), (h.load_post, load_post), (h.save_pre, save_pre),
-            (h.save_post, save_post))
+            (h.save_post, save_post), (h.render_complete, render_done), (h.render_cancel, render_done))
 
 
 def register():

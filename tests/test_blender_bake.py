@@ -346,3 +346,54 @@ def test_dynamic_bake_settles_after_the_arm_stops(built_file):
     assert residual(after(0.5)) < 0.2 * residual(stop)
     assert residual(after(1.0)) < 1.0
     assert max(residual(f) for f in range(after(1.0), end + 1)) < 1.0  # no swing back
+
+
+def _render_pixels(path):
+    img = bpy.data.images.load(str(path))
+    try:
+        px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
+        img.pixels.foreach_get(px)
+        return px
+    finally:
+        bpy.data.images.remove(img)
+
+
+def test_animation_render_poses_the_hands_in_its_own_depsgraph(built_file, tmp_path):
+    # What `blender -b file.blend -a` does: render(animation=True) evaluates a
+    # depsgraph of its own at every frame.  The handler poses the hands there
+    # too: the animation's frame is the still render of that frame with the
+    # hands on, and not the one with them off.
+    obj = reopen(built_file)
+    sc = bpy.context.scene
+    r = sc.render
+    r.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = 1
+    sc.cycles.use_denoising = False
+    r.resolution_x, r.resolution_y, r.resolution_percentage = 128, 72, 100
+    r.image_settings.file_format = "PNG"
+    sc.frame_start = sc.frame_end = 144
+    for h in obj.relaxed_hand.hands:
+        h.enabled = True
+    r.filepath = str(tmp_path / "anim_")
+    sc.frame_set(1)
+    forearm = obj.pose.bones["forearm.R"]
+    at_frame_1 = forearm.rotation_quaternion.copy()
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    animated = _render_pixels(tmp_path / "anim_0144.png")
+    # Afterwards the rig is back at the viewport's frame.
+    assert forearm.rotation_quaternion.rotation_difference(at_frame_1).angle < 1e-6
+
+    def still(name, enabled):
+        for h in obj.relaxed_hand.hands:
+            h.enabled = enabled
+        sc.frame_set(144)
+        r.filepath = str(tmp_path / name)
+        bpy.ops.render.render(write_still=True)
+        return _render_pixels(tmp_path / name)
+
+    on, off = still("on.png", True), still("off.png", False)
+    changed = np.abs(off - on) > 0.05
+    assert changed.sum() > 50  # the relaxed hands look different from the animator's
+    assert np.abs(animated - on).max() < 0.02
+    assert np.abs(animated - off)[changed].mean() > 0.05
