@@ -136,11 +136,11 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
     if obj.library is not None and obj.override_library is None:
         raise RelaxedHandError(f"The armature {obj.name!r} is linked and cannot be baked; make a library override first.")
-    hands = [h for h in obj.relaxed_hand.hands if h.model_data] if hands is None else list(hands)
+    hands = [h for h in obj.relaxed_hand.hands if h.model_id] if hands is None else list(hands)
     if not hands:
         raise RelaxedHandError(f"The armature {obj.name!r} has no built hand to bake; build one first.")
     for h in hands:
-        if not h.model_data:
+        if not h.model_id:
             raise RelaxedHandError(f"The {h.side} hand of {obj.name!r} has no model; build it first.")
     start, end = frame_range(scene, frames)
     handler_was = live.suspend()

@@ -106,8 +106,7 @@ def ik_warning(obj, mapping):
 def store(obj, hand, job):
     """Write a computed model into the hand's properties."""
     km = job.result
-    hand.model_data = model_store.encode(km)
-    hand.model_id = model_store._key(hand.model_data)
+    hand.model_data = model_store.encode(km)  # sets hand.model_id too
     hand.model_fingerprint = model_store.fingerprint(job.rig_hand)
     skipped = job.rig_hand.mapping.skipped
     n_i, n_r = km.shape

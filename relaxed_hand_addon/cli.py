@@ -130,7 +130,7 @@ def _hands_to_bake(obj, sides, log):
     for hand in obj.relaxed_hand.hands:
         if hand.side not in sides:
             continue
-        needs_build = not hand.model_data
+        needs_build = not hand.model_id
         if not needs_build:
             try:
                 live.hand_state(obj, hand)
@@ -278,7 +278,7 @@ def run_info(args, log=print):
             if m.skipped:
                 log(f"    skipped: {', '.join(m.skipped)}")
         for hand in obj.relaxed_hand.hands:
-            if hand.model_data:
+            if hand.model_id:
                 try:
                     live.hand_state(obj, hand)
                     log(f"  stored model, {hand.side}: {hand.status}")

@@ -1,10 +1,14 @@
 """Keeping a hand's model in the .blend: encode, decode, check it still fits the rig.
 
-The model file's bytes live base64-encoded in the hand's ``model_data``
-property, so the model travels with the object through save/reload, append
-and link.  Decoding is cached per stored blob: the cache holds derived data
-only (rebuilt on demand from the property) and is emptied on file load and on
-unregister.
+The model file's bytes live base64-encoded in a hidden text datablock
+(".relaxed_hand <key>") that the hand points to, and the hand keeps its
+SHA-1 (``model_id``).  Not in a property of the rig: Blender copies an
+object's properties (and its armature's) into the evaluated copy every time
+a pose bone changes, which with megabytes of model made every posed frame
+cost milliseconds.  Through the pointer the model travels with the rig
+through save/reload, append and link.  Decoding is cached per stored blob:
+the cache holds derived data only (rebuilt on demand from the text) and is
+emptied on file load and on unregister.
 """
 
 import base64
@@ -16,6 +20,36 @@ from . import core
 from .core.errors import ModelFileError
 
 _CACHE = {}  # sha1 of the blob -> (KinematicModel, RigHand-independent data)
+
+
+TEXT_PREFIX = ".relaxed_hand "  # the leading dot keeps it out of most ID menus
+LINE = 4096  # characters per text line (Blender's text datablock is built of lines)
+
+
+def read_blob(hand):
+    """The stored model text of a hand's property group ("" when none)."""
+    text = hand.model_text
+    return text.as_string().replace("\n", "") if text is not None else ""
+
+
+def write_blob(hand, blob):
+    """Store ``blob`` as the hand's model ("" removes it); sets the hand's model_id."""
+    import bpy
+
+    old = hand.model_text
+    key = _key(blob) if blob else ""
+    if old is not None and key and hand.model_id == key and read_blob(hand) == blob:
+        return  # the same model, stored intact
+    if blob:
+        text = bpy.data.texts.new(TEXT_PREFIX + key[:12])
+        text.use_fake_user = False  # kept by the hand that points to it, removed with it
+        text.from_string("\n".join(blob[k:k + LINE] for k in range(0, len(blob), LINE)))
+        hand.model_text = text
+    else:
+        hand.model_text = None
+    hand.model_id = key
+    if old is not None and old.users == 0 and old.library is None:
+        bpy.data.texts.remove(old)
 
 
 def encode(km):

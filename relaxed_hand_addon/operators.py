@@ -285,7 +285,7 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
         if obj is None or not _editable(obj):
             cls.poll_message_set("Select an editable armature")
             return False
-        if not any(h.model_data for h in obj.relaxed_hand.hands):
+        if not any(h.model_id for h in obj.relaxed_hand.hands):
             cls.poll_message_set("Build a hand first")
             return False
         return True
@@ -294,7 +294,7 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
         from . import baking
 
         obj = _armature(context)
-        hands = [h for h in obj.relaxed_hand.hands if h.model_data and self.hands in ("ALL", h.side)]
+        hands = [h for h in obj.relaxed_hand.hands if h.model_id and self.hands in ("ALL", h.side)]
         if not hands:
             raise RelaxedHandError(f"No built {self.hands.lower()} hand to bake on {obj.name!r}.")
         frames = None if self.use_scene_range else (self.frame_start, self.frame_end)

@@ -45,7 +45,7 @@ class VIEW3D_PT_relaxed_hand(bpy.types.Panel):
             row.prop(hand, "stiffness_fingers")
             box.prop(hand, "grid_step")
             row = box.row(align=True)
-            row.operator("relaxed_hand.build", text="Rebuild" if hand.model_data else "Build",
+            row.operator("relaxed_hand.build", text="Rebuild" if hand.model_id else "Build",
                          icon="FILE_REFRESH").hand_index = index
             row.operator("relaxed_hand.clear", text="", icon="TRASH").hand_index = index
             box.prop(hand, "show_rest", icon="TRIA_DOWN" if hand.show_rest else "TRIA_RIGHT", emboss=False)

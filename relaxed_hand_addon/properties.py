@@ -77,13 +77,27 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
     # Bone mapping: filled by detection, editable (a manual mapping overrides detection).
     manual_mapping: BoolProperty(name="Manual mapping", default=False,
                                  description="Use the bones below instead of detecting them")
-    # Stored model (base64 of the core's model file) and what it was built from.
-    model_data: StringProperty(options={"HIDDEN"})
+    # The stored model (base64 of the core's model file in a hidden text; see model_data below),
+    # its key and what it was built from.
+    model_text: PointerProperty(type=bpy.types.Text, options={"HIDDEN"}, override={"LIBRARY_OVERRIDABLE"})
     model_fingerprint: StringProperty(options={"HIDDEN"})
-    model_id: StringProperty(options={"HIDDEN"}, description="SHA-1 of model_data: a cheap cache key")
+    model_id: StringProperty(options={"HIDDEN"}, description="SHA-1 of the stored model: its key and cache key")
     snapshot: StringProperty(options={"HIDDEN"})
     status: StringProperty(name="Status", default="Not built")
     last_error: StringProperty(name="Last error", default="")
+
+    @property
+    def model_data(self):
+        """The stored model's text ("" before a build); see :mod:`model_store`."""
+        from . import model_store
+
+        return model_store.read_blob(self)
+
+    @model_data.setter
+    def model_data(self, text):
+        from . import model_store
+
+        model_store.write_blob(self, text)
 
 
 for _field in MAPPING_FIELDS:

@@ -123,6 +123,14 @@ def mixamo_name(n):
     return "mixamorig:" + n.replace(".", "_")
 
 
+def _plain(v, r):
+    import bpy
+
+    if v is None or isinstance(v, bpy.types.ID):  # a stored model's text: by name (model_id keys its content)
+        return None if v is None else v.name
+    return v if isinstance(v, (str, bool, int, float)) else r(v)
+
+
 def file_state():
     """Everything the animator made that Relaxed Hand could touch, as plain data: every action's
     F-curves and keys, every object's transform, every armature's rest bones and pose channels, and
@@ -134,7 +142,7 @@ def file_state():
     def r(v):  # NaN as a string, so that an unchanged NaN compares equal
         return tuple(round(float(x), 7) if math.isfinite(float(x)) else repr(float(x)) for x in v)
 
-    state = {"actions": {}, "objects": {}}
+    state = {"actions": {}, "objects": {}, "texts": sorted(t.name for t in bpy.data.texts)}
     for act in bpy.data.actions:
         state["actions"][act.name] = {
             (fc.data_path, fc.array_index): [r(k.co) + r(k.handle_left) + r(k.handle_right)
@@ -151,9 +159,7 @@ def file_state():
                              + r(pb.rotation_axis_angle) + r(pb.scale) for pb in obj.pose.bones}
             settings = getattr(obj, "relaxed_hand", None)
             if settings is not None:
-                entry["hands"] = [{k: (getattr(h, k) if isinstance(getattr(h, k), (str, bool, int, float))
-                                       else r(getattr(h, k)))
-                                   for k in h.bl_rna.properties.keys()
+                entry["hands"] = [{k: _plain(getattr(h, k), r) for k in h.bl_rna.properties.keys()
                                    if k not in ("rna_type", "name", "status", "last_error")}
                                   for h in settings.hands]
         state["objects"][obj.name] = entry

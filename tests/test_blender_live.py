@@ -157,6 +157,31 @@ def test_orientation_read_through_the_depsgraph(scene):
     assert inc == pytest.approx(0.25, abs=1e-5) and rot == pytest.approx(-1.0, abs=1e-5)
 
 
+def test_models_live_in_hidden_texts_not_on_the_rig(scene):
+    # Blender copies a rig's own properties into its evaluated copy whenever a
+    # pose bone changes: megabytes of model there made every live frame slow.
+    # The models are hidden text datablocks the hands point to; a rebuild
+    # replaces its text instead of piling them up.
+    obj = scene
+
+    def sizes(idprops):
+        return sum(len(v) if isinstance(v, str) else sizes(v) if hasattr(v, "keys") else 0
+                   for v in (idprops[k] for k in idprops.keys()))
+
+    texts = {h.side: h.model_text for h in obj.relaxed_hand.hands}
+    assert all(t is not None and t.name.startswith(".") and t.users >= 1 for t in texts.values())
+    assert sizes(obj) < 100_000 and sizes(obj.data) < 100_000
+    assert len(texts["left"].as_string()) > 100_000
+    _, hand = hand_of(obj, "left")
+    before = {t.name for t in bpy.data.texts}
+    hand.stiffness_wrist = 1.5
+    assert bpy.ops.relaxed_hand.build(hand_index=list(obj.relaxed_hand.hands).index(hand)) == {"FINISHED"}
+    after = {t.name for t in bpy.data.texts}
+    assert len(after) == len(before) and hand.model_text.name in after - before
+    hand.stiffness_wrist = 1.0
+    assert bpy.ops.relaxed_hand.build(hand_index=list(obj.relaxed_hand.hands).index(hand)) == {"FINISHED"}
+
+
 def test_toggle_writes_no_keys(tmp_path):
     register_addon()
     obj = open_sample(tmp_path)
@@ -227,6 +252,7 @@ def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
     bpy.context.scene.frame_set(5)
     assert "no longer fits" in hand.last_error and "f_index.02.L" in hand.last_error
     hand.enabled = False
+
 
 
 def test_operators_report_errors_not_tracebacks(tmp_path):
