@@ -130,6 +130,7 @@ class PosePlan:
             p = p.parent
         self.hand = m.hand
         self.forearm = m.forearm
+        self.rig_hand = rig_hand
         self.F = _mat3(rig_hand.forearm_frame)
         self.F_T = self.F.transposed()
         self._body_R0 = [_mat3(r) for r in tree.body_R0]
@@ -158,6 +159,21 @@ class PosePlan:
                 R = R @ Matrix.Rotation(float(q[k]), 3, axis)
             out.append(R)
         return out
+
+    def orientation(self, obj_eval):
+        """(inclination, rotation) of the forearm from evaluated data: core.orientation of
+        :func:`forearm_world_frame`, in mathutils and plain math (the live handler's per-frame
+        path; a test checks they agree)."""
+        posed = obj_eval.pose.bones[self.forearm].matrix.to_3x3()
+        world = obj_eval.matrix_world.to_3x3()
+        if not (_proper_frame(posed) and _proper_frame(world)):
+            forearm_world_frame(obj_eval, self.rig_hand)  # raises the error that names the culprit
+        F = world.normalized() @ posed.normalized() @ self.rest_T[self.forearm] @ self.F
+        up = F[2]  # world Z in the forearm frame: gravity as the forearm sees it
+        n = up.length
+        if not (math.isfinite(n) and n > 0.0):
+            raise GeometryError(f"The forearm bone {self.forearm!r} has a non-finite pose.")
+        return math.asin(max(-1.0, min(1.0, up[0] / n))), math.atan2(up[1] / n + 0.0, up[2] / n + 0.0)
 
     def capture(self, obj, obj_eval):
         """The evaluated data a pose needs at the current frame: (eval rotations, bases)."""
@@ -293,10 +309,9 @@ def rotation_channels(pb):
 def set_basis(pb, quat):
     """Write a Quaternion into a pose bone in its own rotation mode."""
     if pb.rotation_mode == "QUATERNION":
-        q = quat.copy()
-        if q.dot(pb.rotation_quaternion) < 0:
-            q.negate()  # keep the sign continuous with what is there
-        pb.rotation_quaternion = q
+        if quat.dot(pb.rotation_quaternion) < 0:
+            quat = -quat  # keep the sign continuous with what is there
+        pb.rotation_quaternion = quat
     elif pb.rotation_mode == "AXIS_ANGLE":
         axis, angle = quat.to_axis_angle()
         pb.rotation_axis_angle = (angle, axis[0], axis[1], axis[2])

@@ -113,22 +113,25 @@ def _influence(obj, index, hand, frame):
 def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     """Pose one hand for the current frame."""
     km, rig_hand, plan = hand_state(obj, hand)
-    inc, rot = blender_rig.forearm_orientation(obj_eval, rig_hand)
-    q = km.lookup(inc, rot)
+    q = km.lookup(*plan.orientation(obj_eval))
     relaxed = plan.bases(obj, obj_eval, q)
     weight = _influence(obj, index, hand, frame)
     base = _snapshot_of(hand.snapshot)
+    # The relaxed pose itself is finite (a finite forearm, a checked model); only the
+    # animator's pose, blended in, can bring a NaN.
+    blends = weight < 1.0 or hand.additive
     if hand.additive:
         neutral = plan.bases(obj, obj_eval, km.hand.set_points)
     for name, target in relaxed.items():
         pb = obj.pose.bones[name]
-        animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
-        if hand.additive:
-            target = animator @ (neutral[name].inverted() @ target)
-        final = animator.slerp(target, weight) if weight < 1.0 else target
-        if not all(math.isfinite(c) for c in final):
-            continue  # never a NaN pose: keep the animator's
-        blender_rig.set_basis(pb, final)
+        if blends:
+            animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
+            if hand.additive:
+                target = animator @ (neutral[name].inverted() @ target)
+            target = animator.slerp(target, weight) if weight < 1.0 else target
+            if not all(math.isfinite(c) for c in target):
+                continue  # never a NaN pose: keep the animator's
+        blender_rig.set_basis(pb, target)
 
 
 def _live_armatures(scene):

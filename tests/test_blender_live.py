@@ -155,6 +155,17 @@ def test_orientation_read_through_the_depsgraph(scene):
     ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
     inc, rot = blender_rig.forearm_orientation(ev, rig_hand)
     assert inc == pytest.approx(0.25, abs=1e-5) and rot == pytest.approx(-1.0, abs=1e-5)
+    # The live handler's mathutils path reads the same angles (in single precision, as
+    # mathutils computes); at the poles, where rotation means nothing, the same pose.
+    km, _, plan = live.hand_state(scene, hand)
+    for pose in ((0.25, -1.0, 0.7), (1.2, 3.1, 2.0), (-0.5 * math.pi, 0.3, 0.0), (0.5 * math.pi, 2.0, -1.0)):
+        pose_forearm(scene, rig_hand, *pose)
+        ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        fast, ref = plan.orientation(ev), blender_rig.forearm_orientation(ev, rig_hand)
+        assert abs(fast[0] - ref[0]) < 1e-6, pose
+        assert np.abs(km.lookup(*fast) - km.lookup(*ref)).max() < 1e-4, pose
+        if abs(pose[0]) < 1.5:
+            assert abs(math.remainder(fast[1] - ref[1], 2 * math.pi)) < 1e-5, pose
 
 
 def test_models_live_in_hidden_texts_not_on_the_rig(scene):
