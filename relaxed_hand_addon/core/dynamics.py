@@ -229,32 +229,38 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
     inertia = mjcf.DRIVE_INERTIA
     kp = DRIVE_BANDWIDTH**2
     kv = 2.0 * DRIVE_BANDWIDTH
-    q_hist = np.empty((n + 1, N_DOF))
-    R_hist = np.empty((n + 1, 3, 3))
-    q_hist[0] = d.qpos[sim.qadr]
-    R_hist[0] = d.xmat[body].reshape(3, 3)
-    xfrc = d.xfrc_applied
-    qpos, qvel = d.qpos, d.qvel
+    # Everything of the drive that does not depend on the state, per step, folded once;
+    # the loop itself runs n (thousands of) times and is Python.
+    c_lp, c_lv, c_ap, c_av = mass * kp, mass * kv, inertia * kp, inertia * kv
+    lin_ref = mass * acc + c_lp * pos + c_lv * vel
+    ang_ref = inertia * alpha + c_av * omega
     q_target = matrix_to_quat(R)
-    lin_ff = mass * acc
-    ang_ff = inertia * alpha
+    qpos, qvel = d.qpos, d.qvel
+    p_now, v_now, w_now, quat_now = qpos[0:3], qvel[0:3], qvel[3:6], qpos[3:7]  # views
+    f_lin, f_ang = d.xfrc_applied[body, 0:3], d.xfrc_applied[body, 3:6]
+    Rc = d.xmat[body].reshape(3, 3)
     err = np.zeros(3)
-    qadr = sim.qadr
-    xmat = d.xmat
+    qpos_hist = np.empty((n + 1, m.nq))
+    R_flat = np.empty((n + 1, 9))
+    qpos_hist[0] = qpos
+    R_flat[0] = d.xmat[body]
+    xmat_body = d.xmat[body]
+    penalty = sim._k_lim is not None
     for k in range(n):
-        Rc = xmat[body].reshape(3, 3)
         # Orientation error as a rotation vector: mju_subQuat gives it in the body
         # frame; the drive's torque is applied in world coordinates.
-        mujoco.mju_subQuat(err, q_target[k], qpos[3:7])
-        xfrc[body, 0:3] = lin_ff[k] + (mass * kp) * (pos[k] - qpos[0:3]) + (mass * kv) * (vel[k] - qvel[0:3])
-        xfrc[body, 3:6] = ang_ff[k] + (inertia * kp) * (Rc @ err) + (inertia * kv) * (omega[k] - Rc @ qvel[3:6])
-        if sim._k_lim is not None:
+        mujoco.mju_subQuat(err, q_target[k], quat_now)
+        np.subtract(lin_ref[k], c_lp * p_now + c_lv * v_now, out=f_lin)
+        np.add(ang_ref[k], Rc @ (c_ap * err - c_av * w_now), out=f_ang)
+        if penalty:
             sim.apply_penalty()
         mujoco.mj_step(m, d)
-        q_hist[k + 1] = qpos[qadr]
-        R_hist[k + 1] = xmat[body].reshape(3, 3)
-        if k % 500 == 0 and not np.all(np.isfinite(q_hist[k + 1])):
+        qpos_hist[k + 1] = qpos
+        R_flat[k + 1] = xmat_body
+        if k % 500 == 0 and not np.all(np.isfinite(qpos_hist[k + 1])):
             break
+    q_hist = qpos_hist[:, sim.qadr]
+    R_hist = R_flat.reshape(n + 1, 3, 3)
     check_warnings(d)
     if not np.all(np.isfinite(q_hist)):
         raise SimulationError("The simulation produced non-finite joint angles.")
