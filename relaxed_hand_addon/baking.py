@@ -71,23 +71,27 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     original_frame = scene.frame_current
     for t in tracks:
         t.key_frames = whole
+    # Per frame only mathutils copies are kept; numpy takes them all at the end.
+    frames_read = [[] for _ in tracks]
+    heads_read = [[] for _ in tracks]
     try:
         for n, f in enumerate(frames):
             i = int(np.floor(f + 1e-9))
             scene.frame_set(i, subframe=float(f - i))
             obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
             at_frame = abs(f - i) < 1e-9
-            for track, (hand, km, rig_hand, plan) in zip(tracks, states):
-                F, _ = blender_rig.forearm_world_frame(obj_eval, rig_hand)
-                head = obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head
-                track.rotations[n] = F
-                track.positions[n] = np.array(head) * unit
+            for k, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
+                frames_read[k].append(plan.forearm_frame(obj_eval))
+                heads_read[k].append(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head)
                 if at_frame:
                     track.captured.append(plan.capture(obj, obj_eval))
             if at_frame:
                 yield (i - start + 1) / len(whole)
     finally:
         scene.frame_set(original_frame)
+    for k, t in enumerate(tracks):
+        t.rotations[:] = np.array(frames_read[k], dtype=float)
+        t.positions[:] = np.array(heads_read[k], dtype=float) * unit
     for t in tracks:
         if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
             raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")

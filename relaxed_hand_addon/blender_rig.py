@@ -160,16 +160,19 @@ class PosePlan:
             out.append(R)
         return out
 
-    def orientation(self, obj_eval):
-        """(inclination, rotation) of the forearm from evaluated data: core.orientation of
-        :func:`forearm_world_frame`, in mathutils and plain math (the live handler's per-frame
-        path; a test checks they agree)."""
+    def forearm_frame(self, obj_eval):
+        """:func:`forearm_world_frame` in mathutils (single precision, a fraction of the cost:
+        the live handler and the bakes' scene reading call it every frame)."""
         posed = obj_eval.pose.bones[self.forearm].matrix.to_3x3()
         world = obj_eval.matrix_world.to_3x3()
         if not (_proper_frame(posed) and _proper_frame(world)):
             forearm_world_frame(obj_eval, self.rig_hand)  # raises the error that names the culprit
-        F = world.normalized() @ posed.normalized() @ self.rest_T[self.forearm] @ self.F
-        up = F[2]  # world Z in the forearm frame: gravity as the forearm sees it
+        return world.normalized() @ posed.normalized() @ self.rest_T[self.forearm] @ self.F
+
+    def orientation(self, obj_eval):
+        """(inclination, rotation) of the forearm from evaluated data: core.orientation of
+        :func:`forearm_world_frame`, in mathutils and plain math (a test checks they agree)."""
+        up = self.forearm_frame(obj_eval)[2]  # world Z in the forearm frame: gravity as the forearm sees it
         n = up.length
         if not (math.isfinite(n) and n > 0.0):
             raise GeometryError(f"The forearm bone {self.forearm!r} has a non-finite pose.")
