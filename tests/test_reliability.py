@@ -420,8 +420,8 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     actions = set(bpy.data.actions.keys())
     before = file_state()
     if where == "reading the scene":
-        monkeypatch.setattr(blender_rig, "forearm_world_frame", _Interrupt(blender_rig.forearm_world_frame, 50,
-                                                                           KeyboardInterrupt()))
+        interrupt = _Interrupt(blender_rig.PosePlan.forearm_frame, 50, KeyboardInterrupt())
+        monkeypatch.setattr(blender_rig.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
     else:
         monkeypatch.setattr(baking, "write_keys", _Interrupt(anim_compat.write_keys, 20, KeyboardInterrupt()))
     with pytest.raises(RuntimeError, match="KeyboardInterrupt"):
