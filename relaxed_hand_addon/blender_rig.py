@@ -197,8 +197,18 @@ class PosePlan:
         for name, k in self.mapped:
             # rest -> posed in the forearm frame, then into armature space after the forearm's pose
             desired[name] = A @ seg[k] @ self.R_rest_T[k] @ self.F_T @ self.rest[name]
+        return self._local_rotations(desired, ev, ba, self.rest, self.rest_T, Matrix.transposed,
+                                     Matrix.to_quaternion)
+
+    def _local_rotations(self, desired, ev, ba, rest, rest_T, transpose, to_quat):
+        """Local rotations of the mapped bones from their desired armature-space rotations.
+
+        Shared by :meth:`bases_from` (mathutils matrices, one frame) and
+        :meth:`bases_many` (numpy, stacked frames): ``rest``/``rest_T`` the bones'
+        rest rotations and their transposes, ``transpose`` and ``to_quat`` in kind.
+        """
+        hand_turn = desired[self.hand] @ transpose(ev[self.hand])
         posed = {}
-        hand_turn = desired[self.hand] @ ev[self.hand].transposed()
 
         def posed_rotation(name):
             R = posed.get(name)
@@ -209,7 +219,7 @@ class PosePlan:
                 p = self.parent[name]
                 if name in ba:
                     # Below a bone we pose: carried along by it.
-                    R = posed_rotation(p) @ self.rest_T[p] @ self.rest[name] @ ba[name]
+                    R = posed_rotation(p) @ (rest_T[p] @ rest[name]) @ ba[name]
                 else:
                     R = ev[name]
                     if name not in self.hand_ancestors and name != self.forearm:
@@ -224,12 +234,11 @@ class PosePlan:
             p = self.parent[name]
             R = desired[name]
             if p is None:
-                local = self.rest_T[name] @ R
+                local = rest_T[name] @ R
             else:
-                local = self.rest_T[name] @ self.rest[p] @ posed_rotation(p).transposed() @ R
-            out[name] = local.to_quaternion()
+                local = (rest_T[name] @ rest[p]) @ transpose(posed_rotation(p)) @ R
+            out[name] = to_quat(local)
         return out
-
 
     def bases_many(self, captured, Q):
         """:meth:`bases_from` for many frames at once: {bone: (T, 4) quaternions (w, x, y, z)}.
@@ -250,34 +259,8 @@ class PosePlan:
         R_rest_T = np.array([_np3(r) for r in self.R_rest_T])
         A = ev[self.forearm] @ (rest[self.forearm].T @ F)
         desired = {name: A @ seg[:, k] @ (R_rest_T[k] @ F.T @ rest[name]) for name, k in self.mapped}
-        hand_turn = desired[self.hand] @ np.swapaxes(ev[self.hand], 1, 2)
-        posed = {}
-
-        def posed_rotation(name):
-            R = posed.get(name)
-            if R is None:
-                R = desired.get(name)
-                if R is None:
-                    p = self.parent[name]
-                    if name in ba:
-                        R = posed_rotation(p) @ (rest[p].T @ rest[name]) @ ba[name]
-                    else:
-                        R = ev[name]
-                        if name not in self.hand_ancestors and name != self.forearm:
-                            R = hand_turn @ R
-                posed[name] = R
-            return R
-
-        out = {}
-        for name, _ in self.mapped:
-            p = self.parent[name]
-            R = desired[name]
-            if p is None:
-                local = rest[name].T @ R
-            else:
-                local = (rest[name].T @ rest[p]) @ np.swapaxes(posed_rotation(p), 1, 2) @ R
-            out[name] = matrix_to_quat(local)
-        return out
+        return self._local_rotations(desired, ev, ba, rest, {n: r.T for n, r in rest.items()},
+                                     lambda m: np.swapaxes(m, -1, -2), matrix_to_quat)
 
 
 def _under_any(bone, names):

@@ -281,29 +281,28 @@ def test_operators_report_errors_not_tracebacks(tmp_path):
         bpy.ops.relaxed_hand.build(hand_index=-1)
 
 
-def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
+def _sample_plan(tmp_path):
+    """The sample rig's right hand: (object, tuned hand, PosePlan)."""
     register_addon()
     obj = open_sample(tmp_path)
     mapping = [m for m in blender_rig.find_hands(obj) if m.side == "right"][0]
     rig_hand = blender_rig.measure_hand(obj, mapping)
     tuned = core.tune(rig_hand.geometry, fit_damping=False)
-    plan = blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+    return obj, tuned, blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+
+
+def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
+    _, tuned, plan = _sample_plan(tmp_path)
     q = np.random.default_rng(4).uniform(-0.5, 1.0, 23)
     R_core, _ = tuned.tree.body_frames(q[None])
     for k, R in enumerate(plan.segment_rotations(q)):
         assert np.allclose(np.array(R), R_core[0, k], atol=1e-6)
 
 
-
 def test_pose_plan_batch_matches_one_frame_at_a_time(tmp_path):
     # Bakes pose a thousand frames at once (numpy); the live handler one at a
     # time (mathutils).  Same rig, frames and angles: the same local rotations.
-    register_addon()
-    obj = open_sample(tmp_path)
-    mapping = [m for m in blender_rig.find_hands(obj) if m.side == "right"][0]
-    rig_hand = blender_rig.measure_hand(obj, mapping)
-    tuned = core.tune(rig_hand.geometry, fit_damping=False)
-    plan = blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+    obj, _, plan = _sample_plan(tmp_path)
     assert plan.need_basis  # the metarig's palm bones sit between the hand and the fingers
     scene = bpy.context.scene
     frames = (1, 60, 105, 144, 200)
