@@ -157,6 +157,10 @@ def _animated_channels(obj):
     return sorted(channels)
 
 
+def _is_array(value):
+    return hasattr(value, "__len__") and not isinstance(value, str)
+
+
 def _write_channel(obj, data_path, index, value):
     """Set ``obj``'s channel ``data_path``[index] (an F-curve's target) to ``value``."""
     if data_path.endswith('"]'):  # a custom property: owner["name"]
@@ -164,7 +168,7 @@ def _write_channel(obj, data_path, index, value):
         owner = obj.path_resolve(data_path[:cut]) if cut else obj
         key = data_path[cut + 2:-2]
         current = owner[key]
-        if hasattr(current, "__len__") and not isinstance(current, str):
+        if _is_array(current):
             current[index] = value
         else:
             owner[key] = type(current)(value)
@@ -172,7 +176,7 @@ def _write_channel(obj, data_path, index, value):
     owner_path, _, prop = data_path.rpartition(".")
     owner = obj.path_resolve(owner_path) if owner_path else obj
     current = getattr(owner, prop)
-    if hasattr(current, "__len__") and not isinstance(current, str):
+    if _is_array(current):
         current[index] = value
     else:
         setattr(owner, prop, type(current)(value))
@@ -188,7 +192,7 @@ def _sync_animation(obj, obj_eval):
     for path, index in _animated_channels(obj):
         try:
             value = obj_eval.path_resolve(path)
-            if hasattr(value, "__len__") and not isinstance(value, str):
+            if _is_array(value):
                 value = value[index]
             _write_channel(obj, path, index, value)
         except (AttributeError, KeyError, IndexError, TypeError, ValueError):

@@ -244,9 +244,8 @@ class RELAXEDHAND_OT_clear(_OneHandOperator, bpy.types.Operator):
 
     def apply(self, hand):
         hand.enabled = False
-        hand.model_data = ""
+        hand.model_data = ""  # removes its text and clears model_id
         hand.model_fingerprint = ""
-        hand.model_id = ""
         hand.status = "Not built"
         live.clear_cache()
 

@@ -6,9 +6,10 @@ Raising the forearm at a fixed rotation (the paper's sweep, done
 quasi-statically), the hand stays on its branch until that branch ends at a
 fold and then snaps to the other one.  ``climb`` moves a batch of poses up
 to new inclinations along their branches; where a solve lands far from the
-prediction it bisects the step until the fold is bracketed to
-FOLD_TOLERANCE, so the snap happens where the branch really ends, not where
-one Newton step happened to leave its basin.  The steady state
+prediction it bisects the step until the fold is bracketed (to
+BRANCH_TOLERANCE for the branch decision, FOLD_TOLERANCE where folds are
+stored), so the snap happens where the branch really ends, not where one
+Newton step happened to leave its basin.  The steady state
 (:func:`relaxed_poses`) and the static sampler share this code, so they
 snap at the same inclinations.
 """
@@ -21,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .dofs import N_DOF
-from .forearm import gravity_vectors
+from .forearm import gravity_vector_rates, gravity_vectors
 from .paper_data import GRAVITY_M_S2
 from .statics import MAX_ITERATIONS, equilibrium, tangents
 
@@ -60,6 +61,19 @@ class Snaps:
     q_hi: list = field(default_factory=list)
     approach: list = field(default_factory=list)
 
+    def add(self, member, lo, hi, q_lo, q_hi, approach=()):
+        """Record one fold (poses copied)."""
+        self.member.append(int(member))
+        self.lo.append(float(lo))
+        self.hi.append(float(hi))
+        self.q_lo.append(np.array(q_lo, dtype=float))
+        self.q_hi.append(np.array(q_hi, dtype=float))
+        self.approach.append(list(approach))
+
+    def record(self, k):
+        """Fold k's fields, in :meth:`add`'s order."""
+        return self.member[k], self.lo[k], self.hi[k], self.q_lo[k], self.q_hi[k], self.approach[k]
+
 
 class Solver:
     """Batched equilibria of one tuned hand at given rotations (one per member)."""
@@ -88,8 +102,7 @@ class Solver:
         def slopes(m, lv, qq):
             r = self.rotations[m]
             G = gravity_vectors(lv, r) * GRAVITY_M_S2
-            si = np.sin(lv)
-            dG = np.stack([-np.cos(lv), np.sin(r) * si, np.cos(r) * si], axis=-1) * GRAVITY_M_S2
+            dG = gravity_vector_rates(lv, r) * GRAVITY_M_S2
             return (tangents(self.tree, qq, G, dG, *self.params),)
 
         return _in_parallel(slopes, *_batch(members, levels, q))[0]
@@ -208,12 +221,7 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
         pending = pending[_dist(x[pending], start[pending]) > JUMP_RAD]
         if snaps is not None:
             for k in pending:
-                snaps.member.append(int(members[k]))
-                snaps.lo.append(float(lo[k]))
-                snaps.hi.append(float(targets[k]))
-                snaps.q_lo.append(start[k].copy())
-                snaps.q_hi.append(x[k].copy())
-                snaps.approach.append([])
+                snaps.add(members[k], lo[k], targets[k], start[k], x[k])
     elif deferred is not None:
         if len(pending):
             deferred.append((members[pending], lo[pending], targets[pending], start[pending], x[pending].copy()))
@@ -265,13 +273,8 @@ def resolve_steps(solve, m_idx, lo, targets, q_lo, x, snaps=None, tolerance=BRAN
             snap[idx] = False
         if snaps is not None:
             for n in np.nonzero(snap)[0]:
-                snaps.member.append(int(m_idx[n]))
-                snaps.lo.append(float(a[n]))
-                snaps.hi.append(float(b[n]))
-                snaps.q_lo.append(qa[n].copy())
-                snaps.q_hi.append(qb[n].copy())
-                snaps.approach.append([(float(lv[j]), yy[j].copy()) for lv, yy, pk in visited
-                                       for j in np.nonzero(pk == n)[0]])
+                snaps.add(m_idx[n], a[n], b[n], qa[n], qb[n],
+                          [(float(lv[j]), yy[j].copy()) for lv, yy, pk in visited for j in np.nonzero(pk == n)[0]])
         # Past a snap (or a steep stretch) go on from the bracket's upper end.
         y, ok_y = solve(m_idx, targets[pending], qb)
         x[pending] = y
@@ -320,7 +323,8 @@ class Continuation:
         self.level[which] = target
 
     def forget(self, which):
-        """No secant across a snap: the branch's slope does not carry over."""
+        """No secant after a step the prediction missed (a snap, or a sharp bend): the
+        last slope does not carry over."""
         self.prev_level[which] = np.nan
 
 

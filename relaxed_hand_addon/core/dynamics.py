@@ -243,8 +243,8 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
     qpos_hist = np.empty((n + 1, m.nq))
     R_flat = np.empty((n + 1, 9))
     qpos_hist[0] = qpos
-    R_flat[0] = d.xmat[body]
     xmat_body = d.xmat[body]
+    R_flat[0] = xmat_body
     penalty = sim._k_lim is not None
     for k in range(n):
         # Orientation error as a rotation vector: mju_subQuat gives it in the body

@@ -376,8 +376,7 @@ def _climb_columns(hand, inc, rot, Q, strips, todo):
                 history[m].append((level, pose))
         for k, m in enumerate(found.member):
             if m not in cut or found.hi[k] <= cut[m][0] + 1e-12:
-                for name in ("member", "lo", "hi", "q_lo", "q_hi", "approach"):
-                    getattr(snaps, name).append(getattr(found, name)[k])
+                snaps.add(*found.record(k))
         restart = np.array(sorted(cut), dtype=np.intp)
         start_level = start_level.copy()
         start_q = start_q.copy()
@@ -426,11 +425,13 @@ def _refine_nodes(solve, nodes, folds):
     nodes = [sorted(n, key=lambda p: p[0]) for n in nodes]
     fold_at = [np.array(sorted(f)) for f in folds]
 
+    def worth_halving(a, b):  # nodes (inclination, pose): the pose changes fast over a real gap
+        return np.max(np.abs(b[1] - a[1])) > REFINE_CHANGE_RAD and b[0] - a[0] > 4 * MIN_NODE_GAP
+
     def stretches(m, pts):
         seg = [int(np.sum(fold_at[m] <= lv + 1e-15)) for lv, _ in pts]
         return [(pts[k], pts[k + 1]) for k in range(len(pts) - 1)
-                if seg[k] == seg[k + 1] and np.max(np.abs(pts[k + 1][1] - pts[k][1])) > REFINE_CHANGE_RAD
-                and pts[k + 1][0] - pts[k][0] > 4 * MIN_NODE_GAP]
+                if seg[k] == seg[k + 1] and worth_halving(pts[k], pts[k + 1])]
 
     work = [(m, a, b) for m, pts in enumerate(nodes) for a, b in stretches(m, pts)]
     slope = {}  # id(node) -> dq/d(inclination), computed for the nodes that end a stretch
@@ -466,9 +467,7 @@ def _refine_nodes(solve, nodes, folds):
             p = (float(mid[n]), y[n].copy())
             nodes[m].append(p)
             if error[n] > REFINE_ERROR_RAD:
-                for a, b in ((work[n][1], p), (p, work[n][2])):
-                    if np.max(np.abs(b[1] - a[1])) > REFINE_CHANGE_RAD and b[0] - a[0] > 4 * MIN_NODE_GAP:
-                        nxt.append((m, a, b))
+                nxt += [(m, a, b) for a, b in ((work[n][1], p), (p, work[n][2])) if worth_halving(a, b)]
         work = nxt
     return nodes
 

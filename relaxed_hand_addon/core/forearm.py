@@ -25,6 +25,14 @@ def gravity_vectors(inclinations, rotations):
     return np.stack([-np.sin(i), -np.sin(r) * ci, -np.cos(r) * ci], axis=-1)
 
 
+def gravity_vector_rates(inclinations, rotations):
+    """d gravity_vectors / d inclination: (..., 3)."""
+    i = np.asarray(inclinations, dtype=float)
+    r = np.asarray(rotations, dtype=float)
+    si = np.sin(i)
+    return np.stack([-np.cos(i), np.sin(r) * si, np.cos(r) * si], axis=-1)
+
+
 def orientation(R):
     """Forearm world rotation -> (inclination, rotation) in radians.
 

@@ -9,7 +9,6 @@ projected Newton on V with an Armijo line search, for many configurations at
 once, with the exact gravity Hessian from :mod:`tree`.
 """
 
-
 import numpy as np
 
 from .dofs import N_DOF
@@ -153,10 +152,10 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
     q = np.atleast_2d(np.asarray(q, dtype=float))
     rng = np.asarray(ranges, dtype=float)
     k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
-    tau, J, _ = tree.statics(q, gravity)
+    tau, J, _, tau_rate = tree.statics(q, gravity, gravity_rate)
     _, Hf, active = _free_system(tau, J, q, np.asarray(set_points, dtype=float), np.asarray(stiffness, dtype=float),
                                  rng[:, 0], rng[:, 1], limit_mode == "mujoco", k_lim, np.zeros(N_DOF, dtype=bool))
-    rhs = np.where(active, 0.0, tree.gravity_torques(q, gravity_rate))
+    rhs = np.where(active, 0.0, tau_rate)
     try:
         out = np.linalg.solve(Hf, rhs[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:  # an exactly singular member: solve them one by one

@@ -177,8 +177,12 @@ class Tree:
         u = np.cross(axes, self._moments(anchors, com))
         return np.matmul(u, G[:, :, None])[..., 0]
 
-    def statics(self, q, gravity):
-        """(torques (N,23), Jacobian d torque / d q (N,23,23), potential energy (N,))."""
+    def statics(self, q, gravity, gravity_rate=None):
+        """(torques (N,23), Jacobian d torque / d q (N,23,23), potential energy (N,)).
+
+        With ``gravity_rate`` (N,3) also the torques (N,23) of that gravity vector
+        from the same kinematics (torques are linear in gravity).
+        """
         axes, anchors, com = self.forward(q)
         N = axes.shape[0]
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (N, 3))
@@ -190,11 +194,8 @@ class Tree:
         diag = np.arange(N_DOF)
         J[:, diag, diag] -= T[:, diag, diag]
         energy = -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
-        return tau, J, energy
-
-    def energy(self, q, gravity):
-        """Gravitational potential energy (N,) of configurations q."""
-        _, _, com = self.forward(q)
-        G = np.broadcast_to(np.asarray(gravity, dtype=float), (com.shape[0], 3))
-        return -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
+        if gravity_rate is None:
+            return tau, J, energy
+        rate = np.broadcast_to(np.asarray(gravity_rate, dtype=float), (N, 3))
+        return tau, J, energy, np.matmul(u, rate[:, :, None])[..., 0]
 
