@@ -88,14 +88,19 @@ class Solver:
         params = (hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness)
         return cls(hand.tree, params, rotations)
 
-    def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS):
-        """(q, converged) at these members' levels, Newton from q0."""
-        def solve(m, lv, start):
+    def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS, radius=None):
+        """(q, converged) at these members' levels, Newton from q0; with ``radius`` (N,), a
+        member that moves farther than that from its q0 stops there, unconverged."""
+        def solve(m, lv, start, *r):
             G = gravity_vectors(lv, self.rotations[m]) * GRAVITY_M_S2
-            q, ok, _ = equilibrium(self.tree, G, *self.params, q0=start, max_iterations=max_iterations)
+            bound = (start, r[0]) if r else None
+            q, ok, _ = equilibrium(self.tree, G, *self.params, q0=start, max_iterations=max_iterations, bound=bound)
             return q, ok
 
-        return _in_parallel(solve, *_batch(members, levels, q0))
+        batch = _batch(members, levels, q0)
+        if radius is not None:
+            batch += (np.broadcast_to(np.asarray(radius, dtype=float), batch[0].shape),)
+        return _in_parallel(solve, *batch)
 
     def tangents(self, members, levels, q):
         """dq/d(inclination) (N,23) of equilibria q at these members' levels (NaN at a fold)."""
@@ -169,21 +174,26 @@ def _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance):
     lower-branch pose and is "below" when it settles near it.  The first
     probe (the middle of the step) also tells a steep stretch from a fold:
     there the bracket is closed at once (a = b, on the long step's pose).
-    Returns (a, qa, b, visited [(inclinations, poses, member positions)]).
+    Returns (a, qa, b, visited [(inclinations, poses, member positions)], smooth (bool)).
     """
     a, b, qa = a.copy(), b.copy(), qa.copy()
     visited = []
     first = True
+    steep = np.zeros(len(a), dtype=bool)
     while np.max(b - a) > tolerance:
         wide = np.nonzero(b - a > tolerance)[0]
         x = 0.5 * (a[wide] + b[wide])
-        y, settled = solve(m_idx[wide], x, qa[wide], PROBE_ITERATIONS)
+        # A probe farther from the branch than this has left it (the first probe
+        # may settle halfway up a steep stretch, half a jump away).
+        reach = (1.0 if first else 0.75) * jump[wide]
+        y, settled = solve(m_idx[wide], x, qa[wide], PROBE_ITERATIONS, reach)
         below = settled & (_dist(y, qa[wide]) < 0.5 * jump[wide])
         smooth = np.zeros(len(wide), dtype=bool)
         if first:
             # Halfway up the step the pose is halfway between its ends: a
             # steep stretch of one branch, not a fold (nothing to bracket).
             smooth = settled & (_dist(y, 0.5 * (qa[wide] + x_up[wide])) < SMOOTH_FRACTION * jump[wide])
+            steep[wide[smooth]] = True
             a[wide[smooth]] = b[wide[smooth]]
             qa[wide[smooth]] = x_up[wide[smooth]]
             below &= ~smooth
@@ -193,7 +203,7 @@ def _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance):
         a[hit], qa[hit] = x[below], y[below]
         above = ~below & ~smooth
         b[wide[above]] = x[above]
-    return a, qa, b, visited
+    return a, qa, b, visited, steep
 
 
 def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH_TOLERANCE, locate=True,
@@ -258,25 +268,31 @@ def resolve_steps(solve, m_idx, lo, targets, q_lo, x, snaps=None, tolerance=BRAN
         a, b = lo[pending], targets[pending]
         qa, x_up = q_lo[pending], x[pending]
         jump = _dist(x_up, qa)
-        a, qa, b, visited = _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance)
-        # The upper end of the bracket, on the branch the long step found.
-        qb, _ = solve(m_idx, b, x_up)
-        snap = _dist(qb, qa) > SNAP_RAD
-        # Never bracketed below the target: the target itself decides (a
-        # solve from a step below may stay on the branch the long step left).
-        top = b >= targets[pending]
-        if top.any():
-            y, _ = solve(m_idx[top], targets[pending][top], qa[top])
-            stays = _dist(y, qa[top]) < 0.5 * jump[top]
-            idx = np.nonzero(top)[0][stays]
-            qb[idx] = y[stays]
-            snap[idx] = False
+        a, qa, b, visited, smooth = _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance)
+        target = targets[pending]
+        # Never bracketed below the target: the target itself decides (a solve
+        # from a step below may stay on the branch the long step left).
+        top = (b >= target) & ~smooth
+        # One batch: the target from the branch (top), else the bracket's upper
+        # end on the branch the long step found (a steep stretch: the target).
+        qb, ok_b = solve(m_idx, np.where(top, target, b), np.where(top[:, None], qa, x_up))
+        stays = top & (_dist(qb, qa) < 0.5 * jump)
+        left = np.nonzero(top & ~stays)[0]
+        # Past a snap go on from the bracket's upper end to the target.
+        below = np.nonzero(~top & ~smooth)[0]
+        redo = np.concatenate([left, below])
+        if len(redo):
+            start = np.concatenate([x_up[left], qb[below]])
+            y_redo, ok_redo = solve(m_idx[redo], target[redo], start)
+            qb[left], ok_b[left] = y_redo[:len(left)], ok_redo[:len(left)]
+        snap = (_dist(qb, qa) > SNAP_RAD) & ~stays
         if snaps is not None:
             for n in np.nonzero(snap)[0]:
                 snaps.add(m_idx[n], a[n], b[n], qa[n], qb[n],
                           [(float(lv[j]), yy[j].copy()) for lv, yy, pk in visited for j in np.nonzero(pk == n)[0]])
-        # Past a snap (or a steep stretch) go on from the bracket's upper end.
-        y, ok_y = solve(m_idx, targets[pending], qb)
+        y, ok_y = qb.copy(), ok_b.copy()
+        if len(below):
+            y[below], ok_y[below] = y_redo[len(left):], ok_redo[len(left):]
         x[pending] = y
         ok[pending] = ok_y
         lo[pending] = b

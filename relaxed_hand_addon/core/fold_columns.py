@@ -45,7 +45,7 @@ MARGIN_ROWS = 2
 # REFINE_ERROR_RAD from the straight line (the lower branch steepens like a
 # square root into its fold).
 REFINE_CHANGE_RAD = math.radians(2.0)
-REFINE_ERROR_RAD = math.radians(0.25)
+REFINE_ERROR_RAD = math.radians(0.4)
 MAX_REFINE_ROUNDS = 12
 MIN_NODE_GAP = 1e-6  # rad
 # Within this distance of an interpolated fold, columns are read fold-aligned.

@@ -13,6 +13,14 @@ import numpy as np
 
 from .dofs import N_DOF
 
+try:
+    # NumPy's batched Cholesky kernel itself: a matrix it cannot factor comes
+    # back as NaNs instead of failing the whole batch (numpy.linalg.cholesky
+    # raises for the stack).  Private, so the public route below stays.
+    from numpy.linalg._umath_linalg import cholesky_lo as _cholesky_lo
+except ImportError:  # pragma: no cover - depends on the NumPy build
+    _cholesky_lo = None
+
 MAX_ITERATIONS = 60
 STEP_TOLERANCE = 1e-11  # rad
 GRADIENT_TOLERANCE = 1e-10  # N m
@@ -38,12 +46,16 @@ def equilibrium(
     q0=None,
     fixed=None,
     max_iterations=MAX_ITERATIONS,
+    bound=None,
 ):
     """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
 
     gravity: (N,3) or (3,) in the forearm frame (m/s^2).  set_points,
     stiffness: (23,).  ranges: (23,2).  fixed: optional (23,) bool mask of DOFs
     held at their ``q0`` value (used by the tuning).  q0: (N,23) or (23,) start.
+    bound: optional (centres (N,23), radii (N,)): a member whose pose moves
+    farther than its radius from its centre stops there, unconverged (a probe
+    that has left the branch it asked about need not go on).
     Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque).
     """
     G_all = np.atleast_2d(np.asarray(gravity, dtype=float))
@@ -102,6 +114,8 @@ def equilibrium(
             pending[took] = False
             alpha[idx[~ok]] *= 0.5
         done |= moved < STEP_TOLERANCE
+        if bound is not None:
+            done |= np.max(np.abs(q_all[todo] - bound[0][todo]), axis=1) > bound[1][todo]
         todo = todo[~done]
     grad = -tau_all + ks * (q_all - qd)
     if not hard:
@@ -172,9 +186,15 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
 def _positive_definite(H):
     """(N,) bool: which stacked matrices are positive definite.
 
-    A batched Cholesky fails as a whole; halving a failing batch finds its
-    few indefinite members, and small batches are settled by eigenvalues.
+    With NumPy's Cholesky kernel, one factorization of the stack; otherwise
+    (numpy.linalg.cholesky fails a whole batch) halving a failing batch finds
+    its few indefinite members, and small batches are settled by eigenvalues.
     """
+    if _cholesky_lo is not None and len(H):
+        with np.errstate(invalid="ignore"):
+            L = _cholesky_lo(H, signature="d->d")
+        diag = np.arange(H.shape[-1])
+        return np.all(np.isfinite(L[:, diag, diag]), axis=1)
     try:
         np.linalg.cholesky(H)
         return np.ones(len(H), dtype=bool)
