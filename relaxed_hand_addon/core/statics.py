@@ -87,17 +87,25 @@ def equilibrium(
     for _ in range(max_iterations):
         if len(todo) == 0:
             break
+        # Members already at rest leave before their Hessian is built: most
+        # solves end here, one quadratic step after the last real move.
+        g, active = _free_gradient(tau_all[todo], q_all[todo], qd, ks, lo, hi, hard, k_lim, fixed)
+        resting = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
+        if resting.any():
+            keep = ~resting
+            todo, g, active = todo[keep], g[keep], active[keep]
+            if len(todo) == 0:
+                break
         q, G = q_all[todo], G_all[todo]
         n = len(todo)
-        g, Hf, active = _free_system(tau_all[todo], J_all[todo], q, qd, ks, lo, hi, hard, k_lim, fixed)
-        done = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
+        Hf = _free_hessian(J_all[todo], ks, active, hard, q, lo, hi, k_lim)
         step, definite[todo] = _newton_step(Hf, g, definite[todo])
         step = np.where(active, 0.0, step)
         V0 = V_of(q, U_all[todo])
         slope = np.sum(g * step, axis=1)
         alpha = np.ones(n)
         moved = np.zeros(n)
-        pending = ~done
+        pending = np.ones(n, dtype=bool)
         for _ls in range(40):
             idx = np.nonzero(pending)[0]
             if len(idx) == 0:
@@ -113,7 +121,7 @@ def equilibrium(
             q_all[at], tau_all[at], J_all[at], U_all[at] = trial[ok], t_tau[ok], t_J[ok], t_U[ok]
             pending[took] = False
             alpha[idx[~ok]] *= 0.5
-        done |= moved < STEP_TOLERANCE
+        done = moved < STEP_TOLERANCE
         if bound is not None:
             done |= np.max(np.abs(q_all[todo] - bound[0][todo]), axis=1) > bound[1][todo]
         todo = todo[~done]
@@ -128,31 +136,34 @@ def equilibrium(
     return q_all, converged, residual
 
 
-def _free_system(tau, J, q, qd, ks, lo, hi, hard, k_lim, fixed):
-    """Gradient and Hessian of V restricted to the free DOFs: (g, Hf, active).
+def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):
+    """Gradient of V on the free DOFs and which DOFs are active: (g, active).
 
-    Active DOFs (fixed, or pressed onto a hard limit) get a zero gradient and
-    an identity row and column, so a Newton step or a tangent leaves them be.
+    Active DOFs (fixed, or pressed onto a hard limit) get a zero gradient.
     """
-    n = q.shape[0]
-    diag = np.arange(N_DOF)
     grad = -tau + ks * (q - qd)
+    if not hard:
+        grad = grad + _penalty(q, lo, hi, k_lim)[1]
+    active = np.broadcast_to(fixed, q.shape).copy()
+    if hard:
+        active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
+    return np.where(active, 0.0, grad), active
+
+
+def _free_hessian(J, ks, active, hard, q, lo, hi, k_lim):
+    """Hessian of V with an identity row and column for each active DOF, so a
+    Newton step or a tangent leaves them be."""
+    diag = np.arange(N_DOF)
     Hf = -J
     Hf[:, diag, diag] += ks
     if not hard:
-        _, pg, ph = _penalty(q, lo, hi, k_lim)
-        grad = grad + pg
-        Hf[:, diag, diag] += ph
-    active = np.broadcast_to(fixed, (n, N_DOF)).copy()
-    if hard:
-        active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
-    g = np.where(active, 0.0, grad)
+        Hf[:, diag, diag] += _penalty(q, lo, hi, k_lim)[2]
     if active.any():
         keep = (~active).astype(float)
         Hf *= keep[:, :, None]
         Hf *= keep[:, None, :]
         Hf[:, diag, diag] += active
-    return g, Hf, active
+    return Hf
 
 
 def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limit_mode="mujoco",
@@ -167,8 +178,11 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
     rng = np.asarray(ranges, dtype=float)
     k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
     tau, J, _, tau_rate = tree.statics(q, gravity, gravity_rate)
-    _, Hf, active = _free_system(tau, J, q, np.asarray(set_points, dtype=float), np.asarray(stiffness, dtype=float),
-                                 rng[:, 0], rng[:, 1], limit_mode == "mujoco", k_lim, np.zeros(N_DOF, dtype=bool))
+    lo, hi, hard = rng[:, 0], rng[:, 1], limit_mode == "mujoco"
+    ks = np.asarray(stiffness, dtype=float)
+    _, active = _free_gradient(tau, q, np.asarray(set_points, dtype=float), ks, lo, hi, hard, k_lim,
+                               np.zeros(N_DOF, dtype=bool))
+    Hf = _free_hessian(J, ks, active, hard, q, lo, hi, k_lim)
     rhs = np.where(active, 0.0, tau_rate)
     try:
         out = np.linalg.solve(Hf, rhs[:, :, None])[:, :, 0]

@@ -23,6 +23,17 @@ from .dofs import DOF_NAMES, N_DOF
 from .rotations import quat_to_matrix
 
 
+def _cross(a, b):
+    """a x b over the last axis (3), broadcast; numpy.cross costs several times more on these small stacks."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 @dataclass(frozen=True)
 class Tree:
     """The hand's kinematic tree in DOF_NAMES joint order (see module doc)."""
@@ -87,82 +98,102 @@ class Tree:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         N = q.shape[0]
         B = len(self.parent)
-        basis = self._axis_matrices
-        # Rodrigues about each joint's fixed local axis, all joints at once, as one
-        # product with [1, sin, 1 - cos]; an identity "joint" (index N_DOF) pads
-        # bodies with fewer joints.
-        coef = np.ones((N, N_DOF + 1, 1, 3))
-        coef[:, :N_DOF, 0, 1] = np.sin(q)
-        coef[:, :N_DOF, 0, 2] = 1.0 - np.cos(q)
-        coef[:, N_DOF, 0, 1:] = 0.0
-        local = np.matmul(coef, basis).reshape(N, N_DOF + 1, 3, 3)
+        plan = self._plan
+        # Every joint's rotation at once by Rodrigues, I + sin K + (1 - cos) K^2,
+        # the first joint of each body premultiplied by the body's rest frame
+        # (constants R0, R0 K, R0 K^2), so R0 costs no product of its own.
+        # Jointless bodies and the padding of shorter bodies take constant columns.
+        c0, c1, c2 = plan["basis"]
+        local = np.empty((N, len(c0), 9))
+        local[:] = c0
+        local[:, :N_DOF] += np.sin(q)[:, :, None] * c1
+        local[:, :N_DOF] += (1.0 - np.cos(q))[:, :, None] * c2
+        local = local.reshape(N, len(c0), 3, 3)
         Rb = np.empty((N, B, 3, 3))
         pb = np.empty((N, B, 3))
-        frame_before = np.empty((N, N_DOF + 1, 3, 3))
-        anchors = np.empty((N, N_DOF + 1, 3))
+        after = np.empty((N, len(c0), 3, 3))  # each joint's frame once it has turned (padding: scratch)
         # One depth of the tree at a time (a handful of batched products instead
         # of a Python loop over bodies: this runs thousands of times per build).
         # Joints apply on the right, in order: MuJoCo's body frame, then each joint.
-        for bodies, parents, slots in self._levels:
+        for bodies, parents, slots in plan["levels"]:
             if parents is None:
-                R = np.broadcast_to(self.body_R0[bodies], (N, len(bodies), 3, 3))
+                R = local[:, slots[0]]
                 pos = np.broadcast_to(self.body_p0[bodies], (N, len(bodies), 3))
             else:
                 Rp = Rb[:, parents]
-                R = np.matmul(Rp, self.body_R0[bodies])
+                R = np.matmul(Rp, local[:, slots[0]])
                 pos = pb[:, parents] + np.matmul(Rp, self.body_p0[bodies][:, :, None])[..., 0]
-            for ks in slots:
-                frame_before[:, ks] = R
-                anchors[:, ks] = pos
+            after[:, slots[0]] = R
+            for ks in slots[1:]:
                 R = np.matmul(R, local[:, ks])
+                after[:, ks] = R
             Rb[:, bodies] = R
             pb[:, bodies] = pos
         # matmul, not einsum: several times faster for these small stacked products.
-        axes = np.matmul(frame_before[:, :N_DOF], self.joint_axis[:, :, None])[..., 0]
+        # A joint's own turn leaves its axis be, so the frame after it gives the axis.
+        axes = np.matmul(after[:, :N_DOF], self.joint_axis[:, :, None])[..., 0]
         com = pb + np.matmul(Rb, self.body_com[:, :, None])[..., 0]
-        anchors = anchors[:, :N_DOF]
+        anchors = pb[:, plan["joint_body"]]  # joints sit at their body's origin
         if with_frames:
             return axes, anchors, com, Rb, pb
         return axes, anchors, com
 
     @property
-    def _levels(self):
-        """Per depth: (bodies, their parents or None at the root, joint slots padded with N_DOF)."""
-        cached = self.__dict__.get("_lv")
-        if cached is None:
-            depth = np.zeros(len(self.parent), dtype=int)
-            for i, p in enumerate(self.parent):
-                depth[i] = 0 if p < 0 else depth[p] + 1  # parents precede children (MuJoCo order)
-            cached = []
-            for d in range(depth.max() + 1):
-                bodies = np.nonzero(depth == d)[0]
-                width = max(len(self.body_joints[b]) for b in bodies)
-                slots = np.full((width, len(bodies)), N_DOF, dtype=np.intp)
-                for n, b in enumerate(bodies):
-                    slots[:len(self.body_joints[b]), n] = self.body_joints[b]
-                cached.append((bodies, None if d == 0 else self.parent[bodies], [s for s in slots]))
-            cached = tuple(cached)
-            object.__setattr__(self, "_lv", cached)
+    def _plan(self):
+        """Constants of :meth:`forward`: the Rodrigues basis per column (23 joints, then one
+        rest frame per jointless body, then the identity) and, per depth, (bodies,
+        their parents or None at the root, column slots)."""
+        cached = self.__dict__.get("_fw")
+        if cached is not None:
+            return cached
+        B = len(self.parent)
+        first_of = {b: js[0] for b, js in enumerate(self.body_joints) if js}
+        jointless = [b for b in range(B) if not self.body_joints[b]]
+        n_col = N_DOF + len(jointless) + 1
+        identity = n_col - 1
+        c0 = np.zeros((n_col, 3, 3))
+        c1 = np.zeros((N_DOF, 3, 3))
+        c2 = np.zeros((N_DOF, 3, 3))
+        c0[:] = np.eye(3)
+        for k, (x, y, z) in enumerate(self.joint_axis):
+            K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+            c1[k], c2[k] = K, K @ K
+        for b, k in first_of.items():
+            c0[k], c1[k], c2[k] = self.body_R0[b] @ c0[k], self.body_R0[b] @ c1[k], self.body_R0[b] @ c2[k]
+        column_of_jointless = {}
+        for n, b in enumerate(jointless):
+            c0[N_DOF + n] = self.body_R0[b]
+            column_of_jointless[b] = N_DOF + n
+        depth = np.zeros(B, dtype=int)
+        for i, p in enumerate(self.parent):
+            depth[i] = 0 if p < 0 else depth[p] + 1  # parents precede children (MuJoCo order)
+        levels = []
+        for d in range(depth.max() + 1):
+            bodies = np.nonzero(depth == d)[0]
+            width = max(1, max(len(self.body_joints[b]) for b in bodies))
+            slots = np.full((width, len(bodies)), identity, dtype=np.intp)
+            for n, b in enumerate(bodies):
+                js = self.body_joints[b]
+                if js:
+                    slots[:len(js), n] = js
+                else:
+                    slots[0, n] = column_of_jointless[b]
+            levels.append((bodies, None if d == 0 else self.parent[bodies], [s for s in slots]))
+        joint_body = np.zeros(N_DOF, dtype=np.intp)
+        for b, js in enumerate(self.body_joints):
+            joint_body[list(js)] = b
+        cached = {
+            "basis": (c0.reshape(n_col, 9), c1.reshape(N_DOF, 9), c2.reshape(N_DOF, 9)),
+            "levels": tuple(levels),
+            "joint_body": joint_body,
+        }
+        object.__setattr__(self, "_fw", cached)
         return cached
 
     def body_frames(self, q):
         """(rotations (N,B,3,3), origins (N,B,3)) of every body in the forearm frame."""
         _, _, _, R, p = self.forward(q, with_frames=True)
         return R, p
-
-    @property
-    def _axis_matrices(self):
-        """(N_DOF + 1, 3, 9): per joint the flattened [I, K, K^2] of its axis (identity last)."""
-        cached = self.__dict__.get("_K")
-        if cached is None:
-            cached = np.zeros((N_DOF + 1, 3, 9))
-            cached[:, 0] = np.eye(3).ravel()
-            for k, (x, y, z) in enumerate(self.joint_axis):
-                K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-                cached[k, 1] = K.ravel()
-                cached[k, 2] = (K @ K).ravel()
-            object.__setattr__(self, "_K", cached)
-        return cached
 
     def _moments(self, anchors, com):
         # r_j = sum over moved bodies of m_b (c_b - p_j)
@@ -174,7 +205,7 @@ class Tree:
         """Joint torques of gravity (N,23) for configurations q and gravity vectors (N,3) or (3,)."""
         axes, anchors, com = self.forward(q)
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (axes.shape[0], 3))
-        u = np.cross(axes, self._moments(anchors, com))
+        u = _cross(axes, self._moments(anchors, com))
         return np.matmul(u, G[:, :, None])[..., 0]
 
     def statics(self, q, gravity, gravity_rate=None):
@@ -186,9 +217,9 @@ class Tree:
         axes, anchors, com = self.forward(q)
         N = axes.shape[0]
         G = np.broadcast_to(np.asarray(gravity, dtype=float), (N, 3))
-        u = np.cross(axes, self._moments(anchors, com))
+        u = _cross(axes, self._moments(anchors, com))
         tau = np.matmul(u, G[:, :, None])[..., 0]
-        w = np.cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
+        w = _cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
         T = np.matmul(u, np.swapaxes(w, 1, 2)) * self.ancestor[None]
         J = T + np.swapaxes(T, 1, 2)
         diag = np.arange(N_DOF)
