@@ -59,6 +59,10 @@ class HandSim:
         self._lo, self._hi = ranges[:, 0], ranges[:, 1]
         self._k_lim = hand.limit_stiffness if hand.limit_mode == "penalty" else None
 
+    def set_damping(self, damping):
+        """Joint damping (23,) in DOF_NAMES order, N m s/rad."""
+        self.model.dof_damping[self.vadr] = damping
+
     def set_gravity(self, gravity):
         self.model.opt.gravity[:] = gravity
 

@@ -371,13 +371,21 @@ def release_test(hand, test):
     return G, q0, q_end, held
 
 
-def relaxation_time(hand, test, duration=3.0):
+def relaxation_time(hand, test, duration=3.0, release=None, sim=None):
     """Simulated time to relaxed pose (s) of a release test: 'wrist_flexion',
-    'wrist_deviation' or 'fingers' (see the module doc for the definition)."""
+    'wrist_deviation' or 'fingers' (see the module doc for the definition).
+
+    ``release`` (:func:`release_test`'s result) and ``sim`` (a fixed-forearm
+    HandSim of this hand's geometry, set to its damping here) may be passed in
+    by a caller that times the same test many times.
+    """
     from .dynamics import HandSim
 
-    G, q0, q_end, held = release_test(hand, test)
-    sim = HandSim(hand, forearm="fixed")
+    G, q0, q_end, held = release_test(hand, test) if release is None else release
+    if sim is None:
+        sim = HandSim(hand, forearm="fixed")
+    else:
+        sim.set_damping(hand.damping)
     sim.set_gravity(G)
     sim.set_state(q0)
     err0 = float(np.linalg.norm((q0 - q_end)[held]))
@@ -410,7 +418,9 @@ def relaxation_time(hand, test, duration=3.0):
 def _with_factors(hand, factors):
     ks = np.asarray(hand.stiffness)
     kd = np.array([factors[damping_group(n)] * ks[i] for i, n in enumerate(DOF_NAMES)])
-    return replace(hand, damping=tuple(kd), damping_factors=dict(factors))
+    out = replace(hand, damping=tuple(kd), damping_factors=dict(factors))
+    object.__setattr__(out, "_tree", hand.tree)  # damping does not change the statics
+    return out
 
 
 def fit_damping_factors(hand, targets, tolerance=0.002):
@@ -420,8 +430,18 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
     grows monotonically with damping; two passes absorb the small coupling
     between the wrist and finger releases.  Returns (factors, simulated times).
     """
+    from .dynamics import HandSim
+
     factors = {g: 0.2 for g in DAMPING_GROUPS}
     test_of = {"wrist_flexion": "wrist_flexion", "wrist_deviation": "wrist_deviation", "hand": "fingers"}
+    # The release tests' start and end poses are statics (no damping), and one
+    # compiled model serves every trial: only its damping changes.
+    releases = {test: release_test(hand, test) for test in test_of.values()}
+    sim = HandSim(hand, forearm="fixed")
+
+    def timed(trial, test, duration=3.0):
+        return relaxation_time(_with_factors(hand, trial), test, duration, releases[test], sim)
+
     measured = {}
     for _pass in range(2):
         for group, test in test_of.items():
@@ -430,7 +450,7 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
             def settle(f):
                 trial = dict(factors)
                 trial[group] = f
-                return relaxation_time(_with_factors(hand, trial), test, duration=max(3.0, 4 * target))
+                return timed(trial, test, duration=max(3.0, 4 * target))
 
             f_lo, f_hi, s_lo, s_hi = _bracket(settle, target, test)
             # Illinois regula falsi on the monotone bracket.
@@ -453,8 +473,7 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
                     side = 1
             factors[group] = float(f)
             measured[test] = float(s)
-    final = _with_factors(hand, factors)
-    measured = {test: relaxation_time(final, test) for test in test_of.values()}
+    measured = {test: timed(factors, test) for test in test_of.values()}
     return factors, measured
 
 
