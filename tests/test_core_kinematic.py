@@ -138,6 +138,34 @@ def test_steady_state_snaps_where_its_branch_ends(right_model, right_hand):
     assert np.degrees(np.abs(right_model.lookup(f + 3e-4, r) - above)).max() < 0.5
 
 
+def test_steady_state_follows_a_slow_sweep_through_the_bistable_strips(right_model, right_hand):
+    # The steady state's 2-degree continuation (secant predictions, folds
+    # bisected) lands on the branch a sweep in 0.1-degree steps from hanging,
+    # each started from the last pose, stays on: at random orientations inside
+    # the fine strips, where the hand is bistable.
+    from relaxed_hand_addon.core.branches import Solver
+
+    strips = right_model.fine.strips
+    step = math.radians(right_model.step_deg)
+    rng = np.random.default_rng(11)
+    s = rng.integers(0, len(strips), 48)
+    c, k0, k1 = strips[s, 0], strips[s, 1], strips[s, 2]
+    rot = -math.pi + step * (c + rng.random(len(s)))
+    inc = -0.5 * math.pi + step * (k0 + (k1 - k0) * rng.random(len(s)))
+    solve = Solver.of_hand(right_hand, rot)
+    everyone = np.arange(len(s))
+    q, ok = solve(everyone, np.full(len(s), -0.5 * math.pi), np.asarray(right_hand.set_points))
+    for level in np.arange(-0.5 * math.pi, inc.max(), math.radians(0.1))[1:]:
+        m = np.nonzero(inc > level - math.radians(0.1))[0]
+        q[m], ok_m = solve(m, np.minimum(level, inc[m]), q[m])
+        assert ok_m.all()
+    q, ok = solve(everyone, inc, q)
+    ref = core.steady_states(right_hand, inc, rot)
+    err = np.degrees(np.abs(ref - q)).max(axis=1)
+    assert np.median(np.degrees(np.abs(ref[:, None] - ref[None])).max(axis=2)) > 5.0  # not one pose everywhere
+    assert err.max() < 0.01, np.sort(err)[-5:]
+
+
 def test_grid_nodes_are_steady_states(right_model, right_hand):
     inc = right_model.inclinations[::15, ::37].ravel()
     rot = right_model.rotations[::15, ::37].ravel()

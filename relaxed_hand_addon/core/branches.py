@@ -41,6 +41,7 @@ JUMP_RAD = math.radians(8.0)
 BRANCH_TOLERANCE = math.radians(0.1)
 FOLD_TOLERANCE = 1e-4  # rad (about 0.006 degree)
 MAX_SNAPS_PER_STEP = 8
+TANGENT_REACH_RAD = math.radians(15.0)
 # A bisection's first probe this close (relative to the step's jump) to the
 # middle of the step's chord says the step only crossed a steep stretch.
 SMOOTH_FRACTION = 0.25
@@ -222,9 +223,17 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
     members = np.asarray(members, dtype=np.intp)
     targets = np.asarray(targets, dtype=float)
     start = q[members].copy()
-    pred = path.predict(q, members, targets)
-    x, ok = solve(members, targets, pred)
     lo = np.asarray(levels, dtype=float).copy()
+    pred = path.predict(q, members, targets)
+    fresh = ~path.has_slope(members)
+    if fresh.any():
+        # No last step to extrapolate (a climb's first step, or the one after a
+        # snap): follow the equilibrium's tangent instead, unless it moves the
+        # pose farther than TANGENT_REACH_RAD over the step (close to a fold).
+        d = solve.tangents(members[fresh], lo[fresh], start[fresh]) * (targets[fresh] - lo[fresh])[:, None]
+        reach = np.max(np.abs(np.nan_to_num(d, nan=np.inf)), axis=1)
+        pred[fresh] = start[fresh] + np.where((reach < TANGENT_REACH_RAD)[:, None], np.nan_to_num(d), 0.0)
+    x, ok = solve(members, targets, pred)
     pending = np.nonzero(_dist(x, pred) > DETECT_RAD)[0]
     if not locate:
         # Only note the steps that jumped (whole steps, folds not located).
@@ -242,7 +251,9 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
         ok[pending] = ok_p
     q[members] = x
     path.advance(q, members, targets)
-    path.forget(members[pending])
+    # A step that jumped (a snap) says nothing of the next one's slope; a steep
+    # stretch's does (forgetting it there made every next step miss as well).
+    path.forget(members[pending][_dist(x[pending], start[pending]) > JUMP_RAD])
     return ok
 
 
@@ -337,6 +348,13 @@ class Continuation:
         self.last_q[which] = q_new[which]
         self.prev_level[which] = self.level[which]
         self.level[which] = target
+
+    def has_slope(self, which):
+        """(len(which),) bool: which of these members have a last step to extrapolate."""
+        if self.prev_q is None:
+            return np.zeros(len(which), dtype=bool)
+        step_prev = self.level[which] - self.prev_level[which]
+        return np.isfinite(step_prev) & (step_prev > 1e-12)
 
     def forget(self, which):
         """No secant after a step the prediction missed (a snap, or a sharp bend): the
