@@ -51,7 +51,7 @@ MIN_NODE_GAP = 1e-6  # rad
 # Within this distance of an interpolated fold, columns are read fold-aligned.
 ALIGN_RAD = math.radians(1.0)
 # A speculative climb (see _climb_columns) stands where its resolved step lands this close.
-SPECULATION_MATCH_RAD = 1e-7
+SPECULATION_MATCH_RAD = 1e-5
 PAD = 10.0  # radians; pads inclinations and folds beyond any real value
 # Group of each DOF, for pairing folds: wrist, thumb, index, middle, ring, little.
 _GROUP_NAMES = ("wrist", "thumb") + FINGERS

@@ -23,7 +23,7 @@ except ImportError:  # pragma: no cover - depends on the NumPy build
 
 MAX_ITERATIONS = 60
 STEP_TOLERANCE = 1e-11  # rad
-GRADIENT_TOLERANCE = 1e-10  # N m
+GRADIENT_TOLERANCE = 1e-8  # N m
 
 
 def _penalty(q, lo, hi, k_lim):
@@ -132,7 +132,7 @@ def equilibrium(
     if hard:
         free = free & ~(((q_all <= lo + 1e-12) & (grad > 0)) | ((q_all >= hi - 1e-12) & (grad < 0)))
     residual = np.max(np.abs(np.where(free, grad, 0.0)), axis=1)
-    converged = residual < 1e-8
+    converged = residual < 10 * GRADIENT_TOLERANCE
     return q_all, converged, residual
 
 
