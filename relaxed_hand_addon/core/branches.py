@@ -322,12 +322,16 @@ def climb_levels(rows):
 
 
 class Continuation:
-    """Start poses for a march in inclination: the last pose plus its last change,
-    scaled to the step (a secant predictor), which cuts the Newton iterations."""
+    """Start poses for a march in inclination, extrapolated from the last poses:
+    a parabola through the last three where there are three (the branch's
+    curvature included, so Newton starts a step closer), else the last change
+    scaled to the step (a secant)."""
 
     def __init__(self, n):
         self.last_q = None
         self.prev_q = None
+        self.prev2_q = None
+        self.prev2_level = np.full(n, np.nan)
         self.prev_level = np.full(n, np.nan)
         self.level = np.full(n, np.nan)
 
@@ -335,17 +339,31 @@ class Continuation:
         start = q[which].copy()
         if self.prev_q is None:
             return start
-        step_prev = self.level[which] - self.prev_level[which]
-        ok = np.isfinite(step_prev) & (step_prev > 1e-12)
-        scale = np.where(ok, (target - self.level[which]) / np.where(ok, step_prev, 1.0), 0.0)[:, None]
-        return start + scale * (self.last_q[which] - self.prev_q[which])
+        l0, l1, l2 = self.prev2_level[which], self.prev_level[which], self.level[which]
+        t = np.asarray(target, dtype=float)
+        secant = np.isfinite(l2 - l1) & (l2 - l1 > 1e-12)
+        scale = np.where(secant, (t - l2) / np.where(secant, l2 - l1, 1.0), 0.0)[:, None]
+        out = start + scale * (self.last_q[which] - self.prev_q[which])
+        parabola = secant & np.isfinite(l1 - l0) & (l1 - l0 > 1e-12)
+        if parabola.any():
+            k = np.nonzero(parabola)[0]
+            a, b, c, x = l0[k], l1[k], l2[k], t[k] if t.ndim else t
+            w0 = (x - b) * (x - c) / ((a - b) * (a - c))
+            w1 = (x - a) * (x - c) / ((b - a) * (b - c))
+            w2 = (x - a) * (x - b) / ((c - a) * (c - b))
+            m = which[k]
+            out[k] = w0[:, None] * self.prev2_q[m] + w1[:, None] * self.prev_q[m] + w2[:, None] * self.last_q[m]
+        return out
 
     def advance(self, q_new, which, target):
         if self.last_q is None:
             self.last_q = q_new.copy()
             self.prev_q = q_new.copy()
+            self.prev2_q = q_new.copy()
+        self.prev2_q[which] = self.prev_q[which]
         self.prev_q[which] = self.last_q[which]
         self.last_q[which] = q_new[which]
+        self.prev2_level[which] = self.prev_level[which]
         self.prev_level[which] = self.level[which]
         self.level[which] = target
 
@@ -357,9 +375,9 @@ class Continuation:
         return np.isfinite(step_prev) & (step_prev > 1e-12)
 
     def forget(self, which):
-        """No secant after a step the prediction missed (a snap, or a sharp bend): the
-        last slope does not carry over."""
+        """No extrapolation after a snap: the last changes do not carry over."""
         self.prev_level[which] = np.nan
+        self.prev2_level[which] = np.nan
 
 
 def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
