@@ -89,14 +89,17 @@ class Solver:
         params = (hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness)
         return cls(hand.tree, params, rotations)
 
-    def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS, radius=None):
+    def __call__(self, members, levels, q0, max_iterations=MAX_ITERATIONS, radius=None, with_tangents=False):
         """(q, converged) at these members' levels, Newton from q0; with ``radius`` (N,), a
-        member that moves farther than that from its q0 stops there, unconverged."""
+        member that moves farther than that from its q0 stops there, unconverged;
+        ``with_tangents``: (q, converged, dq/d(inclination)) as :meth:`tangents` gives it."""
         def solve(m, lv, start, *r):
             G = gravity_vectors(lv, self.rotations[m]) * GRAVITY_M_S2
             bound = (start, r[0]) if r else None
-            q, ok, _ = equilibrium(self.tree, G, *self.params, q0=start, max_iterations=max_iterations, bound=bound)
-            return q, ok
+            dG = gravity_vector_rates(lv, self.rotations[m]) * GRAVITY_M_S2 if with_tangents else None
+            out = equilibrium(self.tree, G, *self.params, q0=start, max_iterations=max_iterations, bound=bound,
+                              gravity_rate=dG)
+            return (out[0], out[1], out[3]) if with_tangents else (out[0], out[1])
 
         batch = _batch(members, levels, q0)
         if radius is not None:

@@ -457,7 +457,8 @@ def _refine_nodes(solve, nodes, folds):
         bend = (lb - la)[:, None] / 8.0 * (ta - tb)
         tame = np.all(np.isfinite(bend), axis=1) & (np.max(np.abs(np.nan_to_num(bend)), axis=1)
                                                     < 0.5 * np.max(np.abs(qb - qa), axis=1))
-        y, ok = solve(member, mid, np.where(tame[:, None], guess + np.nan_to_num(bend), guess))
+        y, ok, y_slope = solve(member, mid, np.where(tame[:, None], guess + np.nan_to_num(bend), guess),
+                               with_tangents=True)
         margin = math.radians(5.0)
         on_branch = ok & np.all((y > np.minimum(qa, qb) - margin) & (y < np.maximum(qa, qb) + margin), axis=1)
         error = np.max(np.abs(y - guess), axis=1)
@@ -466,6 +467,7 @@ def _refine_nodes(solve, nodes, folds):
             m = member[n]
             p = (float(mid[n]), y[n].copy())
             nodes[m].append(p)
+            slope[id(p)] = y_slope[n]
             if error[n] > REFINE_ERROR_RAD:
                 nxt += [(m, a, b) for a, b in ((work[n][1], p), (p, work[n][2])) if worth_halving(a, b)]
         work = nxt

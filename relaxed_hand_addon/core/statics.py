@@ -47,6 +47,7 @@ def equilibrium(
     fixed=None,
     max_iterations=MAX_ITERATIONS,
     bound=None,
+    gravity_rate=None,
 ):
     """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
 
@@ -56,7 +57,9 @@ def equilibrium(
     bound: optional (centres (N,23), radii (N,)): a member whose pose moves
     farther than its radius from its centre stops there, unconverged (a probe
     that has left the branch it asked about need not go on).
-    Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque).
+    gravity_rate: optional (N,3) dG/ds: the equilibria's tangents dq/ds (see
+    :func:`tangents`) come back too, from the last evaluation of the tree.
+    Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque[, tangents]).
     """
     G_all = np.atleast_2d(np.asarray(gravity, dtype=float))
     N = max(G_all.shape[0], 1 if q0 is None else np.atleast_2d(q0).shape[0])
@@ -81,7 +84,12 @@ def equilibrium(
     # Torques, their Jacobian and the potential at the current poses.  The line
     # search evaluates all three at its trial point, so an accepted step has
     # them ready for the next iteration: one tree evaluation per Newton step.
-    tau_all, J_all, U_all = tree.statics(q_all, G_all)
+    rated = gravity_rate is not None
+    if rated:
+        Gr_all = np.broadcast_to(np.asarray(gravity_rate, dtype=float), (N, 3))
+        tau_all, J_all, U_all, R_all = tree.statics(q_all, G_all, Gr_all)
+    else:
+        tau_all, J_all, U_all = tree.statics(q_all, G_all)
     todo = np.arange(N)  # samples still iterating
     definite = np.ones(N, dtype=bool)  # Hessian positive definite at the last iteration
     for _ in range(max_iterations):
@@ -113,12 +121,17 @@ def equilibrium(
             trial = q[idx] + alpha[idx, None] * step[idx]
             if hard:
                 trial = np.where(fixed, trial, np.clip(trial, lo, hi))
-            t_tau, t_J, t_U = tree.statics(trial, G[idx])
+            if rated:
+                t_tau, t_J, t_U, t_R = tree.statics(trial, G[idx], Gr_all[todo[idx]])
+            else:
+                t_tau, t_J, t_U = tree.statics(trial, G[idx])
             ok = V_of(trial, t_U) <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
             took = idx[ok]
             moved[took] = np.max(np.abs(trial[ok] - q[took]), axis=1)
             at = todo[took]
             q_all[at], tau_all[at], J_all[at], U_all[at] = trial[ok], t_tau[ok], t_J[ok], t_U[ok]
+            if rated:
+                R_all[at] = t_R[ok]
             pending[took] = False
             alpha[idx[~ok]] *= 0.5
         done = moved < STEP_TOLERANCE
@@ -133,7 +146,11 @@ def equilibrium(
         free = free & ~(((q_all <= lo + 1e-12) & (grad > 0)) | ((q_all >= hi - 1e-12) & (grad < 0)))
     residual = np.max(np.abs(np.where(free, grad, 0.0)), axis=1)
     converged = residual < 10 * GRADIENT_TOLERANCE
-    return q_all, converged, residual
+    if not rated:
+        return q_all, converged, residual
+    _, active = _free_gradient(tau_all, q_all, qd, ks, lo, hi, hard, k_lim, fixed)
+    Hf = _free_hessian(J_all, ks, active, hard, q_all, lo, hi, k_lim)
+    return q_all, converged, residual, _tangent_solve(Hf, np.where(active, 0.0, R_all))
 
 
 def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):
@@ -182,13 +199,16 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
     ks = np.asarray(stiffness, dtype=float)
     _, active = _free_gradient(tau, q, np.asarray(set_points, dtype=float), ks, lo, hi, hard, k_lim,
                                np.zeros(N_DOF, dtype=bool))
-    Hf = _free_hessian(J, ks, active, hard, q, lo, hi, k_lim)
-    rhs = np.where(active, 0.0, tau_rate)
+    return _tangent_solve(_free_hessian(J, ks, active, hard, q, lo, hi, k_lim), np.where(active, 0.0, tau_rate))
+
+
+def _tangent_solve(Hf, rhs):
+    """Hf^-1 rhs per member; NaN rows where Hf is singular."""
     try:
         out = np.linalg.solve(Hf, rhs[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:  # an exactly singular member: solve them one by one
-        out = np.full(q.shape, np.nan)
-        for n in range(len(q)):
+        out = np.full(rhs.shape, np.nan)
+        for n in range(len(rhs)):
             try:
                 out[n] = np.linalg.solve(Hf[n], rhs[n])
             except np.linalg.LinAlgError:
