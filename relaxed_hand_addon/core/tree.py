@@ -99,93 +99,122 @@ class Tree:
         N = q.shape[0]
         B = len(self.parent)
         plan = self._plan
-        # Every joint's rotation at once by Rodrigues, I + sin K + (1 - cos) K^2,
-        # the first joint of each body premultiplied by the body's rest frame
-        # (constants R0, R0 K, R0 K^2), so R0 costs no product of its own.
-        # Jointless bodies and the padding of shorter bodies take constant columns.
+        # Every column's rotation at once by Rodrigues, I + sin K + (1 - cos) K^2;
+        # the first joint of a body carries the body's rest frame (constants R0,
+        # R0 K, R0 K^2), so R0 costs no product of its own.  Columns are laid out
+        # depth by depth and slot by slot (jointless bodies and the padding of
+        # shorter bodies are constant columns), so every product below works on
+        # contiguous slices.
         c0, c1, c2 = plan["basis"]
-        local = np.empty((N, len(c0), 9))
-        local[:] = c0
-        local[:, :N_DOF] += np.sin(q)[:, :, None] * c1
-        local[:, :N_DOF] += (1.0 - np.cos(q))[:, :, None] * c2
-        local = local.reshape(N, len(c0), 3, 3)
-        Rb = np.empty((N, B, 3, 3))
+        qc = q[:, plan["column_dof"]]
+        local = (c0 + np.sin(qc)[:, :, None] * c1 + (1.0 - np.cos(qc))[:, :, None] * c2).reshape(N, len(c0), 3, 3)
+        Rb = np.empty((N, B, 3, 3))  # bodies depth by depth (plan["order"])
         pb = np.empty((N, B, 3))
-        after = np.empty((N, len(c0), 3, 3))  # each joint's frame once it has turned (padding: scratch)
-        # One depth of the tree at a time (a handful of batched products instead
-        # of a Python loop over bodies: this runs thousands of times per build).
+        after = np.empty((N, len(c0), 3, 3))  # each column's frame once it has turned
         # Joints apply on the right, in order: MuJoCo's body frame, then each joint.
-        for bodies, parents, slots in plan["levels"]:
+        for bodies, parents, blocks, p0 in plan["levels"]:
             if parents is None:
-                R = local[:, slots[0]]
-                pos = np.broadcast_to(self.body_p0[bodies], (N, len(bodies), 3))
+                R = local[:, blocks[0]]
+                pos = np.broadcast_to(p0, (N,) + p0.shape)
             else:
                 Rp = Rb[:, parents]
-                R = np.matmul(Rp, local[:, slots[0]])
-                pos = pb[:, parents] + np.matmul(Rp, self.body_p0[bodies][:, :, None])[..., 0]
-            after[:, slots[0]] = R
-            for ks in slots[1:]:
-                R = np.matmul(R, local[:, ks])
-                after[:, ks] = R
+                R = np.matmul(Rp, local[:, blocks[0]])
+                pos = pb[:, parents] + Rp[..., 0] * p0[:, 0, None] + Rp[..., 1] * p0[:, 1, None] + Rp[..., 2] * p0[:, 2, None]
+            after[:, blocks[0]] = R
+            for block in blocks[1:]:
+                R = np.matmul(R, local[:, block])
+                after[:, block] = R
             Rb[:, bodies] = R
             pb[:, bodies] = pos
-        # matmul, not einsum: several times faster for these small stacked products.
-        # A joint's own turn leaves its axis be, so the frame after it gives the axis.
-        axes = np.matmul(after[:, :N_DOF], self.joint_axis[:, :, None])[..., 0]
-        com = pb + np.matmul(Rb, self.body_com[:, :, None])[..., 0]
+        # A joint's own turn leaves its axis be, so the frame after it gives the axis;
+        # for axes along a coordinate axis of the body that is one column of it.
+        if plan["axis_entries"] is not None:
+            rows, sign = plan["axis_entries"]
+            axes = after.reshape(N, len(c0), 9)[:, plan["joint_column"][:, None], rows] * sign
+        else:
+            axes = np.matmul(after[:, plan["joint_column"]], self.joint_axis[:, :, None])[..., 0]
+        cm = plan["com"]
+        com = pb + Rb[..., 0] * cm[:, 0, None] + Rb[..., 1] * cm[:, 1, None] + Rb[..., 2] * cm[:, 2, None]
+        back = plan["back"]
         anchors = pb[:, plan["joint_body"]]  # joints sit at their body's origin
         if with_frames:
-            return axes, anchors, com, Rb, pb
-        return axes, anchors, com
+            return axes, anchors, com[:, back], Rb[:, back], pb[:, back]
+        return axes, anchors, com[:, back]
 
     @property
     def _plan(self):
-        """Constants of :meth:`forward`: the Rodrigues basis per column (23 joints, then one
-        rest frame per jointless body, then the identity) and, per depth, (bodies,
-        their parents or None at the root, column slots)."""
+        """Constants of :meth:`forward` (see there): the bodies depth by depth, the
+        Rodrigues basis of every column and, per depth, (slice of its bodies, its
+        parents' slice or indices or None at the root, its slots' column slices,
+        the bodies' offsets in their parents)."""
         cached = self.__dict__.get("_fw")
         if cached is not None:
             return cached
         B = len(self.parent)
-        first_of = {b: js[0] for b, js in enumerate(self.body_joints) if js}
-        jointless = [b for b in range(B) if not self.body_joints[b]]
-        n_col = N_DOF + len(jointless) + 1
-        identity = n_col - 1
-        c0 = np.zeros((n_col, 3, 3))
-        c1 = np.zeros((N_DOF, 3, 3))
-        c2 = np.zeros((N_DOF, 3, 3))
-        c0[:] = np.eye(3)
-        for k, (x, y, z) in enumerate(self.joint_axis):
-            K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-            c1[k], c2[k] = K, K @ K
-        for b, k in first_of.items():
-            c0[k], c1[k], c2[k] = self.body_R0[b] @ c0[k], self.body_R0[b] @ c1[k], self.body_R0[b] @ c2[k]
-        column_of_jointless = {}
-        for n, b in enumerate(jointless):
-            c0[N_DOF + n] = self.body_R0[b]
-            column_of_jointless[b] = N_DOF + n
         depth = np.zeros(B, dtype=int)
         for i, p in enumerate(self.parent):
             depth[i] = 0 if p < 0 else depth[p] + 1  # parents precede children (MuJoCo order)
+        by_depth = [list(np.nonzero(depth == d)[0]) for d in range(depth.max() + 1)]
+        order = [b for level in by_depth for b in level]
+        where = {b: i for i, b in enumerate(order)}
+        c0, c1, c2, column_dof = [], [], [], []
+        joint_column = np.zeros(N_DOF, dtype=np.intp)
+
+        def column(R, K=None, dof=None):
+            K = np.zeros((3, 3)) if K is None else K
+            c0.append(R.ravel()); c1.append((R @ K).ravel()); c2.append((R @ K @ K).ravel())
+            column_dof.append(0 if dof is None else dof)
+            if dof is not None:
+                joint_column[dof] = len(c0) - 1
+
+        def cross_matrix(x, y, z):
+            return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float)
+
         levels = []
-        for d in range(depth.max() + 1):
-            bodies = np.nonzero(depth == d)[0]
-            width = max(1, max(len(self.body_joints[b]) for b in bodies))
-            slots = np.full((width, len(bodies)), identity, dtype=np.intp)
-            for n, b in enumerate(bodies):
-                js = self.body_joints[b]
-                if js:
-                    slots[:len(js), n] = js
+        for d, level in enumerate(by_depth):
+            width = max(1, max(len(self.body_joints[b]) for b in level))
+            blocks = []
+            for slot in range(width):
+                first = len(c0)
+                for b in level:
+                    js = self.body_joints[b]
+                    R = self.body_R0[b] if slot == 0 else np.eye(3)
+                    if slot < len(js):
+                        column(R, cross_matrix(*self.joint_axis[js[slot]]), js[slot])
+                    else:
+                        column(R)  # a jointless body's rest frame, or padding
+                blocks.append(slice(first, len(c0)))
+            here = slice(where[level[0]], where[level[0]] + len(level))
+            if d == 0:
+                parents = None
+            else:
+                up = [where[self.parent[b]] for b in level]
+                if len(set(up)) == 1:
+                    parents = slice(up[0], up[0] + 1)  # one parent for all: broadcast
+                elif up == list(range(up[0], up[0] + len(up))):
+                    parents = slice(up[0], up[0] + len(up))
                 else:
-                    slots[0, n] = column_of_jointless[b]
-            levels.append((bodies, None if d == 0 else self.parent[bodies], [s for s in slots]))
+                    parents = np.array(up, dtype=np.intp)
+            levels.append((here, parents, blocks, np.array(self.body_p0[level])))
+        axis = np.asarray(self.joint_axis, dtype=float)
+        unit = np.all((np.abs(axis) == 1.0).sum(axis=1) == 1) and np.all((axis == 0.0).sum(axis=1) == 2)
+        axis_entries = None
+        if unit:
+            col = np.argmax(np.abs(axis), axis=1)
+            sign = axis[np.arange(N_DOF), col][:, None]
+            axis_entries = (np.arange(3)[None, :] * 3 + col[:, None], sign)  # entries (row, col) of each frame
         joint_body = np.zeros(N_DOF, dtype=np.intp)
         for b, js in enumerate(self.body_joints):
-            joint_body[list(js)] = b
+            joint_body[list(js)] = where[b]
         cached = {
-            "basis": (c0.reshape(n_col, 9), c1.reshape(N_DOF, 9), c2.reshape(N_DOF, 9)),
+            "basis": (np.array(c0), np.array(c1), np.array(c2)),
+            "column_dof": np.array(column_dof, dtype=np.intp),
+            "joint_column": joint_column,
             "levels": tuple(levels),
+            "axis_entries": axis_entries,
             "joint_body": joint_body,
+            "com": np.array(self.body_com[order]),
+            "back": np.array([where[b] for b in range(B)], dtype=np.intp),
         }
         object.__setattr__(self, "_fw", cached)
         return cached
