@@ -69,6 +69,7 @@ def equilibrium(
     rng = np.asarray(ranges, dtype=float)
     lo, hi = rng[:, 0], rng[:, 1]
     fixed = np.zeros(N_DOF, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+    any_fixed = bool(fixed.any())
     q_all = np.broadcast_to(qd if q0 is None else np.asarray(q0, dtype=float), (N, N_DOF)).copy()
     hard = limit_mode == "mujoco"
     k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
@@ -120,7 +121,7 @@ def equilibrium(
                 break
             trial = q[idx] + alpha[idx, None] * step[idx]
             if hard:
-                trial = np.where(fixed, trial, np.clip(trial, lo, hi))
+                trial = np.where(fixed, trial, np.clip(trial, lo, hi)) if any_fixed else np.clip(trial, lo, hi)
             if rated:
                 t_tau, t_J, t_U, t_R = tree.statics(trial, G[idx], Gr_all[todo[idx]])
             else:
@@ -161,9 +162,12 @@ def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):
     grad = -tau + ks * (q - qd)
     if not hard:
         grad = grad + _penalty(q, lo, hi, k_lim)[1]
-    active = np.broadcast_to(fixed, q.shape).copy()
     if hard:
-        active |= ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
+        active = ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
+        if fixed.any():
+            active |= fixed
+    else:
+        active = np.broadcast_to(fixed, q.shape).copy()
     return np.where(active, 0.0, grad), active
 
 

@@ -34,6 +34,13 @@ def _cross(a, b):
     return out
 
 
+def _rows(v, n):
+    """v as (n, 3) float rows (broadcast from (3,) if need be)."""
+    if isinstance(v, np.ndarray) and v.shape == (n, 3) and v.dtype == float:
+        return v
+    return np.broadcast_to(np.asarray(v, dtype=float), (n, 3))
+
+
 @dataclass(frozen=True)
 class Tree:
     """The hand's kinematic tree in DOF_NAMES joint order (see module doc)."""
@@ -115,7 +122,7 @@ class Tree:
         for bodies, parents, blocks, p0 in plan["levels"]:
             if parents is None:
                 R = local[:, blocks[0]]
-                pos = np.broadcast_to(p0, (N,) + p0.shape)
+                pos = p0  # broadcast on assignment
             else:
                 Rp = Rb[:, parents]
                 R = np.matmul(Rp, local[:, blocks[0]])
@@ -245,7 +252,7 @@ class Tree:
         """
         axes, anchors, com = self.forward(q)
         N = axes.shape[0]
-        G = np.broadcast_to(np.asarray(gravity, dtype=float), (N, 3))
+        G = _rows(gravity, N)
         u = _cross(axes, self._moments(anchors, com))
         tau = np.matmul(u, G[:, :, None])[..., 0]
         w = _cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
@@ -256,6 +263,6 @@ class Tree:
         energy = -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
         if gravity_rate is None:
             return tau, J, energy
-        rate = np.broadcast_to(np.asarray(gravity_rate, dtype=float), (N, 3))
+        rate = _rows(gravity_rate, N)
         return tau, J, energy, np.matmul(u, rate[:, :, None])[..., 0]
 
