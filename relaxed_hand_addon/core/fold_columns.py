@@ -285,13 +285,34 @@ def build(hand, inc, rot, Q, snaps_by_column, progress=None):
     strips = strips_to_refine(inc, Q, snaps_by_column)
     if len(strips) == 0:
         return FoldColumns.empty()
+    n_r = len(rot)
     step = inc[1] - inc[0]
+    # A grid column at the edge of two strips is climbed (and refined) once,
+    # over the rows of both; each strip keeps the part inside its own rows.
+    edge_rows = {}
+    for c, k0, k1 in strips:
+        for g in (c, (c + 1) % n_r):
+            lo, hi = edge_rows.get(g, (k0, k1))
+            edge_rows[g] = (min(lo, k0), max(hi, k1))
+
+    def spec(s, f):  # the climb behind fine column f of strip s: (grid column, fraction, rows)
+        c, k0, k1 = (int(v) for v in strips[s])
+        if f in (0.0, 1.0):
+            g = c if f == 0.0 else (c + 1) % n_r
+            return (g, 0.0) + edge_rows[g]
+        return (c, float(f), k0, k1)
+
+    def mine(s, f, result):  # the nodes and folds of a climb inside strip s's rows
+        lo, hi = inc[strips[s, 1]] - 1e-12, inc[strips[s, 2]] + 1e-12
+        nodes, folds = result
+        return [p for p in nodes if lo <= p[0] <= hi], [fd for fd in folds if lo < fd[0] <= hi]
+
     # Per strip, the fractions (0..1 across the strip) of its fine columns and their climbs.
     fractions = [list(np.linspace(0.0, 1.0, FINE_COLUMNS)) for _ in strips]
     climbed = {}
     todo = [(s, f) for s in range(len(strips)) for f in fractions[s]]
     for round_ in range(MAX_SPLITS + 1):
-        climbed.update(_climb_columns(hand, inc, rot, Q, strips, todo))
+        climbed.update(_climb_columns(hand, inc, rot, Q, sorted({spec(s, f) for s, f in todo})))
         if progress is not None:
             progress(0.8 * (round_ + 1) / (MAX_SPLITS + 1))
         if round_ == MAX_SPLITS:
@@ -299,21 +320,25 @@ def build(hand, inc, rot, Q, snaps_by_column, progress=None):
         todo = []
         for s in range(len(strips)):
             fr = fractions[s]
-            new = [0.5 * (a + b) for a, b in zip(fr[:-1], fr[1:])
-                   if not _same_folds(*_fold_rows(climbed[(s, a)]), *_fold_rows(climbed[(s, b)]))]
+            folds = [_fold_rows(mine(s, f, climbed[spec(s, f)])) for f in fr]
+            new = [0.5 * (a + b) for a, b, fa, fb in zip(fr[:-1], fr[1:], folds[:-1], folds[1:])
+                   if not _same_folds(*fa, *fb)]
             todo += [(s, f) for f in new]
             fractions[s] = sorted(fr + new)
         if not todo:
             break
     members = [(s, f) for s in range(len(strips)) for f in fractions[s]]
-    rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
-    solve = Solver.of_hand(hand, rotations)
-    nodes = _refine_nodes(solve, [climbed[m][0] for m in members], [[hi for hi, _ in climbed[m][1]] for m in members])
+    specs = sorted({spec(s, f) for s, f in members})
+    solve = Solver.of_hand(hand, np.array([rot[c] + step * f for c, f, _, _ in specs]))
+    refined = _refine_nodes(solve, [climbed[k][0] for k in specs], [[hi for hi, _ in climbed[k][1]] for k in specs])
+    refined = dict(zip(specs, refined))
     if progress is not None:
         progress(0.95)
+    columns = [mine(s, f, (refined[spec(s, f)], climbed[spec(s, f)][1])) for s, f in members]
+    rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
     counts = np.array([len(fr) for fr in fractions])
     table = np.column_stack([strips, np.concatenate([[0], np.cumsum(counts)[:-1]]), counts])
-    return _assemble(table, rotations, nodes, [climbed[m][1] for m in members])
+    return _assemble(table, rotations, [n for n, _ in columns], [fd for _, fd in columns])
 
 
 def _fold_rows(climb_result):
@@ -326,23 +351,25 @@ def _fold_rows(climb_result):
     return f, sg
 
 
-def _climb_columns(hand, inc, rot, Q, strips, todo):
-    """Climb the fine columns ``todo`` ((strip, fraction) pairs) through their strips' rows.
+def _climb_columns(hand, inc, rot, Q, todo):
+    """Climb the columns ``todo``, each (grid column, fraction toward the next, first
+    row, last row), through those rows.
 
     Each column climbs exactly as the steady state does (branches.climb), but
     speculatively: a step that needs its fold located goes on from the long
     step's pose and is recorded; all recorded steps of all columns are then
     resolved in one batch (branches.resolve_steps), and a column whose
     resolved pose differs from its speculation climbs again from there.
-    Returns {(strip, fraction): (nodes [(inclination, pose)], folds [(inclination, signature)])}.
+    Returns {column: (nodes [(inclination, pose)], folds [(inclination, signature)])}.
     """
     if not todo:
         return {}
     n_r = len(rot)
     step = inc[1] - inc[0]
-    s_idx = np.array([s for s, _ in todo])
-    frac = np.array([f for _, f in todo])
-    col, k0, k1 = strips[s_idx, 0], strips[s_idx, 1], strips[s_idx, 2]
+    col = np.array([c for c, _, _, _ in todo], dtype=np.intp)
+    frac = np.array([f for _, f, _, _ in todo])
+    k0 = np.array([k for _, _, k, _ in todo], dtype=np.intp)
+    k1 = np.array([k for _, _, _, k in todo], dtype=np.intp)
     members = len(todo)
     w = frac[:, None]
     q = (1 - w) * Q[k0, col] + w * Q[k0, (col + 1) % n_r]
