@@ -47,6 +47,9 @@ MARGIN_ROWS = 2
 REFINE_CHANGE_RAD = math.radians(2.0)
 REFINE_ERROR_RAD = math.radians(0.4)
 MAX_REFINE_ROUNDS = 12
+# A stretch whose cubic Hermite midpoint lies within this fraction of
+# REFINE_ERROR_RAD of the chord's is not solved (the chord is good there).
+REFINE_SKIP_FRACTION = 0.5
 MIN_NODE_GAP = 1e-6  # rad
 # Within this distance of an interpolated fold, columns are read fold-aligned.
 ALIGN_RAD = math.radians(1.0)
@@ -482,8 +485,16 @@ def _refine_nodes(solve, nodes, folds):
         ta = np.array([slope[id(a)] for _, a, _ in work])
         tb = np.array([slope[id(b)] for _, _, b in work])
         bend = (lb - la)[:, None] / 8.0 * (ta - tb)
-        tame = np.all(np.isfinite(bend), axis=1) & (np.max(np.abs(np.nan_to_num(bend)), axis=1)
-                                                    < 0.5 * np.max(np.abs(qb - qa), axis=1))
+        size = np.max(np.abs(np.nan_to_num(bend, nan=np.inf)), axis=1)
+        tame = size < 0.5 * np.max(np.abs(qb - qa), axis=1)
+        # Where the cubic through both ends barely leaves the chord, the chord is
+        # already good to REFINE_ERROR_RAD: nothing to solve there.
+        flat = tame & (size < REFINE_SKIP_FRACTION * REFINE_ERROR_RAD)
+        if flat.all():
+            break
+        keep = np.nonzero(~flat)[0]
+        work = [work[n] for n in keep]
+        member, mid, guess, bend, tame, qa, qb = (v[keep] for v in (member, mid, guess, bend, tame, qa, qb))
         y, ok, y_slope = solve(member, mid, np.where(tame[:, None], guess + np.nan_to_num(bend), guess),
                                with_tangents=True)
         margin = math.radians(5.0)
