@@ -14,6 +14,7 @@ Public API (angles in radians, SI units)::
 
 import numpy as np
 
+from .blas_threads import one_blas_thread
 from .dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
 from .dynamics import simulate
 from .errors import (
@@ -47,6 +48,7 @@ def steady_state(model, inclination, rotation):
     return steady_states(model, [inclination], [rotation])[0]
 
 
+@one_blas_thread
 def steady_states(model, inclinations, rotations):
     """Vectorised :func:`steady_state`: (N,) and (N,) radians -> (N, 23)."""
     q, ok = relaxed_poses(

@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from .blas_threads import one_blas_thread
 from .dofs import N_DOF
 from .errors import RelaxedHandError
 from .forearm import forearm_rotation, orientation
@@ -139,6 +140,7 @@ def sample_sweep(hand, step_deg=2.0, progress=None, seconds=SWEEP_SECONDS):
     return I, Rg, Q
 
 
+@one_blas_thread
 def sample(hand, method="static", rotation_step_deg=2.0, progress=None):
     """Build a :class:`KinematicModel` of a tuned hand ('static' or 'sweep')."""
     from .kinematic_model import KinematicModel

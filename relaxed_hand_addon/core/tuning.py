@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .blas_threads import one_blas_thread
 from . import mjcf, paper_data
 from .dofs import DAMPING_GROUPS, DOF_INDEX, DOF_NAMES, FINGERS, N_DOF, calibration_of, damping_group, dof_group
 from .dofs import default_deviations, default_rest_angles, joint_ranges
@@ -158,6 +159,7 @@ def calibration_gravity(key, side):
     return gravity_vector(inc, rot) * paper_data.GRAVITY_M_S2
 
 
+@one_blas_thread
 def tune(
     hand,
     set_points=None,
