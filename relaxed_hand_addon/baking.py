@@ -90,8 +90,8 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     finally:
         scene.frame_set(original_frame)
     for k, t in enumerate(tracks):
-        t.rotations[:] = np.array(frames_read[k], dtype=float)
-        t.positions[:] = np.array(heads_read[k], dtype=float) * unit
+        t.rotations[:] = blender_rig.matrices_to_array(frames_read[k])
+        t.positions[:] = blender_rig.vectors_to_array(heads_read[k]) * unit
     for t in tracks:
         if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
             raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")

@@ -4,6 +4,7 @@ Converts Blender data to the plain inputs of rig_mapping / rig_geometry / core
 and their outputs back to pose bones.  No physics here.
 """
 
+import itertools
 import math
 
 import bpy
@@ -16,6 +17,18 @@ from .core.rotations import matrix_to_quat
 from .rig_geometry import measure
 from .rig_mapping import Bone, HandMapping, detect_hands
 
+
+
+def matrices_to_array(mats):
+    """(T, 3, 3) float array of T mathutils 3x3 matrices.  numpy.array asks every
+    matrix and row for its items one call at a time (about 8x slower for a bake)."""
+    flat = itertools.chain.from_iterable(itertools.chain.from_iterable(mats))
+    return np.fromiter(flat, dtype=float, count=9 * len(mats)).reshape(len(mats), 3, 3)
+
+
+def vectors_to_array(vecs):
+    """(T, 3) float array of T mathutils 3-vectors."""
+    return np.fromiter(itertools.chain.from_iterable(vecs), dtype=float, count=3 * len(vecs)).reshape(len(vecs), 3)
 
 def armature_scale(obj):
     """Metres per armature unit (object scale x scene unit scale); refuses non-uniform scale."""
@@ -251,8 +264,8 @@ class PosePlan:
         T = len(captured)
         if T == 0:
             return {name: np.zeros((0, 4)) for name, _ in self.mapped}
-        ev = {n: np.array([c[0][n] for c in captured]) for n in self.need_eval}
-        ba = {n: np.array([c[1][n] for c in captured]) for n in self.need_basis}
+        ev = {n: matrices_to_array([c[0][n] for c in captured]) for n in self.need_eval}
+        ba = {n: matrices_to_array([c[1][n] for c in captured]) for n in self.need_basis}
         rest = {n: _np3(self.rest[n]) for n in self.parent}
         F = _np3(self.F)
         seg = self.tree.body_frames(Q)[0]
