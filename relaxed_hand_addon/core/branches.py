@@ -41,6 +41,9 @@ JUMP_RAD = math.radians(8.0)
 BRANCH_TOLERANCE = math.radians(0.1)
 FOLD_TOLERANCE = 1e-4  # rad (about 0.006 degree)
 MAX_SNAPS_PER_STEP = 8
+# A step with no history to extrapolate starts from the equilibrium's tangent
+# unless that moves the pose farther than this over the step (near a fold the
+# tangent grows without bound).
 TANGENT_REACH_RAD = math.radians(15.0)
 # A bisection's first probe this close (relative to the step's jump) to the
 # middle of the step's chord says the step only crossed a steep stretch.
