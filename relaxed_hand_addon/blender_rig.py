@@ -18,7 +18,6 @@ from .rig_geometry import measure
 from .rig_mapping import Bone, HandMapping, detect_hands
 
 
-
 def matrices_to_array(mats):
     """(T, 3, 3) float array of T mathutils 3x3 matrices.  numpy.array asks every
     matrix and row for its items one call at a time (about 8x slower for a bake)."""
@@ -29,6 +28,7 @@ def matrices_to_array(mats):
 def vectors_to_array(vecs):
     """(T, 3) float array of T mathutils 3-vectors."""
     return np.fromiter(itertools.chain.from_iterable(vecs), dtype=float, count=3 * len(vecs)).reshape(len(vecs), 3)
+
 
 def armature_scale(obj):
     """Metres per armature unit (object scale x scene unit scale); refuses non-uniform scale."""

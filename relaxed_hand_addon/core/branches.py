@@ -347,7 +347,7 @@ class Continuation:
             return start
         l0, l1, l2 = self.prev2_level[which], self.prev_level[which], self.level[which]
         t = np.asarray(target, dtype=float)
-        secant = np.isfinite(l2 - l1) & (l2 - l1 > 1e-12)
+        secant = self.has_slope(which)
         scale = np.where(secant, (t - l2) / np.where(secant, l2 - l1, 1.0), 0.0)[:, None]
         out = start + scale * (self.last_q[which] - self.prev_q[which])
         parabola = secant & np.isfinite(l1 - l0) & (l1 - l0 > 1e-12)

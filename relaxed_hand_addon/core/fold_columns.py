@@ -331,13 +331,14 @@ def build(hand, inc, rot, Q, snaps_by_column, progress=None):
         if not todo:
             break
     members = [(s, f) for s in range(len(strips)) for f in fractions[s]]
-    specs = sorted({spec(s, f) for s, f in members})
+    keys = [spec(s, f) for s, f in members]
+    specs = sorted(set(keys))
     solve = Solver.of_hand(hand, np.array([rot[c] + step * f for c, f, _, _ in specs]))
     refined = _refine_nodes(solve, [climbed[k][0] for k in specs], [[hi for hi, _ in climbed[k][1]] for k in specs])
     refined = dict(zip(specs, refined))
     if progress is not None:
         progress(0.95)
-    columns = [mine(s, f, (refined[spec(s, f)], climbed[spec(s, f)][1])) for s, f in members]
+    columns = [mine(s, f, (refined[k], climbed[k][1])) for (s, f), k in zip(members, keys)]
     rotations = np.array([rot[strips[s, 0]] + step * f for s, f in members])
     counts = np.array([len(fr) for fr in fractions])
     table = np.column_stack([strips, np.concatenate([[0], np.cumsum(counts)[:-1]]), counts])

@@ -139,17 +139,11 @@ def equilibrium(
         if bound is not None:
             done |= np.max(np.abs(q_all[todo] - bound[0][todo]), axis=1) > bound[1][todo]
         todo = todo[~done]
-    grad = -tau_all + ks * (q_all - qd)
-    if not hard:
-        grad = grad + _penalty(q_all, lo, hi, k_lim)[1]
-    free = ~np.broadcast_to(fixed, (N, N_DOF))
-    if hard:
-        free = free & ~(((q_all <= lo + 1e-12) & (grad > 0)) | ((q_all >= hi - 1e-12) & (grad < 0)))
-    residual = np.max(np.abs(np.where(free, grad, 0.0)), axis=1)
+    g_all, active = _free_gradient(tau_all, q_all, qd, ks, lo, hi, hard, k_lim, fixed)
+    residual = np.max(np.abs(g_all), axis=1)
     converged = residual < 10 * GRADIENT_TOLERANCE
     if not rated:
         return q_all, converged, residual
-    _, active = _free_gradient(tau_all, q_all, qd, ks, lo, hi, hard, k_lim, fixed)
     Hf = _free_hessian(J_all, ks, active, hard, q_all, lo, hi, k_lim)
     return q_all, converged, residual, _tangent_solve(Hf, np.where(active, 0.0, R_all))
 
@@ -160,13 +154,12 @@ def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):
     Active DOFs (fixed, or pressed onto a hard limit) get a zero gradient.
     """
     grad = -tau + ks * (q - qd)
-    if not hard:
-        grad = grad + _penalty(q, lo, hi, k_lim)[1]
     if hard:
         active = ((q <= lo + 1e-12) & (grad > 0)) | ((q >= hi - 1e-12) & (grad < 0))
         if fixed.any():
             active |= fixed
     else:
+        grad = grad + _penalty(q, lo, hi, k_lim)[1]
         active = np.broadcast_to(fixed, q.shape).copy()
     return np.where(active, 0.0, grad), active
 

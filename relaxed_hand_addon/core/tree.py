@@ -115,7 +115,7 @@ class Tree:
         c0, c1, c2 = plan["basis"]
         qc = q[:, plan["column_dof"]]
         local = (c0 + np.sin(qc)[:, :, None] * c1 + (1.0 - np.cos(qc))[:, :, None] * c2).reshape(N, len(c0), 3, 3)
-        Rb = np.empty((N, B, 3, 3))  # bodies depth by depth (plan["order"])
+        Rb = np.empty((N, B, 3, 3))  # bodies depth by depth (plan["back"] restores MuJoCo's order)
         pb = np.empty((N, B, 3))
         after = np.empty((N, len(c0), 3, 3))  # each column's frame once it has turned
         # Joints apply on the right, in order: MuJoCo's body frame, then each joint.
@@ -240,7 +240,7 @@ class Tree:
     def gravity_torques(self, q, gravity):
         """Joint torques of gravity (N,23) for configurations q and gravity vectors (N,3) or (3,)."""
         axes, anchors, com = self.forward(q)
-        G = np.broadcast_to(np.asarray(gravity, dtype=float), (axes.shape[0], 3))
+        G = _rows(gravity, axes.shape[0])
         u = _cross(axes, self._moments(anchors, com))
         return np.matmul(u, G[:, :, None])[..., 0]
 

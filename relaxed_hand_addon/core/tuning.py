@@ -444,7 +444,6 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
     def timed(trial, test, duration=3.0):
         return relaxation_time(_with_factors(hand, trial), test, duration, releases[test], sim)
 
-    measured = {}
     for _pass in range(2):
         for group, test in test_of.items():
             target = targets[test]
@@ -474,7 +473,6 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
                         s_hi = target + (s_hi - target) / 2
                     side = 1
             factors[group] = float(f)
-            measured[test] = float(s)
     measured = {test: timed(factors, test) for test in test_of.values()}
     return factors, measured
 
