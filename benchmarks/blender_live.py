@@ -35,21 +35,28 @@ def live_benchmarks(frames=250, repeats=3):
         out["build_seconds_per_hand"][hand.side] = time.perf_counter() - t
     scene = bpy.context.scene
 
-    def playback(enabled):
+    def playback(enabled, rounds=repeats):
         for h in obj.relaxed_hand.hands:
             h.enabled = enabled
         scene.frame_set(1)
         t = time.perf_counter()
-        for _ in range(repeats):
+        for _ in range(rounds):
             for f in range(1, frames + 1):
                 scene.frame_set(f)
-        return (time.perf_counter() - t) / (repeats * frames) * 1000.0
+        return (time.perf_counter() - t) / (rounds * frames) * 1000.0
 
-    # Off / on / off, side by side in one run; the handler's share is on minus off.
-    off_a = playback(False)
-    on = playback(True)
-    off_b = playback(False)
-    off = 0.5 * (off_a + off_b)
+    # Off and on side by side, alternating in short runs so that a drift of the
+    # machine's speed falls on both: the handler's share of each on-run is its
+    # time less the mean of the off-runs either side, and the median of those
+    # is the figure.
+    offs, ons = [playback(False, 1)], []
+    for _ in range(2 * repeats + 1):
+        ons.append(playback(True, 1))
+        offs.append(playback(False, 1))
+    shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
+    share = shares[len(shares) // 2]
+    off = sorted(offs)[len(offs) // 2]
+    on = off + share
     hands = len(obj.relaxed_hand.hands)
     from relaxed_hand_addon import live
 
@@ -71,7 +78,7 @@ def live_benchmarks(frames=250, repeats=3):
         {
             "playback_ms_per_frame_handler_off": off,
             "playback_ms_per_frame_handler_on": on,
-            "handler_ms_per_hand_per_frame": (on - off) / hands,
+            "handler_ms_per_hand_per_frame": share / hands,
             "handler_python_ms_per_hand_per_frame": spent[0] / (repeats * frames + 1) * 1000.0 / hands,
             "hands": hands,
             "frames": frames,

@@ -26,6 +26,27 @@ def object_fcurves(obj):
     return action_fcurves(ad.action, getattr(ad, "action_slot", None))
 
 
+def find_object_fcurve(obj, data_path, index=0):
+    """The F-curve of ``obj``'s active action for one channel, or None (a lookup, not a scan)."""
+    ad = obj.animation_data
+    action = ad.action if ad is not None else None
+    if action is None:
+        return None
+    if len(getattr(action, "layers", ())) > 0:
+        slot = getattr(ad, "action_slot", None)
+        for layer in action.layers:
+            for strip in layer.strips:
+                for bag in getattr(strip, "channelbags", ()):
+                    if slot is not None and getattr(bag, "slot", None) is not None and bag.slot != slot:
+                        continue
+                    fc = bag.fcurves.find(data_path, index=index)
+                    if fc is not None:
+                        return fc
+        return None
+    fcurves = getattr(action, "fcurves", None)
+    return fcurves.find(data_path, index=index) if fcurves is not None else None
+
+
 def bone_rotation_fcurves(obj):
     """(bone name, rotation property, F-curve) of every pose-bone rotation channel in the
     object's active action."""

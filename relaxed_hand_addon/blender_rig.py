@@ -151,6 +151,7 @@ class PosePlan:
         self._joints = [tuple((k, Vector(tree.joint_axis[k])) for k in js) for js in tree.body_joints]
         self.tree = tree
         self.R_rest_T = [r.transposed() for r in self.segment_rotations(rig_hand.rest_angles)]
+        self._from_rest = [(name, k, self.R_rest_T[k] @ self.F_T @ self.rest[name]) for name, k in self.mapped]
         # Which evaluated rotations and which local bases a pose needs (see bases()).
         self.need_eval, self.need_basis = {self.forearm, self.hand}, set()
         for name in mapped_names:
@@ -206,10 +207,8 @@ class PosePlan:
         ev, ba = captured
         A = ev[self.forearm] @ self.rest_T[self.forearm] @ self.F
         seg = self.segment_rotations(q)
-        desired = {}
-        for name, k in self.mapped:
-            # rest -> posed in the forearm frame, then into armature space after the forearm's pose
-            desired[name] = A @ seg[k] @ self.R_rest_T[k] @ self.F_T @ self.rest[name]
+        # rest -> posed in the forearm frame, then into armature space after the forearm's pose
+        desired = {name: A @ seg[k] @ C for name, k, C in self._from_rest}
         return self._local_rotations(desired, ev, ba, self.rest, self.rest_T, Matrix.transposed,
                                      Matrix.to_quaternion)
 
@@ -310,7 +309,7 @@ def set_basis(pb, quat):
     if pb.rotation_mode == "QUATERNION":
         if quat.dot(pb.rotation_quaternion) < 0:
             quat = -quat  # keep the sign continuous with what is there
-        pb.rotation_quaternion = quat
+        pb.rotation_quaternion = tuple(quat)  # RNA takes a tuple faster than a Quaternion
     elif pb.rotation_mode == "AXIS_ANGLE":
         axis, angle = quat.to_axis_angle()
         pb.rotation_axis_angle = (angle, axis[0], axis[1], axis[2])

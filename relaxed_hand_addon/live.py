@@ -16,7 +16,7 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import blender_rig, model_store
-from .anim_compat import action_fcurves, bone_rotation_fcurves, keyed_rotation_bones, object_fcurves
+from .anim_compat import action_fcurves, bone_rotation_fcurves, find_object_fcurve, keyed_rotation_bones, object_fcurves
 from .properties import mapping_from_props
 
 _LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
@@ -100,38 +100,40 @@ def on_toggle(hand, context):
 def _influence(obj, index, hand, frame):
     """The influence at this frame: its F-curve when keyed (renders evaluate their own
     depsgraph, so the original's value may be another frame's), else the property."""
-    v = hand.influence
-    path = f"relaxed_hand.hands[{index}].influence"
-    for fc in object_fcurves(obj):
-        if fc.data_path == path:
-            v = fc.evaluate(frame)
-            break
+    fc = find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence")
+    v = fc.evaluate(frame) if fc is not None else hand.influence
     # A script may have written anything: clamp, and treat NaN as "animator's pose".
     return min(max(float(v), 0.0), 1.0) if math.isfinite(v) else 0.0
 
 
 def apply_hand(obj, obj_eval, index, hand, keyed, frame):
-    """Pose one hand for the current frame."""
+    """Pose one hand for the current frame.  ``keyed()``: the names of the bones whose
+    rotation the active action keys (asked only when the animator's pose is blended in)."""
     km, rig_hand, plan = hand_state(obj, hand)
     q = km.lookup(*plan.orientation(obj_eval))
     relaxed = plan.bases(obj, obj_eval, q)
     weight = _influence(obj, index, hand, frame)
+    bones = obj.pose.bones
+    set_basis = blender_rig.set_basis
+    if weight >= 1.0 and not hand.additive:
+        # The relaxed pose itself is finite (a finite forearm, a checked model).
+        for name, target in relaxed.items():
+            set_basis(bones[name], target)
+        return
+    # Only the animator's pose, blended in, can bring a NaN.
+    keyed = keyed()
     base = _snapshot_of(hand.snapshot)
-    # The relaxed pose itself is finite (a finite forearm, a checked model); only the
-    # animator's pose, blended in, can bring a NaN.
-    blends = weight < 1.0 or hand.additive
     if hand.additive:
         neutral = plan.bases(obj, obj_eval, km.hand.set_points)
     for name, target in relaxed.items():
-        pb = obj.pose.bones[name]
-        if blends:
-            animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
-            if hand.additive:
-                target = animator @ (neutral[name].inverted() @ target)
-            target = animator.slerp(target, weight) if weight < 1.0 else target
-            if not all(math.isfinite(c) for c in target):
-                continue  # never a NaN pose: keep the animator's
-        blender_rig.set_basis(pb, target)
+        pb = bones[name]
+        animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
+        if hand.additive:
+            target = animator @ (neutral[name].inverted() @ target)
+        target = animator.slerp(target, weight) if weight < 1.0 else target
+        if not all(math.isfinite(c) for c in target):
+            continue  # never a NaN pose: keep the animator's
+        set_basis(pb, target)
 
 
 def _live_armatures(scene):
@@ -218,7 +220,7 @@ def apply_scene(scene, depsgraph):
         obj_eval = obj.evaluated_get(depsgraph)
         if rendering:
             _sync_animation(obj, obj_eval)
-        keyed = keyed_rotation_bones(obj)
+        keyed = functools.lru_cache(maxsize=1)(lambda obj=obj: keyed_rotation_bones(obj))
         for index, hand in enumerate(obj.relaxed_hand.hands):
             if not hand.enabled:
                 continue

@@ -37,7 +37,7 @@ FINE_COLUMNS = 5  # per strip at first, both grid columns included: 4 sub-strips
 # Where two neighbouring fine columns meet different folds (fingers snapping
 # together in one and apart in the other), a column is added between them,
 # halving the gap, up to this many times.
-MAX_SPLITS = 3
+MAX_SPLITS = 2
 # Rows of the grid kept fine below the lowest and above the highest snap of a strip.
 MARGIN_ROWS = 2
 # A stretch of a column between nodes is halved while its pose changes by

@@ -102,25 +102,41 @@ class Tree:
 
     def forward(self, q, with_frames=False):
         """World joint axes (N,23,3), anchors (N,23,3) and body COMs (N,B,3) for q (N,23)."""
+        axes, anchors, com, Rb, pb = self._kinematics(q)
+        back = self._plan["back"]
+        if with_frames:
+            return axes, anchors, com[:, back], Rb[:, back], pb[:, back]
+        return axes, anchors, com[:, back]
+
+    def _kinematics(self, q):
+        """:meth:`forward` with the bodies left depth by depth (see :meth:`_plan`):
+        (axes, anchors, COMs, rotations, origins)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         N = q.shape[0]
-        B = len(self.parent)
         plan = self._plan
-        # Every column's rotation at once by Rodrigues, I + sin K + (1 - cos) K^2;
-        # the first joint of a body carries the body's rest frame (constants R0,
-        # R0 K, R0 K^2), so R0 costs no product of its own.  Columns are laid out
-        # depth by depth and slot by slot (jointless bodies and the padding of
-        # shorter bodies are constant columns), so every product below works on
-        # contiguous slices.
-        c0, c1, c2 = plan["basis"]
+        # Every joint column's rotation at once by Rodrigues, I + sin K + (1 - cos) K^2
+        # written as (R0 + R0 K^2) + sin R0 K - cos R0 K^2: the first joint of a body
+        # carries the body's rest frame (and, below a body that never moves, that
+        # body's frame too), so neither costs a product of its own.  Columns are
+        # laid out depth by depth and slot by slot (padding of shorter bodies is a
+        # constant column), so every product below works on contiguous slices.
+        a, b, c = plan["basis"]
         qc = q[:, plan["column_dof"]]
-        local = (c0 + np.sin(qc)[:, :, None] * c1 + (1.0 - np.cos(qc))[:, :, None] * c2).reshape(N, len(c0), 3, 3)
+        local = np.multiply(np.sin(qc)[:, :, None], b)
+        local -= np.cos(qc)[:, :, None] * c
+        local += a
+        local = local.reshape(N, len(a), 3, 3)
+        R_fixed, p_fixed, com_fixed = plan["fixed"]
+        B = len(self.parent)
+        F = len(R_fixed)  # bodies that never move come first
         Rb = np.empty((N, B, 3, 3))  # bodies depth by depth (plan["back"] restores MuJoCo's order)
         pb = np.empty((N, B, 3))
-        after = np.empty((N, len(c0), 3, 3))  # each column's frame once it has turned
+        Rb[:, :F] = R_fixed
+        pb[:, :F] = p_fixed
+        after = np.empty((N, len(a), 3, 3))  # each column's frame once it has turned
         # Joints apply on the right, in order: MuJoCo's body frame, then each joint.
         for bodies, parents, blocks, p0 in plan["levels"]:
-            if parents is None:
+            if parents is None:  # below fixed bodies: their frames are in the basis
                 R = local[:, blocks[0]]
                 pos = p0  # broadcast on assignment
             else:
@@ -137,23 +153,26 @@ class Tree:
         # for axes along a coordinate axis of the body that is one column of it.
         if plan["axis_entries"] is not None:
             rows, sign = plan["axis_entries"]
-            axes = after.reshape(N, len(c0), 9)[:, plan["joint_column"][:, None], rows] * sign
+            axes = after.reshape(N, len(a), 9)[:, plan["joint_column"][:, None], rows] * sign
         else:
             axes = np.matmul(after[:, plan["joint_column"]], self.joint_axis[:, :, None])[..., 0]
         cm = plan["com"]
-        com = pb + Rb[..., 0] * cm[:, 0, None] + Rb[..., 1] * cm[:, 1, None] + Rb[..., 2] * cm[:, 2, None]
-        back = plan["back"]
+        com = np.empty((N, B, 3))
+        com[:, :F] = com_fixed
+        Rm, pm = Rb[:, F:], pb[:, F:]
+        np.add(pm, Rm[..., 0] * cm[:, 0, None], out=com[:, F:])
+        com[:, F:] += Rm[..., 1] * cm[:, 1, None]
+        com[:, F:] += Rm[..., 2] * cm[:, 2, None]
         anchors = pb[:, plan["joint_body"]]  # joints sit at their body's origin
-        if with_frames:
-            return axes, anchors, com[:, back], Rb[:, back], pb[:, back]
-        return axes, anchors, com[:, back]
+        return axes, anchors, com, Rb, pb
 
     @property
     def _plan(self):
-        """Constants of :meth:`forward` (see there): the bodies depth by depth, the
-        Rodrigues basis of every column and, per depth, (slice of its bodies, its
-        parents' slice or indices or None at the root, its slots' column slices,
-        the bodies' offsets in their parents)."""
+        """Constants of :meth:`_kinematics` (see there): the bodies depth by depth
+        (those that never move first), the Rodrigues basis of every joint
+        column and, per depth, (slice of its bodies, its parents' slice or
+        indices or None below fixed bodies, its slots' column slices, the
+        bodies' offsets in their parents)."""
         cached = self.__dict__.get("_fw")
         if cached is not None:
             return cached
@@ -161,15 +180,28 @@ class Tree:
         depth = np.zeros(B, dtype=int)
         for i, p in enumerate(self.parent):
             depth[i] = 0 if p < 0 else depth[p] + 1  # parents precede children (MuJoCo order)
-        by_depth = [list(np.nonzero(depth == d)[0]) for d in range(depth.max() + 1)]
-        order = [b for level in by_depth for b in level]
+        # Bodies that never move: jointless, under fixed bodies or the world.
+        fixed = np.zeros(B, dtype=bool)
+        for i, p in enumerate(self.parent):
+            fixed[i] = not self.body_joints[i] and (p < 0 or fixed[p])
+        R_world = np.zeros((B, 3, 3))
+        p_world = np.zeros((B, 3))
+        for i, p in enumerate(self.parent):
+            if fixed[i]:
+                Rp, pp = (np.eye(3), np.zeros(3)) if p < 0 else (R_world[p], p_world[p])
+                R_world[i] = Rp @ self.body_R0[i]
+                p_world[i] = pp + Rp @ self.body_p0[i]
+        by_depth = [list(np.nonzero((depth == d) & ~fixed)[0]) for d in range(depth.max() + 1)]
+        by_depth = [level for level in by_depth if level]
+        fixed_bodies = list(np.nonzero(fixed)[0])
+        order = fixed_bodies + [b for level in by_depth for b in level]
         where = {b: i for i, b in enumerate(order)}
         c0, c1, c2, column_dof = [], [], [], []
         joint_column = np.zeros(N_DOF, dtype=np.intp)
 
         def column(R, K=None, dof=None):
             K = np.zeros((3, 3)) if K is None else K
-            c0.append(R.ravel()); c1.append((R @ K).ravel()); c2.append((R @ K @ K).ravel())
+            c0.append((R + R @ K @ K).ravel()); c1.append((R @ K).ravel()); c2.append((R @ K @ K).ravel())
             column_dof.append(0 if dof is None else dof)
             if dof is not None:
                 joint_column[dof] = len(c0) - 1
@@ -178,22 +210,30 @@ class Tree:
             return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float)
 
         levels = []
-        for d, level in enumerate(by_depth):
+        for level in by_depth:
             width = max(1, max(len(self.body_joints[b]) for b in level))
+            under_fixed = all(self.parent[b] < 0 or fixed[self.parent[b]] for b in level)
             blocks = []
             for slot in range(width):
                 first = len(c0)
                 for b in level:
                     js = self.body_joints[b]
-                    R = self.body_R0[b] if slot == 0 else np.eye(3)
+                    if slot == 0:
+                        R = self.body_R0[b]
+                        if under_fixed and self.parent[b] >= 0:
+                            R = R_world[self.parent[b]] @ R
+                    else:
+                        R = np.eye(3)
                     if slot < len(js):
                         column(R, cross_matrix(*self.joint_axis[js[slot]]), js[slot])
                     else:
                         column(R)  # a jointless body's rest frame, or padding
                 blocks.append(slice(first, len(c0)))
             here = slice(where[level[0]], where[level[0]] + len(level))
-            if d == 0:
+            if under_fixed:
                 parents = None
+                p0 = np.array([self.body_p0[b] if self.parent[b] < 0 else
+                               p_world[self.parent[b]] + R_world[self.parent[b]] @ self.body_p0[b] for b in level])
             else:
                 up = [where[self.parent[b]] for b in level]
                 if len(set(up)) == 1:
@@ -202,7 +242,8 @@ class Tree:
                     parents = slice(up[0], up[0] + len(up))
                 else:
                     parents = np.array(up, dtype=np.intp)
-            levels.append((here, parents, blocks, np.array(self.body_p0[level])))
+                p0 = np.array(self.body_p0[level])
+            levels.append((here, parents, blocks, p0))
         axis = np.asarray(self.joint_axis, dtype=float)
         unit = np.all((np.abs(axis) == 1.0).sum(axis=1) == 1) and np.all((axis == 0.0).sum(axis=1) == 2)
         axis_entries = None
@@ -213,6 +254,9 @@ class Tree:
         joint_body = np.zeros(N_DOF, dtype=np.intp)
         for b, js in enumerate(self.body_joints):
             joint_body[list(js)] = where[b]
+        com_fixed = np.array([p_world[b] + R_world[b] @ self.body_com[b] for b in fixed_bodies]).reshape(-1, 3)
+        mass = self.body_mass[order]
+        moved = self.subtree[:, order].astype(float)
         cached = {
             "basis": (np.array(c0), np.array(c1), np.array(c2)),
             "column_dof": np.array(column_dof, dtype=np.intp),
@@ -220,8 +264,13 @@ class Tree:
             "levels": tuple(levels),
             "axis_entries": axis_entries,
             "joint_body": joint_body,
-            "com": np.array(self.body_com[order]),
+            "fixed": (R_world[fixed_bodies].reshape(-1, 3, 3), p_world[fixed_bodies].reshape(-1, 3), com_fixed),
+            "com": np.array(self.body_com[order[len(fixed_bodies):]]),
             "back": np.array([where[b] for b in range(B)], dtype=np.intp),
+            # Depth-ordered constants of the statics: mass moved by each joint, per body.
+            "mass": mass,
+            "moved_mass": moved * mass[None, :],
+            "mass_moved": moved @ mass,
         }
         object.__setattr__(self, "_fw", cached)
         return cached
@@ -232,16 +281,21 @@ class Tree:
         return R, p
 
     def _moments(self, anchors, com):
-        # r_j = sum over moved bodies of m_b (c_b - p_j)
+        """r_j = sum over the bodies joint j moves of m_b (c_b - p_j), COMs in MuJoCo order."""
         weighted = com * self.body_mass[None, :, None]
         mass_moved = self.subtree @ self.body_mass  # (23,)
         return np.matmul(self.subtree.astype(float), weighted) - mass_moved[None, :, None] * anchors
 
+    def _moments_depth(self, anchors, com):
+        # As _moments, for COMs depth by depth (as _kinematics leaves them).
+        plan = self._plan
+        return np.matmul(plan["moved_mass"], com) - plan["mass_moved"][None, :, None] * anchors
+
     def gravity_torques(self, q, gravity):
         """Joint torques of gravity (N,23) for configurations q and gravity vectors (N,3) or (3,)."""
-        axes, anchors, com = self.forward(q)
+        axes, anchors, com = self._kinematics(q)[:3]
         G = _rows(gravity, axes.shape[0])
-        u = _cross(axes, self._moments(anchors, com))
+        u = _cross(axes, self._moments_depth(anchors, com))
         return np.matmul(u, G[:, :, None])[..., 0]
 
     def statics(self, q, gravity, gravity_rate=None):
@@ -250,17 +304,17 @@ class Tree:
         With ``gravity_rate`` (N,3) also the torques (N,23) of that gravity vector
         from the same kinematics (torques are linear in gravity).
         """
-        axes, anchors, com = self.forward(q)
+        axes, anchors, com = self._kinematics(q)[:3]
         N = axes.shape[0]
         G = _rows(gravity, N)
-        u = _cross(axes, self._moments(anchors, com))
+        u = _cross(axes, self._moments_depth(anchors, com))
         tau = np.matmul(u, G[:, :, None])[..., 0]
         w = _cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
         T = np.matmul(u, np.swapaxes(w, 1, 2)) * self.ancestor[None]
         J = T + np.swapaxes(T, 1, 2)
         diag = np.arange(N_DOF)
         J[:, diag, diag] -= T[:, diag, diag]
-        energy = -np.matmul(com, G[:, :, None])[..., 0] @ self.body_mass
+        energy = -np.matmul(com, G[:, :, None])[..., 0] @ self._plan["mass"]
         if gravity_rate is None:
             return tau, J, energy
         rate = _rows(gravity_rate, N)
