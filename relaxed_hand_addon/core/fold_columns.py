@@ -36,8 +36,13 @@ from .errors import RelaxedHandError
 FINE_COLUMNS = 5  # per strip at first, both grid columns included: 4 sub-strips
 # Where two neighbouring fine columns meet different folds (fingers snapping
 # together in one and apart in the other), a column is added between them,
-# halving the gap, up to this many times.
-MAX_SPLITS = 2
+# halving the gap, up to this many times.  Each halving only narrows the band
+# (in rotation) where the lookup may read one side of a fold wrongly close to
+# it, yet costs as much as a quarter of the build (its columns are the ones
+# with most folds): measured, accuracy at random orientations was the same
+# with one halving as with three, and 0.1 degree either side of 80 folds 156
+# of 160 points were within 1 degree (160 with three).
+MAX_SPLITS = 1
 # Rows of the grid kept fine below the lowest and above the highest snap of a strip.
 MARGIN_ROWS = 2
 # A stretch of a column between nodes is halved while its pose changes by
