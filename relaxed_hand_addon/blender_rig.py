@@ -306,15 +306,38 @@ def rotation_channels(pb):
 
 def set_basis(pb, quat):
     """Write a Quaternion into a pose bone in its own rotation mode."""
-    if pb.rotation_mode == "QUATERNION":
+    prop, values = _basis_values(pb, quat)
+    setattr(pb, prop, values)
+
+
+def _basis_values(pb, quat):
+    """(property name, values) that put Quaternion ``quat`` into a pose bone in its rotation mode."""
+    mode = pb.rotation_mode
+    if mode == "QUATERNION":
         if quat.dot(pb.rotation_quaternion) < 0:
             quat = -quat  # keep the sign continuous with what is there
-        pb.rotation_quaternion = tuple(quat)  # RNA takes a tuple faster than a Quaternion
-    elif pb.rotation_mode == "AXIS_ANGLE":
+        return "rotation_quaternion", tuple(quat)
+    if mode == "AXIS_ANGLE":
         axis, angle = quat.to_axis_angle()
-        pb.rotation_axis_angle = (angle, axis[0], axis[1], axis[2])
-    else:
-        pb.rotation_euler = quat.to_euler(pb.rotation_mode, pb.rotation_euler)
+        return "rotation_axis_angle", (angle, axis[0], axis[1], axis[2])
+    return "rotation_euler", tuple(quat.to_euler(mode, pb.rotation_euler))
+
+
+def write_bases(obj, bases):
+    """Write {bone: Quaternion} local rotations into ``obj``'s pose bones (as :func:`set_basis`
+    does each) and tag the armature once.
+
+    Setting a pose bone's rotation through RNA tags the object and queues a
+    notifier at every write; the live handler writes a whole hand each frame,
+    so it sets the raw arrays and tags the pose once (a third of the cost).
+    """
+    bones = obj.pose.bones
+    for name, quat in bases.items():
+        pb = bones[name]
+        prop, values = _basis_values(pb, quat)
+        pb.path_resolve(prop, False).foreach_set(values)
+    if bases:
+        obj.update_tag(refresh={"DATA"})  # what RNA's pose update tags: the pose re-evaluates
 
 
 def bone_angles(obj_eval, rig_hand):
@@ -343,4 +366,5 @@ __all__ = [
     "measure_hand",
     "rotation_channels",
     "set_basis",
+    "write_bases",
 ]

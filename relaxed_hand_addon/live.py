@@ -113,27 +113,26 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     q = km.lookup(*plan.orientation(obj_eval))
     relaxed = plan.bases(obj, obj_eval, q)
     weight = _influence(obj, index, hand, frame)
-    bones = obj.pose.bones
-    set_basis = blender_rig.set_basis
     if weight >= 1.0 and not hand.additive:
         # The relaxed pose itself is finite (a finite forearm, a checked model).
-        for name, target in relaxed.items():
-            set_basis(bones[name], target)
+        blender_rig.write_bases(obj, relaxed)
         return
     # Only the animator's pose, blended in, can bring a NaN.
     keyed = keyed()
     base = _snapshot_of(hand.snapshot)
     if hand.additive:
         neutral = plan.bases(obj, obj_eval, km.hand.set_points)
+    bones = obj.pose.bones
+    blended = {}
     for name, target in relaxed.items():
         pb = bones[name]
         animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
         if hand.additive:
             target = animator @ (neutral[name].inverted() @ target)
         target = animator.slerp(target, weight) if weight < 1.0 else target
-        if not all(math.isfinite(c) for c in target):
-            continue  # never a NaN pose: keep the animator's
-        set_basis(pb, target)
+        if all(math.isfinite(c) for c in target):
+            blended[name] = target  # else keep the animator's: never a NaN pose
+    blender_rig.write_bases(obj, blended)
 
 
 def _live_armatures(scene):

@@ -148,6 +148,32 @@ def test_influence_and_toggle_keep_the_animators_pose(scene):
     hand.influence = 1.0
 
 
+def test_live_pose_is_the_same_in_every_rotation_mode(scene):
+    # The handler writes a hand's rotations as raw arrays with one pose update
+    # (blender_rig.write_bases): each bone in its own mode, and the evaluated
+    # pose of the same frame shows it.
+    _, hand = hand_of(scene, "right")
+    quaternion = relaxed_angles(scene, "right", 0.4, 2.5)
+    modes = {"f_index.02.R": "XYZ", "f_middle.01.R": "ZXY", "thumb.02.R": "AXIS_ANGLE", "f_ring.03.R": "YZX"}
+    before = {name: scene.pose.bones[name].rotation_mode for name in modes}
+    try:
+        for name, mode in modes.items():
+            pb = scene.pose.bones[name]
+            pb.rotation_mode = mode  # converts the rotation: set it back to rest so the handler must write it
+            if mode == "AXIS_ANGLE":
+                pb.rotation_axis_angle = (0.0, 0.0, 1.0, 0.0)
+            else:
+                pb.rotation_euler = (0.0, 0.0, 0.0)
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+        mixed = measured_angles(scene, live.hand_state(scene, hand)[1])
+        assert np.degrees(np.abs(mixed - quaternion)).max() < 0.01
+        assert tuple(scene.pose.bones["f_index.02.R"].rotation_euler) != (0.0, 0.0, 0.0)
+    finally:
+        for name, mode in before.items():
+            scene.pose.bones[name].rotation_mode = mode
+        hand.enabled = False
+
+
 def test_orientation_read_through_the_depsgraph(scene):
     _, hand = hand_of(scene, "right")
     rig_hand = live.hand_state(scene, hand)[1]
