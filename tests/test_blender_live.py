@@ -174,6 +174,43 @@ def test_live_pose_is_the_same_in_every_rotation_mode(scene):
         hand.enabled = False
 
 
+def _evaluated_pose_and_mesh(obj, names):
+    # Read the evaluated data as the frame left it (the view layer's depsgraph
+    # evaluates nothing when asked for it, unlike evaluated_depsgraph_get).
+    dg = bpy.context.view_layer.depsgraph
+    ev = obj.evaluated_get(dg)
+    pose = np.array([[list(row) for row in ev.pose.bones[n].matrix] for n in names])
+    mesh = bpy.data.objects["arms"].evaluated_get(dg).data
+    co = np.zeros(3 * len(mesh.vertices))
+    mesh.vertices.foreach_get("co", co)
+    return pose, co
+
+
+def test_live_pose_reaches_the_deformed_mesh_in_the_same_frame(scene):
+    _, hand = hand_of(scene, "right")
+    rig_hand = live.hand_state(scene, hand)[1]
+    names = rig_hand.mapping.bones()
+    pose_forearm(scene, rig_hand, 0.0, 0.0)
+    hand.enabled = True
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    pose_a, mesh_a = _evaluated_pose_and_mesh(scene, names)
+    try:
+        # Only the forearm changes here: the hand's new pose comes from the handler alone.
+        pose_forearm(scene, rig_hand, 0.9, 2.0)
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+        pose_b, mesh_b = _evaluated_pose_and_mesh(scene, names)
+        # The same as a full re-evaluation of everything, done afterwards.
+        scene.update_tag(refresh={"OBJECT", "DATA"})
+        bpy.data.objects["arms"].update_tag(refresh={"OBJECT", "DATA"})
+        bpy.context.evaluated_depsgraph_get()
+        pose_full, mesh_full = _evaluated_pose_and_mesh(scene, names)
+        assert np.abs(pose_b - pose_full).max() < 1e-6
+        assert np.abs(mesh_b - mesh_full).max() < 1e-6
+        assert np.abs(pose_b - pose_a).max() > 0.01 and np.abs(mesh_b - mesh_a).max() > 0.001  # it moved
+    finally:
+        hand.enabled = False
+
+
 def test_orientation_read_through_the_depsgraph(scene):
     _, hand = hand_of(scene, "right")
     rig_hand = live.hand_state(scene, hand)[1]
