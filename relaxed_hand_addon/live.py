@@ -219,6 +219,7 @@ def apply_scene(scene, depsgraph):
         obj_eval = obj.evaluated_get(depsgraph)
         if rendering:
             _sync_animation(obj, obj_eval)
+        # Scanning the action is asked for once a frame at most, by a hand that blends.
         keyed = functools.lru_cache(maxsize=1)(lambda obj=obj: keyed_rotation_bones(obj))
         for index, hand in enumerate(obj.relaxed_hand.hands):
             if not hand.enabled:
