@@ -181,7 +181,8 @@ def _bracket(solve, m_idx, a, qa, b, x_up, jump, tolerance):
     lower-branch pose and is "below" when it settles near it.  The first
     probe (the middle of the step) also tells a steep stretch from a fold:
     there the bracket is closed at once (a = b, on the long step's pose).
-    Returns (a, qa, b, visited [(inclinations, poses, member positions)], smooth (bool)).
+    Returns (a, qa, b, visited [(inclinations, poses, member positions)], steep (bool): the
+    steps the first probe found to be a steep stretch, not a fold).
     """
     a, b, qa = a.copy(), b.copy(), qa.copy()
     visited = []

@@ -280,22 +280,22 @@ class Tree:
         _, _, _, R, p = self.forward(q, with_frames=True)
         return R, p
 
-    def _moments(self, anchors, com):
-        """r_j = sum over the bodies joint j moves of m_b (c_b - p_j), COMs in MuJoCo order."""
-        weighted = com * self.body_mass[None, :, None]
-        mass_moved = self.subtree @ self.body_mass  # (23,)
-        return np.matmul(self.subtree.astype(float), weighted) - mass_moved[None, :, None] * anchors
-
-    def _moments_depth(self, anchors, com):
-        # As _moments, for COMs depth by depth (as _kinematics leaves them).
+    def _levers(self, q):
+        """(axes, COMs depth by depth, u (N,23,3)) for q: gravity's torque on joint j is u_j . G,
+        with u_j = a_j x r_j and r_j = sum over the bodies j moves of m_b (c_b - p_j)."""
+        axes, anchors, com = self._kinematics(q)[:3]
         plan = self._plan
-        return np.matmul(plan["moved_mass"], com) - plan["mass_moved"][None, :, None] * anchors
+        r = np.matmul(plan["moved_mass"], com) - plan["mass_moved"][None, :, None] * anchors
+        return axes, com, _cross(axes, r)
+
+    def torque_levers(self, q):
+        """u (N,23,3): joint j's gravity torque is u_j . G for any gravity vector G."""
+        return self._levers(q)[2]
 
     def gravity_torques(self, q, gravity):
         """Joint torques of gravity (N,23) for configurations q and gravity vectors (N,3) or (3,)."""
-        axes, anchors, com = self._kinematics(q)[:3]
-        G = _rows(gravity, axes.shape[0])
-        u = _cross(axes, self._moments_depth(anchors, com))
+        u = self.torque_levers(q)
+        G = _rows(gravity, u.shape[0])
         return np.matmul(u, G[:, :, None])[..., 0]
 
     def statics(self, q, gravity, gravity_rate=None):
@@ -304,10 +304,9 @@ class Tree:
         With ``gravity_rate`` (N,3) also the torques (N,23) of that gravity vector
         from the same kinematics (torques are linear in gravity).
         """
-        axes, anchors, com = self._kinematics(q)[:3]
+        axes, com, u = self._levers(q)
         N = axes.shape[0]
         G = _rows(gravity, N)
-        u = _cross(axes, self._moments_depth(anchors, com))
         tau = np.matmul(u, G[:, :, None])[..., 0]
         w = _cross(G[:, None, :], axes)  # (a_k x u_j) . G = u_j . (G x a_k)
         T = np.matmul(u, np.swapaxes(w, 1, 2)) * self.ancestor[None]

@@ -310,9 +310,7 @@ def _cannot_produce(name, travel, key, tau, tau_max):
 
 def _max_gravity_torque(tree, q):
     """Largest gravity torque each joint could feel at pose q, over all gravity directions."""
-    axes, anchors, com = tree.forward(np.atleast_2d(q))
-    u = np.cross(axes, tree._moments(anchors, com))
-    return np.linalg.norm(u, axis=-1) * paper_data.GRAVITY_M_S2
+    return np.linalg.norm(tree.torque_levers(q), axis=-1) * paper_data.GRAVITY_M_S2
 
 
 def _initial_stiffness(tree, qd, observed, tuned):
