@@ -58,7 +58,7 @@ def live_benchmarks(frames=250, repeats=3):
     off = sorted(offs)[len(offs) // 2]
     on = off + share
     hands = len(obj.relaxed_hand.hands)
-    from relaxed_hand_addon import live
+    from relaxed_hand_addon.blender import live
 
     spent = [0.0]
     original = live.apply_scene
@@ -94,38 +94,40 @@ def _conventional_bake(scene, obj, hand, start, end):
     per frame, evaluate the scene, look the pose up, set the bones, keyframe_insert each."""
     import bpy
 
-    from relaxed_hand_addon import blender_rig, core, live
+    from relaxed_hand_addon.blender import armature, hand_cache
+    from relaxed_hand_addon.blender.handler_pause import frame_handlers_paused
+    from relaxed_hand_addon import core
 
-    km, rig_hand, plan = live.hand_state(obj, hand)
-    token = live.suspend()
-    ad = obj.animation_data
-    saved = ad.action
-    scratch = saved.copy()
-    ad.action = scratch
-    try:
-        t = time.perf_counter()
-        for f in range(start, end + 1):
-            scene.frame_set(f)
-            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            q = km.lookup(*blender_rig.forearm_orientation(obj_eval, rig_hand))
-            bases = plan.bases(obj, obj_eval, q)
-            for name, _ in plan.mapped:
-                pb = obj.pose.bones[name]
-                blender_rig.set_basis(pb, bases[name])
-                pb.keyframe_insert(blender_rig.rotation_channels(pb)[0], frame=f)
-        return time.perf_counter() - t
-    finally:
-        ad.action = saved
-        bpy.data.actions.remove(scratch)
-        live.resume(token)
-        scene.frame_set(start)
+    km, rig_hand, plan = hand_cache.hand_state(obj, hand)
+    with frame_handlers_paused():
+        ad = obj.animation_data
+        saved = ad.action
+        scratch = saved.copy()
+        ad.action = scratch
+        try:
+            t = time.perf_counter()
+            for f in range(start, end + 1):
+                scene.frame_set(f)
+                obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+                q = km.lookup(*armature.forearm_orientation(obj_eval, rig_hand))
+                bases = plan.bases(obj, obj_eval, q)
+                for name, _ in plan.mapped:
+                    pb = obj.pose.bones[name]
+                    armature.set_basis(pb, bases[name])
+                    pb.keyframe_insert(armature.rotation_channels(pb)[0], frame=f)
+            seconds = time.perf_counter() - t
+        finally:
+            ad.action = saved
+            bpy.data.actions.remove(scratch)
+    scene.frame_set(start)  # with the live hands back, as before the timing
+    return seconds
 
 
 def bake_benchmarks():
     """Bakes on the sample scene (after live_benchmarks built its hands in this session)."""
     import bpy
 
-    from relaxed_hand_addon import baking
+    from relaxed_hand_addon.blender import baking
 
     scene = bpy.context.scene
     obj = bpy.data.objects["metarig"]
@@ -148,7 +150,7 @@ def bake_benchmarks():
     rep = baking.bake(scene, obj, hands=hand, mode="kinematic", frames=(1, 1000))
     bulk = time.perf_counter() - t
     baked = obj.animation_data.action
-    from relaxed_hand_addon.anim_compat import action_fcurves
+    from relaxed_hand_addon.blender.anim_compat import action_fcurves
 
     curves = {}
     for fc in action_fcurves(baked):

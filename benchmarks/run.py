@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from relaxed_hand_addon import core  # noqa: E402
+from relaxed_hand_addon import core
 
 
 def timed(fn, repeat=3):

@@ -1,20 +1,25 @@
 """Relaxed Hand: wrist and fingers that hang and swing naturally under gravity.
 
 Neff & Seidel 2006, "Modeling Relaxed Hand Shape for Character Animation", as
-a Blender extension.  The physics lives in :mod:`relaxed_hand_addon.core`
-(numpy + MuJoCo, no Blender); this package's other modules are the Blender
-side.  Importing the package does not import bpy, so the core can be used
-from any Python.
+a Blender extension, in three layers with imports in one direction:
+
+- :mod:`.core`: the physics (numpy + MuJoCo, no Blender);
+- :mod:`.rig`: reading rigs from plain bone tables (numpy, no Blender);
+- :mod:`.blender`: everything that imports bpy;
+
+and the command line (:mod:`.cli`) on top.  Importing the package does not
+import bpy, so the core and the rig reading can be used from any Python.
 """
 
 
 def register():
-    from . import blender_registration
+    from . import blender
+    from .cli import blender_command
 
-    blender_registration.register()
+    blender.register(cli_command=blender_command)
 
 
 def unregister():
-    from . import blender_registration
+    from . import blender
 
-    blender_registration.unregister()
+    blender.unregister()

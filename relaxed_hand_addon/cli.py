@@ -65,9 +65,9 @@ def _ensure_registered():
     import bpy
 
     if not hasattr(bpy.types.Object, "relaxed_hand"):
-        from . import blender_registration
+        from . import blender
 
-        blender_registration.register()
+        blender.register()
 
 
 def _open(path):
@@ -121,7 +121,7 @@ def _armatures(name):
 
 def _hands_to_bake(obj, sides, log):
     """Detect (if needed) and build (if needed) the requested hands of one armature."""
-    from . import building, live
+    from .blender import building, hand_cache
     from .core.errors import RelaxedHandError
 
     if not len(obj.relaxed_hand.hands):
@@ -133,14 +133,14 @@ def _hands_to_bake(obj, sides, log):
         needs_build = not hand.model_id
         if not needs_build:
             try:
-                live.hand_state(obj, hand)
+                hand_cache.hand_state(obj, hand)
             except RelaxedHandError as exc:
                 log(f"{obj.name} {hand.side}: {exc} Rebuilding.")
                 needs_build = True
         if needs_build:
             t = time.perf_counter()
             building.build_now(obj, hand)
-            live.clear_cache()
+            hand_cache.clear()
             built[hand.side] = time.perf_counter() - t
             log(f"{obj.name} {hand.side}: {hand.status}")
         out.append(hand)
@@ -151,9 +151,9 @@ def _hands_to_bake(obj, sides, log):
 
 def hand_report(obj, hand, build_seconds=None):
     """The report entry of one hand (documented in the README)."""
-    from . import live
+    from .blender import hand_cache
 
-    km, rig_hand, _ = live.hand_state(obj, hand)
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
     tuned = km.hand
     rep = tuned.report
     return {
@@ -209,7 +209,7 @@ def _write_json(path, data):
 def run_bake(args, log=print):
     import bpy
 
-    from . import baking
+    from .blender import baking
 
     frames = _parse_frames(args.frames)
     sides = _parse_hands(args.hands)
@@ -243,12 +243,12 @@ def run_bake(args, log=print):
 
 
 def _has_hands(obj):
-    from . import blender_rig
+    from .blender import armature
 
     if len(obj.relaxed_hand.hands):
         return True
     try:
-        return bool(blender_rig.find_hands(obj))
+        return bool(armature.find_hands(obj))
     except Exception:
         return False
 
@@ -256,7 +256,7 @@ def _has_hands(obj):
 def run_info(args, log=print):
     import bpy
 
-    from . import blender_rig, live
+    from .blender import armature, hand_cache
 
     _open(args.input)
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -265,7 +265,7 @@ def run_info(args, log=print):
     for obj in arms:
         log(f"armature {obj.name!r} ({len(obj.data.bones)} bones)")
         try:
-            found = blender_rig.find_hands(obj)
+            found = armature.find_hands(obj)
         except Exception as exc:
             log(f"  cannot read: {exc}")
             continue
@@ -280,7 +280,7 @@ def run_info(args, log=print):
         for hand in obj.relaxed_hand.hands:
             if hand.model_id:
                 try:
-                    live.hand_state(obj, hand)
+                    hand_cache.hand_state(obj, hand)
                     log(f"  stored model, {hand.side}: {hand.status}")
                 except Exception as exc:
                     log(f"  stored model, {hand.side}: unusable: {exc}")
@@ -291,7 +291,7 @@ def run_demo(args, log=print):
     """The sample scene end to end (what ``make demo`` runs)."""
     import bpy
 
-    from . import baking, demo_render
+    from .blender import baking, demo_render
 
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)

@@ -19,7 +19,7 @@ from mathutils import Matrix, Vector
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from relaxed_hand_addon.core.forearm import forearm_rotation  # noqa: E402
+from relaxed_hand_addon.core.forearm import forearm_rotation
 
 FPS = 24
 FRAMES = 250

@@ -15,8 +15,8 @@ import bpy  # noqa: E402,F401  (imported first: the pip module sets up mathutils
 
 import build_gesture  # noqa: E402
 
-from relaxed_hand_addon import core  # noqa: E402
-from relaxed_hand_addon.grid_plot import grid_picture, save_png  # noqa: E402
+from relaxed_hand_addon import core
+from relaxed_hand_addon.blender.grid_plot import grid_picture, save_png
 
 
 def main():

@@ -82,10 +82,10 @@ def measured_angles(obj, rig_hand):
     """Bone angles (23,) read off the evaluated pose."""
     import bpy
 
-    from relaxed_hand_addon import blender_rig
+    from relaxed_hand_addon.blender import armature
 
     ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    return blender_rig.bone_angles(ev, rig_hand)
+    return armature.bone_angles(ev, rig_hand)
 
 
 def variant_rig(obj, name="variant", rename=None, roll_seed=None, unit_scale=1.0, object_scale=1.0):
@@ -137,7 +137,7 @@ def file_state():
     the add-on's settings (its status and message lines excepted)."""
     import bpy
 
-    from relaxed_hand_addon.anim_compat import action_fcurves
+    from relaxed_hand_addon.blender.anim_compat import action_fcurves
 
     def r(v):  # NaN as a string, so that an unchanged NaN compares equal
         return tuple(round(float(x), 7) if math.isfinite(float(x)) else repr(float(x)) for x in v)

@@ -14,8 +14,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import ROOT, activate, pose_forearm, register_addon, reopen  # noqa: E402
 
-from relaxed_hand_addon import baking, blender_rig, cli, core, live  # noqa: E402
-from relaxed_hand_addon.anim_compat import action_fcurves, assign_action, object_fcurves  # noqa: E402
+from relaxed_hand_addon.blender import armature, baking, hand_cache
+from relaxed_hand_addon import cli, core
+from relaxed_hand_addon.blender.anim_compat import action_fcurves, assign_action, object_fcurves
 
 pytestmark = pytest.mark.blender
 
@@ -217,10 +218,10 @@ def test_python_module_entry_point(tmp_path):
 
 def test_blender_cli_command_is_registered():
     register_addon()
-    from relaxed_hand_addon import blender_registration
+    from relaxed_hand_addon import blender
 
     if hasattr(bpy.utils, "register_cli_command"):
-        assert blender_registration._CLI  # `blender -c relaxed_hand ...` reaches cli.main
+        assert blender._CLI  # `blender -c relaxed_hand ...` reaches cli.main
     assert cli.blender_command(["info", "/nope.blend"]) == 2
 
 
@@ -318,7 +319,7 @@ def test_dynamic_bake_settles_after_the_arm_stops(built_file):
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     hand = [h for h in obj.relaxed_hand.hands if h.side == "right"][0]
-    km, rig_hand, _ = live.hand_state(obj, hand)
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
     assign_action(obj, bpy.data.actions.new("raise and hold"))
     stop = 7
     end = stop + int(2 * fps)
@@ -331,10 +332,10 @@ def test_dynamic_bake_settles_after_the_arm_stops(built_file):
     angles = {}
     for f in range(stop, end + 1):
         scene.frame_set(f)
-        angles[f] = blender_rig.bone_angles(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
+        angles[f] = armature.bone_angles(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
     settled = angles[end]
     # Settled where the kinematic model says (this 10-degree test grid interpolates to a few degrees).
-    ref = core.steady_state(km.hand, *blender_rig.forearm_orientation(
+    ref = core.steady_state(km.hand, *armature.forearm_orientation(
         obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand))
     assert math.degrees(np.nanmax(np.abs(settled - ref))) < 3.0
 

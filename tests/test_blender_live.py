@@ -17,9 +17,10 @@ from blender_helpers import (  # noqa: E402
     variant_rig,
 )
 
-from relaxed_hand_addon import blender_rig, core, live  # noqa: E402
-from relaxed_hand_addon.core import paper_data  # noqa: E402
-from relaxed_hand_addon.core.dofs import DOF_INDEX  # noqa: E402
+from relaxed_hand_addon.blender import armature, hand_cache, live
+from relaxed_hand_addon import core
+from relaxed_hand_addon.core.hand import paper_data
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX
 from mathutils import Quaternion  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -53,7 +54,7 @@ def hand_of(obj, side):
 
 def relaxed_angles(obj, side, inclination, rotation):
     _, hand = hand_of(obj, side)
-    rig_hand = live.hand_state(obj, hand)[1]
+    rig_hand = hand_cache.hand_state(obj, hand)[1]
     pose_forearm(obj, rig_hand, inclination, rotation)
     hand.enabled = True
     bpy.context.scene.frame_set(bpy.context.scene.frame_current)
@@ -123,7 +124,7 @@ def test_renamed_rolled_scaled_rig_gives_the_same_angles(scene):
 def test_influence_and_toggle_keep_the_animators_pose(scene):
     _, hand = hand_of(scene, "right")
     hand.enabled = False
-    rig_hand = live.hand_state(scene, hand)[1]
+    rig_hand = hand_cache.hand_state(scene, hand)[1]
     pose_forearm(scene, rig_hand, 0.0, 0.0)
     pb = scene.pose.bones["f_index.02.R"]
     pb.rotation_mode = "QUATERNION"
@@ -150,7 +151,7 @@ def test_influence_and_toggle_keep_the_animators_pose(scene):
 
 def test_live_pose_is_the_same_in_every_rotation_mode(scene):
     # The handler writes a hand's rotations as raw arrays with one pose update
-    # (blender_rig.write_bases): each bone in its own mode, and the evaluated
+    # (armature.write_bases): each bone in its own mode, and the evaluated
     # pose of the same frame shows it.
     _, hand = hand_of(scene, "right")
     quaternion = relaxed_angles(scene, "right", 0.4, 2.5)
@@ -165,7 +166,7 @@ def test_live_pose_is_the_same_in_every_rotation_mode(scene):
             else:
                 pb.rotation_euler = (0.0, 0.0, 0.0)
         bpy.context.scene.frame_set(bpy.context.scene.frame_current)
-        mixed = measured_angles(scene, live.hand_state(scene, hand)[1])
+        mixed = measured_angles(scene, hand_cache.hand_state(scene, hand)[1])
         assert np.degrees(np.abs(mixed - quaternion)).max() < 0.01
         assert tuple(scene.pose.bones["f_index.02.R"].rotation_euler) != (0.0, 0.0, 0.0)
     finally:
@@ -188,7 +189,7 @@ def _evaluated_pose_and_mesh(obj, names):
 
 def test_live_pose_reaches_the_deformed_mesh_in_the_same_frame(scene):
     _, hand = hand_of(scene, "right")
-    rig_hand = live.hand_state(scene, hand)[1]
+    rig_hand = hand_cache.hand_state(scene, hand)[1]
     names = rig_hand.mapping.bones()
     pose_forearm(scene, rig_hand, 0.0, 0.0)
     hand.enabled = True
@@ -213,18 +214,18 @@ def test_live_pose_reaches_the_deformed_mesh_in_the_same_frame(scene):
 
 def test_orientation_read_through_the_depsgraph(scene):
     _, hand = hand_of(scene, "right")
-    rig_hand = live.hand_state(scene, hand)[1]
+    rig_hand = hand_cache.hand_state(scene, hand)[1]
     pose_forearm(scene, rig_hand, 0.25, -1.0, heading=0.7)
     ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    inc, rot = blender_rig.forearm_orientation(ev, rig_hand)
+    inc, rot = armature.forearm_orientation(ev, rig_hand)
     assert inc == pytest.approx(0.25, abs=1e-5) and rot == pytest.approx(-1.0, abs=1e-5)
     # The live handler's mathutils path reads the same angles (in single precision, as
     # mathutils computes); at the poles, where rotation means nothing, the same pose.
-    km, _, plan = live.hand_state(scene, hand)
+    km, _, plan = hand_cache.hand_state(scene, hand)
     for pose in ((0.25, -1.0, 0.7), (1.2, 3.1, 2.0), (-0.5 * math.pi, 0.3, 0.0), (0.5 * math.pi, 2.0, -1.0)):
         pose_forearm(scene, rig_hand, *pose)
         ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        fast, ref = plan.orientation(ev), blender_rig.forearm_orientation(ev, rig_hand)
+        fast, ref = plan.orientation(ev), armature.forearm_orientation(ev, rig_hand)
         assert abs(fast[0] - ref[0]) < 1e-6, pose
         assert np.abs(km.lookup(*fast) - km.lookup(*ref)).max() < 1e-4, pose
         if abs(pose[0]) < 1.5:
@@ -259,7 +260,7 @@ def test_models_live_in_hidden_texts_not_on_the_rig(scene):
 def test_toggle_writes_no_keys(tmp_path):
     register_addon()
     obj = open_sample(tmp_path)
-    from relaxed_hand_addon.anim_compat import object_fcurves
+    from relaxed_hand_addon.blender.anim_compat import object_fcurves
 
     before = {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points] for fc in object_fcurves(obj)}
     activate(obj)
@@ -313,7 +314,7 @@ def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["metarig"]
     _, hand = hand_of(obj, "left")
-    km, rig_hand, _ = live.hand_state(obj, hand)
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
     assert km.step_deg == 10.0
     # Lengthen a finger bone: the stored model no longer fits and says why.
     activate(obj)
@@ -321,7 +322,7 @@ def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
     eb = obj.data.edit_bones["f_index.02.L"]
     eb.tail = eb.head + (eb.tail - eb.head) * 1.3
     bpy.ops.object.mode_set(mode="OBJECT")
-    live.clear_cache()
+    hand_cache.clear()
     hand.enabled = True
     bpy.context.scene.frame_set(5)
     assert "no longer fits" in hand.last_error and "f_index.02.L" in hand.last_error
@@ -348,10 +349,10 @@ def _sample_plan(tmp_path):
     """The sample rig's right hand: (object, tuned hand, PosePlan)."""
     register_addon()
     obj = open_sample(tmp_path)
-    mapping = [m for m in blender_rig.find_hands(obj) if m.side == "right"][0]
-    rig_hand = blender_rig.measure_hand(obj, mapping)
+    mapping = [m for m in armature.find_hands(obj) if m.side == "right"][0]
+    rig_hand = armature.measure_hand(obj, mapping)
     tuned = core.tune(rig_hand.geometry, fit_damping=False)
-    return obj, tuned, blender_rig.PosePlan(obj, rig_hand, tuned.tree)
+    return obj, tuned, armature.PosePlan(obj, rig_hand, tuned.tree)
 
 
 def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
@@ -388,9 +389,9 @@ import json, math, os, sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import bpy, addon_utils
 from blender_helpers import activate, measured_angles, pose_forearm, register_addon
-from relaxed_hand_addon import live
-from relaxed_hand_addon.core import paper_data
-from relaxed_hand_addon.core.dofs import DOF_INDEX
+from relaxed_hand_addon.blender import hand_cache
+from relaxed_hand_addon.core.hand import paper_data
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX
 register_addon()
 addon_utils.enable("rigify", default_set=True)
 bpy.ops.object.armature_human_metarig_add()
@@ -405,7 +406,7 @@ out = {{"bones": [hand.bone_forearm, hand.bone_hand, hand.bone_index_2], "ik_war
 for pb in rig.pose.bones:
     if "IK_FK" in pb.keys():
         pb["IK_FK"] = 1.0
-rig_hand = live.hand_state(rig, hand)[1]
+rig_hand = hand_cache.hand_state(rig, hand)[1]
 pose_forearm(rig, rig_hand, -math.pi / 2, 0.0)
 hand.enabled = True
 bpy.context.scene.frame_set(1)

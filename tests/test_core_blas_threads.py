@@ -3,7 +3,8 @@
 import numpy as np
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.core import blas_threads, branches
+from relaxed_hand_addon.core import blas_threads
+from relaxed_hand_addon.core.folds import branches
 
 
 def test_single_threaded_sets_one_thread_and_restores():

@@ -5,8 +5,8 @@ import math
 import numpy as np
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.core import paper_data
-from relaxed_hand_addon.core.dofs import DOF_INDEX, calibration_of, default_deviations, default_rest_angles
+from relaxed_hand_addon.core.hand import paper_data
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, calibration_of, default_deviations, default_rest_angles
 
 TUNED = [n for n in core.DOF_NAMES if calibration_of(n)]
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.core import kinematic_model, sampling
+from relaxed_hand_addon.core.lookup import kinematic_model, sampling
 from relaxed_hand_addon.core.rotations import axis_angle_matrix
 
 
@@ -143,7 +143,7 @@ def test_steady_state_follows_a_slow_sweep_through_the_bistable_strips(right_mod
     # bisected) lands on the branch a sweep in 0.1-degree steps from hanging,
     # each started from the last pose, stays on: at random orientations inside
     # the fine strips, where the hand is bistable.
-    from relaxed_hand_addon.core.branches import Solver
+    from relaxed_hand_addon.core.folds.branches import Solver
 
     strips = right_model.fine.strips
     step = math.radians(right_model.step_deg)
@@ -341,7 +341,7 @@ def test_model_file_is_a_zip_with_metadata(right_model, tmp_path):
 def test_threaded_solves_equal_serial_ones(right_hand, monkeypatch):
     # Large batches of equilibria are split across threads; every member's
     # result is its own, so the split changes nothing, bit for bit.
-    from relaxed_hand_addon.core import branches
+    from relaxed_hand_addon.core.folds import branches
 
     rng = np.random.default_rng(11)
     n = 4 * branches.PARALLEL_MIN

@@ -1,10 +1,13 @@
-"""The core never imports Blender, directly or through another module."""
+"""The layers: core and rig reading never import Blender, imports go one way, no circles."""
 
+import ast
 import pathlib
 import subprocess
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "relaxed_hand_addon"
+BPY_FREE = ("relaxed_hand_addon.core", "relaxed_hand_addon.rig")
 
 GUARD = r"""
 import importlib, importlib.abc, pkgutil, sys
@@ -14,8 +17,10 @@ class NoBlender(importlib.abc.MetaPathFinder):
             raise ImportError("core imported " + name)
         return None
 sys.meta_path.insert(0, NoBlender())
-import relaxed_hand_addon.core as core
-names = [m.name for m in pkgutil.walk_packages(core.__path__, "relaxed_hand_addon.core.")]
+names = []
+for top in PACKAGES:
+    pkg = importlib.import_module(top)
+    names += [top] + [m.name for m in pkgutil.walk_packages(pkg.__path__, top + ".")]
 for n in names:
     importlib.import_module(n)
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("bpy", "mathutils"))
@@ -24,25 +29,142 @@ print(len(names))
 """
 
 
-def test_core_modules_import_without_blender():
-    out = subprocess.run([sys.executable, "-c", GUARD], cwd=ROOT, capture_output=True, text=True)
+def _guard(packages):
+    return f"PACKAGES = {list(packages)!r}\n" + GUARD
+
+
+def test_core_and_rig_modules_import_without_blender():
+    out = subprocess.run([sys.executable, "-c", _guard(BPY_FREE)], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
-    assert int(out.stdout.strip()) >= 10  # every core module was imported
+    assert int(out.stdout.strip()) >= 25  # every core and rig module was imported
 
 
 def test_guard_catches_a_blender_import(tmp_path):
-    # The guard itself must fail on a module that imports bpy.
+    # The guard itself must fail on a module that imports bpy, also one level down.
     pkg = tmp_path / "fake_pkg"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("import bpy\n")
-    code = GUARD.replace("import relaxed_hand_addon.core as core", "import fake_pkg as core")
-    code = code.replace('names = [m.name for m in pkgutil.walk_packages(core.__path__, "relaxed_hand_addon.core.")]', "names = []")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
-    assert out.returncode != 0 and "core imported bpy" in out.stderr
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "reader.py").write_text("import numpy\nimport mathutils\n")
+    out = subprocess.run([sys.executable, "-c", _guard(["fake_pkg"])], cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode != 0 and "core imported mathutils" in out.stderr
 
 
-def test_core_source_has_no_blender_import_statement():
-    for path in (ROOT / "relaxed_hand_addon" / "core").rglob("*.py"):
-        for line in path.read_text().splitlines():
-            stripped = line.strip()
-            assert not stripped.startswith(("import bpy", "from bpy", "import mathutils", "from mathutils")), path
+def test_bpy_free_sources_have_no_blender_import_statement():
+    for sub in ("core", "rig"):
+        for path in (PACKAGE / sub).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    tops = [a.name.split(".")[0] for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                    tops = [(node.module or "").split(".")[0]]
+                else:
+                    continue
+                assert not set(tops) & {"bpy", "mathutils", "bmesh", "bpy_extras", "gpu"}, (path, node.lineno)
+
+
+# --- the import graph, read with ast ----------------------------------------------------
+
+
+def modules_of(root):
+    """{dotted module name: path} of a package folder (a package is its __init__)."""
+    mods = {}
+    for path in root.rglob("*.py"):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = path
+    return mods
+
+
+def import_graph(root):
+    """{module: set of the package's modules it imports}, at any depth of the file (an
+    import inside a function is still a dependency).  ``from . import x`` names module x
+    where x is one, else the package it comes from."""
+    mods = modules_of(root)
+    graph = {}
+    for name, path in mods.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module or ""
+                targets = [f"{source}.{a.name}" if f"{source}.{a.name}" in mods else source for a in node.names]
+            else:
+                continue
+            edges |= {t for t in targets if t in mods and t != name}
+        graph[name] = edges
+    return graph
+
+
+def cycles(graph):
+    """The strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles():
+    graph = import_graph(PACKAGE)
+    assert len(graph) >= 40 and sum(map(len, graph.values())) > 80  # the graph was read
+    assert cycles(graph) == []
+
+
+def test_circle_check_catches_circles(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "inner").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "inner" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from .inner import b\n")
+    (pkg / "inner" / "b.py").write_text("def f():\n    from ..c import g\n")  # a lazy import counts
+    (pkg / "c.py").write_text("from . import a\n")
+    (pkg / "d.py").write_text("from .inner.b import f\n")
+    graph = import_graph(pkg)
+    assert graph["pkg.a"] == {"pkg.inner.b"} and graph["pkg.d"] == {"pkg.inner.b"}
+    assert cycles(graph) == [["pkg.a", "pkg.c", "pkg.inner.b"]]
+
+
+LAYER_MAY_IMPORT = {
+    "relaxed_hand_addon.core": ("relaxed_hand_addon.core",),
+    "relaxed_hand_addon.rig": ("relaxed_hand_addon.rig", "relaxed_hand_addon.core"),
+    "relaxed_hand_addon.blender": ("relaxed_hand_addon.blender", "relaxed_hand_addon.rig", "relaxed_hand_addon.core"),
+}
+
+
+def test_imports_go_one_way_down_the_layers():
+    graph = import_graph(PACKAGE)
+    for module, edges in graph.items():
+        for layer, allowed in LAYER_MAY_IMPORT.items():
+            if module == layer or module.startswith(layer + "."):
+                bad = [e for e in edges if not any(e == a or e.startswith(a + ".") for a in allowed)]
+                assert not bad, (module, bad)

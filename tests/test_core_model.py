@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.core import dynamics, mjcf, paper_data
+from relaxed_hand_addon.core.physics import dynamics
+from relaxed_hand_addon.core.hand import mjcf, paper_data
 from relaxed_hand_addon.core.forearm import gravity_vector
-from relaxed_hand_addon.core.tree import Tree
+from relaxed_hand_addon.core.physics.tree import Tree
 
 EXPECTED_NAMES = [
     "wrist_flexion", "wrist_deviation", "thumb_cmc_abduction", "thumb_cmc_flexion", "thumb_cmc_rotation",
@@ -20,7 +21,7 @@ EXPECTED_NAMES = [
 
 def compiled(hand_geometry, forearm="fixed"):
     ks = np.full(23, 0.05)
-    xml = mjcf.build_mjcf(hand_geometry, core.dofs.default_rest_angles(), ks, ks * 0.2, forearm=forearm)
+    xml = mjcf.build_mjcf(hand_geometry, core.hand.dofs.default_rest_angles(), ks, ks * 0.2, forearm=forearm)
     return mjcf.compile_model(xml)
 
 
@@ -146,9 +147,9 @@ def test_limit_overshoot_under_gravity_is_below_a_tenth_of_a_degree(right_hand):
 
 def test_geometry_errors_are_sentences():
     g = core.default_hand("right")
-    bad = core.geometry.scaled(g, 100.0)  # a rig in centimetres passed as metres
+    bad = core.hand.geometry.scaled(g, 100.0)  # a rig in centimetres passed as metres
     with pytest.raises(core.GeometryError, match="metres"):
-        core.geometry.validate(bad)
+        core.hand.geometry.validate(bad)
     with pytest.raises(core.GeometryError, match="side"):
         core.default_hand("middle")
     d = g.to_dict()

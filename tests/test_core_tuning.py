@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.core import paper_data, tuning
-from relaxed_hand_addon.core.dofs import DOF_INDEX, calibration_of
+from relaxed_hand_addon.core.hand import paper_data
+from relaxed_hand_addon.core import tuning
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, calibration_of
 
 
 def observed_deg(name):

@@ -15,8 +15,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import activate, file_state, open_sample, register_addon, reopen  # noqa: E402
 
-from relaxed_hand_addon import anim_compat, baking, blender_rig, building, cli, core, live, model_store  # noqa: E402
-from relaxed_hand_addon.core import dofs  # noqa: E402
+from relaxed_hand_addon.blender import anim_compat, armature, baking, building, hand_cache, live, model_store
+from relaxed_hand_addon import cli, core
+from relaxed_hand_addon.core.hand import dofs
 
 pytestmark = pytest.mark.blender
 GRID = "10"  # these tests check behaviour, not accuracy: the coarsest grid builds fastest
@@ -39,8 +40,8 @@ def one_line_error(argv, capsys):
 
 
 def mapped_pose(obj, side):
-    rig_hand = live.hand_state(obj, hand_of(obj, side))[1]
-    return {n: tuple(blender_rig.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
+    rig_hand = hand_cache.hand_state(obj, hand_of(obj, side))[1]
+    return {n: tuple(armature.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
 
 
 def poses_close(a, b, tol=1e-5):
@@ -205,7 +206,7 @@ def test_extreme_stiffness_scales_are_clamped_and_never_give_nan(built_file, val
     hand.stiffness_wrist = hand.stiffness_thumb = hand.stiffness_fingers = value
     assert hand.stiffness_wrist == pytest.approx(stored)
     assert bpy.ops.relaxed_hand.build(hand_index=list(obj.relaxed_hand.hands).index(hand)) == {"FINISHED"}
-    km, rig_hand, _ = live.hand_state(obj, hand)
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
     rng = np.random.default_rng(3)
     q = km.lookup_many(np.arcsin(rng.uniform(-1, 1, 500)), rng.uniform(-math.pi, math.pi, 500))
     lo, hi = np.asarray(km.hand.ranges).T
@@ -280,16 +281,16 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
     scene = bpy.context.scene
     hand = hand_of(obj, "right")
     scene.frame_set(80)
-    keyed = {pb.name: tuple(blender_rig.get_basis(pb)) for pb in obj.pose.bones}
+    keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in obj.pose.bones}
     edit, message = STORED[case]
     hand.model_data = edit(hand.model_data)
     hand.model_id = model_store._key(hand.model_data)
-    live.clear_cache()
+    hand_cache.clear()
     hand.enabled = True
     assert re_search(message, hand.last_error), hand.last_error
     scene.frame_set(80)
     assert re_search(message, hand.last_error), hand.last_error
-    assert {pb.name: tuple(blender_rig.get_basis(pb)) for pb in obj.pose.bones} == keyed
+    assert {pb.name: tuple(armature.get_basis(pb)) for pb in obj.pose.bones} == keyed
     with pytest.raises(RuntimeError, match=message):
         bpy.ops.relaxed_hand.bake(use_scene_range=False, frame_start=1, frame_end=5, hands="right")
 
@@ -316,12 +317,12 @@ def test_model_of_another_rig_is_flagged_not_used(built_file):
     bpy.ops.object.mode_set(mode="OBJECT")
     ohand = hand_of(other, "right")
     ohand.model_data, ohand.model_id, ohand.model_fingerprint = hand.model_data, hand.model_id, hand.model_fingerprint
-    live.clear_cache()
-    keyed = {pb.name: tuple(blender_rig.get_basis(pb)) for pb in other.pose.bones}
+    hand_cache.clear()
+    keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones}
     ohand.enabled = True
     bpy.context.scene.frame_set(10)
     assert "no longer fits" in ohand.last_error
-    assert {pb.name: tuple(blender_rig.get_basis(pb)) for pb in other.pose.bones} == keyed
+    assert {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones} == keyed
 
 
 # --- library data ------------------------------------------------------------------------------
@@ -362,7 +363,7 @@ def test_linked_refused_override_works_append_keeps_the_model(built_file):
     appended = _from_library(built_file, link=False)
     assert appended.library is None and all(h.model_data for h in appended.relaxed_hand.hands)
     for h in appended.relaxed_hand.hands:
-        km = live.hand_state(appended, h)[0]
+        km = hand_cache.hand_state(appended, h)[0]
         assert km.step_deg == float(GRID)
 
 
@@ -393,7 +394,7 @@ def test_interrupted_build_leaves_everything_as_before(tmp_path, monkeypatch, ex
     activate(obj)
     before = file_state()
     # Mid-sampling: the equilibrium solver fails on its 40th batch.
-    from relaxed_hand_addon.core import branches
+    from relaxed_hand_addon.core.folds import branches
 
     monkeypatch.setattr(branches, "equilibrium", _Interrupt(branches.equilibrium, 40, exc))
     with pytest.raises(RuntimeError, match="KeyboardInterrupt|injected failure"):
@@ -420,8 +421,8 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     actions = set(bpy.data.actions.keys())
     before = file_state()
     if where == "reading the scene":
-        interrupt = _Interrupt(blender_rig.PosePlan.forearm_frame, 50, KeyboardInterrupt())
-        monkeypatch.setattr(blender_rig.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
+        interrupt = _Interrupt(armature.PosePlan.forearm_frame, 50, KeyboardInterrupt())
+        monkeypatch.setattr(armature.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
     else:
         monkeypatch.setattr(baking, "write_keys", _Interrupt(anim_compat.write_keys, 20, KeyboardInterrupt()))
     with pytest.raises(RuntimeError, match="KeyboardInterrupt"):
@@ -444,7 +445,7 @@ def _undo_context():
 
 
 def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_file, tmp_path):
-    from relaxed_hand_addon import operators
+    from relaxed_hand_addon.blender import operators
 
     for cls in operators.CLASSES:  # every operator that changes data registers an undo step
         assert {"REGISTER", "UNDO"} <= cls.bl_options, cls.__name__
@@ -470,7 +471,7 @@ def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_f
         obj = bpy.data.objects["metarig"]
         assert [h.model_id for h in obj.relaxed_hand.hands] == ids
         assert file_state() == before
-    live.clear_cache()
+    hand_cache.clear()
 
 
 # --- files -------------------------------------------------------------------------------------
@@ -539,15 +540,15 @@ def test_four_hands_two_characters_two_scenes_keep_their_own_models(built_file, 
     assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
     c_hands = list(c.relaxed_hand.hands)
     for h in c_hands:
-        live.clear_cache()
+        hand_cache.clear()
         building.build_now(c, h)
     rigs = (obj, b, c)
     ids = {(r.name, h.side): h.model_id for r in rigs for h in r.relaxed_hand.hands}
     assert len(set(ids.values())) == 6
-    lengths = {r.name: live.hand_state(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
+    lengths = {r.name: hand_cache.hand_state(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
     assert lengths["metarig.B"] > lengths["metarig"] > lengths["metarig.C"]
     # A model fits its own rig only.
-    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, live.hand_state(b, hand_of(b, "right"))[1])[0]
+    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, hand_cache.hand_state(b, hand_of(b, "right"))[1])[0]
     for r in rigs:
         for h in r.relaxed_hand.hands:
             h.enabled = True
@@ -575,7 +576,7 @@ def _sphere(n):
 def test_lookup_over_2000_orientations_is_finite_and_inside_the_ranges(built_file):
     obj = reopen(built_file)
     for h in obj.relaxed_hand.hands:
-        km = live.hand_state(obj, h)[0]
+        km = hand_cache.hand_state(obj, h)[0]
         q = km.lookup_many(*_sphere(2000))
         lo, hi = np.asarray(km.hand.ranges).T
         assert np.all(np.isfinite(q))
@@ -585,7 +586,7 @@ def test_lookup_over_2000_orientations_is_finite_and_inside_the_ranges(built_fil
 def test_simulation_through_2000_orientations_with_20_rad_s_spins_and_sudden_stops(right_hand):
     """One continuous run: a spiral that passes 2000 orientations over the whole sphere, then
     spins at 20 rad/s about three axes, each ending in a dead stop."""
-    from relaxed_hand_addon.core.dynamics import run_driven
+    from relaxed_hand_addon.core.physics.dynamics import run_driven
     from relaxed_hand_addon.core.rotations import matrix_to_quat
 
     rate = 240.0
@@ -638,12 +639,12 @@ def test_dynamic_bake_of_a_20_rad_s_swing_with_a_dead_stop(built_file):
     assert bpy.ops.relaxed_hand.bake(mode="dynamic", hands="right", use_scene_range=False, frame_start=1,
                                      frame_end=60) == {"FINISHED"}
     hand = hand_of(obj, "right")
-    km, rig_hand, _ = live.hand_state(obj, hand)
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
     lo, hi = np.asarray(km.hand.ranges).T
     worst = 0.0
     for f in frames:
         scene.frame_set(int(f))
-        a = blender_rig.bone_angles(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
+        a = armature.bone_angles(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
         assert np.all(np.isfinite(a))
         present = ~np.isnan(a) if np.ndim(a) else True
         worst = max(worst, float(np.max(np.where(present, np.maximum(lo - a, a - hi), 0.0))))

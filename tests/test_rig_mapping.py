@@ -2,7 +2,7 @@
 
 import pytest
 
-from relaxed_hand_addon.rig_mapping import Bone, detect_hands, side_of
+from relaxed_hand_addon.rig.mapping import Bone, detect_hands, side_of
 
 # A left hand's rest geometry (metres, armature space; the character faces -Y).
 HAND = {

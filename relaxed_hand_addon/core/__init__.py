@@ -15,22 +15,15 @@ Public API (angles in radians, SI units)::
 import numpy as np
 
 from .blas_threads import one_blas_thread
-from .dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
-from .dynamics import simulate
-from .errors import (
-    GeometryError,
-    ModelFileError,
-    RelaxedHandError,
-    SimulationError,
-    TrajectoryError,
-    TuningError,
-)
-from .geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand, mirrored
-from .kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
+from .hand.dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
+from .physics.dynamics import simulate
+from .errors import GeometryError, ModelFileError, RelaxedHandError, SimulationError, TrajectoryError, TuningError
+from .hand.geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand, mirrored
+from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
 from .forearm import forearm_rotation, gravity_vector, orientation
-from .sampling import sample
-from .branches import relaxed_poses
-from .statics import equilibrium
+from .lookup.sampling import sample
+from .folds.branches import relaxed_poses
+from .physics.statics import equilibrium
 from .tuning import TunedHand, scaled_stiffness, tune
 
 

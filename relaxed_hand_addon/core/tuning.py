@@ -28,14 +28,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .blas_threads import one_blas_thread
-from . import mjcf, paper_data
-from .dofs import DAMPING_GROUPS, DOF_INDEX, DOF_NAMES, FINGERS, N_DOF, calibration_of, damping_group, dof_group
-from .dofs import default_deviations, default_rest_angles, joint_ranges
+from .hand import mjcf, paper_data
+from .hand.dofs import DAMPING_GROUPS, DOF_INDEX, DOF_NAMES, FINGERS, N_DOF, calibration_of, damping_group, dof_group
+from .hand.dofs import default_deviations, default_rest_angles, joint_ranges
 from .errors import TuningError
-from .geometry import HandGeometry, validate
+from .hand.geometry import HandGeometry, validate
 from .forearm import gravity_vector
-from .statics import equilibrium
-from .tree import Tree
+from .physics.statics import equilibrium
+from .physics.tree import Tree
 
 UNTUNED_MAX_DEFLECTION = math.radians(2.0)
 SETTLE_BAND = 0.05
@@ -379,7 +379,7 @@ def relaxation_time(hand, test, duration=3.0, release=None, sim=None):
     HandSim of this hand's geometry, set to its damping here) may be passed in
     by a caller that times the same test many times.
     """
-    from .dynamics import HandSim
+    from .physics.dynamics import HandSim
 
     G, q0, q_end, held = release_test(hand, test) if release is None else release
     if sim is None:
@@ -430,7 +430,7 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
     grows monotonically with damping; two passes absorb the small coupling
     between the wrist and finger releases.  Returns (factors, simulated times).
     """
-    from .dynamics import HandSim
+    from .physics.dynamics import HandSim
 
     factors = {g: 0.2 for g in DAMPING_GROUPS}
     test_of = {"wrist_flexion": "wrist_flexion", "wrist_deviation": "wrist_deviation", "hand": "fingers"}

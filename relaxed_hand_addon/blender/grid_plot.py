@@ -26,7 +26,7 @@ def colourise(values):
 
 def grid_picture(km, dofs=("wrist_flexion", "wrist_deviation", "index_pip_flexion"), scale=3, gap=12):
     """(H, W, 4) RGBA float image of the chosen DOFs over the grid."""
-    from .core import DOF_NAMES
+    from ..core import DOF_NAMES
 
     panels = []
     for name in dofs:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .branches import FOLD_TOLERANCE, JUMP_RAD, Continuation, Snaps, Solver, climb, climb_levels, resolve_steps
-from .dofs import DOF_NAMES, FINGERS, N_DOF
-from .errors import RelaxedHandError
+from ..hand.dofs import DOF_NAMES, FINGERS, N_DOF
+from ..errors import RelaxedHandError
 
 FINE_COLUMNS = 5  # per strip at first, both grid columns included: 4 sub-strips
 # Where two neighbouring fine columns meet different folds (fingers snapping

@@ -4,11 +4,11 @@ Rows are inclinations from -90 to +90 degrees, columns rotations from -180
 (inclusive) to +180 (exclusive), both at ``rotation_step_deg``.  Two samplers
 fill the same grid:
 
-* ``static``: the exact static equilibrium at each grid point (statics.py;
+* ``static``: the exact static equilibrium at each grid point (physics/statics.py;
   along the paper's sweep path where the hand is bistable), climbed row by
   row up from the hanging pole exactly as the steady state is
-  (branches.py).  Grid strips across which the pose snaps between branches
-  get fine columns of their own (fold_columns.py).
+  (folds/branches.py).  Grid strips across which the pose snaps between branches
+  get fine columns of their own (folds/fold_columns.py).
 * ``sweep``: the paper's procedure: for each rotation column an 8 s simulated
   sweep of the forearm from hanging down (slightly behind the body) to
   pointing up (leaning back), the axial rotation adjusted every step to hold
@@ -21,26 +21,16 @@ import time
 
 import numpy as np
 
-from .blas_threads import one_blas_thread
-from .dofs import N_DOF
-from .errors import RelaxedHandError
-from .forearm import forearm_rotation, orientation
-from . import fold_columns
-from .branches import Continuation, Snaps, Solver, climb, climb_levels
+from ..blas_threads import one_blas_thread
+from ..hand.dofs import N_DOF
+from ..errors import RelaxedHandError
+from ..forearm import forearm_rotation, orientation
+from ..folds import fold_columns
+from .kinematic_model import KinematicModel
+from ..folds.branches import Continuation, Snaps, Solver, climb, climb_levels
+from .grid import grid_axes
 
 SWEEP_SECONDS = 8.0
-
-
-def grid_axes(step_deg):
-    """(inclinations, rotations) in radians of a grid with this spacing."""
-    step = float(step_deg)
-    if not (math.isfinite(step) and 0.25 <= step <= 30 and abs(180.0 / step - round(180.0 / step)) < 1e-9):
-        raise RelaxedHandError(f"The grid spacing must divide 180 degrees and lie in 0.25..30, not {step_deg!r}.")
-    n_inc = int(round(180.0 / step)) + 1
-    n_rot = int(round(360.0 / step))
-    inc = np.radians(np.linspace(-90.0, 90.0, n_inc))
-    rot = np.radians(-180.0 + step * np.arange(n_rot))
-    return inc, rot
 
 
 def _march_rows(hand, incs, rots, progress=None, share=1.0):
@@ -50,7 +40,7 @@ def _march_rows(hand, incs, rots, progress=None, share=1.0):
     multiple of CONTINUATION_STEP) as well as the grid's own rows, so each
     column follows the branches the steady state does.  Folds are not located
     here: the strips around a column that jumped get fine columns that locate
-    them (fold_columns.py).  Returns the poses and, per column, the
+    them (folds/fold_columns.py).  Returns the poses and, per column, the
     inclinations at the top of each step that jumped.
     """
     levels = [float(v) for v in climb_levels(incs)]
@@ -99,7 +89,7 @@ def sweep_trajectory(rotation, forearm_length, seconds=SWEEP_SECONDS, rate=100.0
     sweep ends at the poles rather than crossing them: holding a rotation
     through a pole would take an instant half-turn about the arm.
     """
-    from .rotations import matrix_to_quat
+    from ..rotations import matrix_to_quat
 
     n = int(seconds * rate) + 1
     t = np.linspace(0.0, seconds, n)
@@ -111,7 +101,7 @@ def sweep_trajectory(rotation, forearm_length, seconds=SWEEP_SECONDS, rate=100.0
 
 def sample_sweep(hand, step_deg=2.0, progress=None, seconds=SWEEP_SECONDS):
     """Grid by the paper's sweeps; actual (measured) orientations are stored."""
-    from .dynamics import run_driven
+    from ..physics.dynamics import run_driven
 
     inc, rot = grid_axes(step_deg)
     n_i, n_r = len(inc), len(rot)
@@ -143,7 +133,6 @@ def sample_sweep(hand, step_deg=2.0, progress=None, seconds=SWEEP_SECONDS):
 @one_blas_thread
 def sample(hand, method="static", rotation_step_deg=2.0, progress=None):
     """Build a :class:`KinematicModel` of a tuned hand ('static' or 'sweep')."""
-    from .kinematic_model import KinematicModel
 
     t0 = time.perf_counter()
     fine = fold_columns.FoldColumns.empty()

@@ -9,9 +9,10 @@ file changes until ``store``.
 import time
 from dataclasses import dataclass
 
-from . import blender_rig, core, model_store
-from .core.errors import RelaxedHandError
-from .properties import mapping_from_props, mapping_to_props, set_points_rad
+from . import armature, model_store
+from .. import core
+from ..core.errors import RelaxedHandError
+from .hand_props import mapping_from_props, mapping_to_props, set_points_rad
 
 
 class Cancelled(Exception):
@@ -35,7 +36,7 @@ def detect_into(obj):
 
     Returns the list of HandMappings found; raises RelaxedHandError if none.
     """
-    mappings = blender_rig.find_hands(obj)
+    mappings = armature.find_hands(obj)
     if not mappings:
         raise RelaxedHandError(
             f"No hand was found in the armature {obj.name!r}: no bones named like a hand with fingers, "
@@ -62,7 +63,7 @@ def prepare(obj, hand):
         )
     if not hand.bone_hand or not hand.bone_forearm:
         raise RelaxedHandError(f"The {hand.side} hand has no forearm or hand bone mapped.")
-    rig_hand = blender_rig.measure_hand(obj, mapping_from_props(hand))
+    rig_hand = armature.measure_hand(obj, mapping_from_props(hand))
     scales = {"wrist": hand.stiffness_wrist, "thumb": hand.stiffness_thumb, "fingers": hand.stiffness_fingers}
     return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales, float(hand.grid_step))
 

@@ -1,6 +1,6 @@
 """From a rig's rest bones to the core's hand: frames, segment lengths, rest angles.
 
-Pure numpy on the plain bone table of rig_mapping (no bpy).  Every axis comes
+Pure numpy on the plain bone table of :mod:`.mapping` (no bpy).  Every axis comes
 from the rest *positions* of the bones (palm plane, finger chains, thumb
 side, left/right), never from bone roll, and lengths are scaled to metres by
 the armature's world scale, so the same hand built in centimetres or rolled
@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core import dofs, geometry
-from .core.dofs import DOF_INDEX, FINGERS
-from .core.errors import GeometryError
+from ..core.hand import dofs, geometry
+from ..core.hand.dofs import DOF_INDEX, FINGERS
+from ..core.errors import GeometryError
 
 # model body of each digit segment, in the order of HandMapping.digits[digit]
 BODIES = {
@@ -41,7 +41,7 @@ def _unit(v, what):
 class RigHand:
     """A mapped hand measured from its rig: what the core needs, and what posing needs."""
 
-    mapping: object  # rig_mapping.HandMapping
+    mapping: object  # bones.HandMapping
     geometry: object  # core HandGeometry, metres
     rest_angles: np.ndarray  # (23,) the rig's rest pose, anatomical radians
     hand_frame: np.ndarray  # (3,3) columns x, y, z in armature space (rest)

@@ -9,132 +9,67 @@ bone tree's shape and geometry.  A manual mapping overrides both.
 """
 
 import re
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.dofs import FINGERS
-
-DIGITS = ("thumb",) + FINGERS
-SEGMENTS = 3  # per digit: thumb metacarpal, proximal, distal; finger proximal, middle, distal
-
-
-@dataclass(frozen=True)
-class Bone:
-    name: str
-    parent: str  # "" for a root bone
-    head: tuple
-    tail: tuple
+from ..core.hand.dofs import FINGERS
+from .bones import DIGITS, SEGMENTS, Bone, HandMapping  # noqa: F401 (re-exported)
+from . import conventions as conv
 
 
-@dataclass
-class HandMapping:
-    """The bones of one hand.  ``digits`` maps a digit to its 1-3 bones, proximal first."""
-
-    side: str  # "left" or "right"
-    forearm: str
-    hand: str
-    digits: dict = field(default_factory=dict)
-    source: str = "names"  # "names", "topology" or "manual"
-    skipped: list = field(default_factory=list)
-
-    def bones(self):
-        """Every mapped bone name, forearm first."""
-        out = [self.forearm, self.hand]
-        for d in DIGITS:
-            out += list(self.digits.get(d, ()))
-        return out
-
-    def to_dict(self):
-        return {
-            "side": self.side,
-            "forearm": self.forearm,
-            "hand": self.hand,
-            "digits": {k: list(v) for k, v in self.digits.items()},
-            "source": self.source,
-            "skipped": list(self.skipped),
-        }
-
-    @staticmethod
-    def from_dict(d):
-        return HandMapping(
-            side=d["side"],
-            forearm=d["forearm"],
-            hand=d["hand"],
-            digits={k: list(v) for k, v in d.get("digits", {}).items()},
-            source=d.get("source", "manual"),
-            skipped=list(d.get("skipped", [])),
-        )
+# --- names (the tables are in conventions.py) --------------------------------------
 
 
-# --- names ---------------------------------------------------------------------
-
-# Prefixes of helper bones that an animator never poses (Rigify DEF/ORG/MCH,
-# Auto-Rig Pro's deform copies); their control twins are preferred.
-_HELPER = re.compile(r"^(def|org|mch|vis|tgt|ik|tweak)[-_.]", re.I)
-_SIDE_PATTERNS = [
-    (re.compile(r"(^|[^a-z])(left)([^a-z]|$)|left(?=[a-z])", re.I), "left"),
-    (re.compile(r"(^|[^a-z])(right)([^a-z]|$)|right(?=[a-z])", re.I), "right"),
-    (re.compile(r"[._\- ]l$|^l[._\-]|_l_|\.l\.|j_bip_l_|[._\-]l[._\-]", re.I), "left"),
-    (re.compile(r"[._\- ]r$|^r[._\-]|_r_|\.r\.|j_bip_r_|[._\-]r[._\-]", re.I), "right"),
-]
-_DAZ_SIDE = re.compile(r"^([lr])(?=[A-Z])")  # lHand, rForearmBend, lThumb1
+def _base(name):
+    return name.split(conv.NAMESPACE_SEPARATOR)[-1]
 
 
 def side_of(name):
     """'left', 'right' or None from a bone name."""
-    base = name.split(":")[-1]
-    m = _DAZ_SIDE.match(base)
+    base = _base(name)
+    m = conv.GLUED_SIDE.match(base)
     if m:
-        return "left" if m.group(1) == "l" else "right"
-    for pattern, side in _SIDE_PATTERNS:
+        return conv.GLUED_SIDE_NAMES[m.group(1)]
+    for pattern, side in conv.SIDE_PATTERNS:
         if pattern.search(base):
             return side
     return None
 
 
 def _clean(name):
-    base = name.split(":")[-1]
-    base = _DAZ_SIDE.sub("", base)
-    low = base.lower()
-    low = re.sub(r"j_bip_[lr]_", "", low)
-    low = re.sub(r"(left|right)", "", low)
-    low = re.sub(r"([._\- ])[lr]$", "", low)
-    low = re.sub(r"^[lr][._\-]", "", low)
-    low = re.sub(r"_[lr]_", "_", low)
-    low = re.sub(r"^c_", "", low)  # Auto-Rig Pro controls
+    low = conv.GLUED_SIDE.sub("", _base(name)).lower()
+    for pattern, replacement in conv.NAME_CLEANUPS:
+        low = pattern.sub(replacement, low)
     return low
 
 
-_DIGIT_WORDS = {
-    "thumb": ("thumb", "pollex", "finger1", "finger_1", "finger0"),
-    "index": ("index", "pointer", "finger2", "finger_2"),
-    "middle": ("middle", "mid", "finger3", "finger_3"),
-    "ring": ("ring", "finger4", "finger_4"),
-    "little": ("pinky", "little", "small", "finger5", "finger_5"),
-}
-_METACARPAL = re.compile(r"metacarpal|carpal|palm|_base|base$|fingerbase", re.I)
+def _is_helper(name):
+    return bool(conv.HELPER_PREFIX.match(_base(name)))
+
+
+def _digit_of(low):
+    for digit, words in conv.DIGIT_WORDS:
+        for word, whole in words:
+            if re.search(word + r"(?![a-z])", low) or (not whole and low.startswith(word)):
+                return digit
+    return None
 
 
 def role_of(name):
     """(role, digit) guessed from a name: role in 'forearm', 'hand', 'digit', 'metacarpal'."""
     low = _clean(name)
-    if _HELPER.match(low):
+    if conv.HELPER_PREFIX.match(low):
         return None, None
-    for digit, words in _DIGIT_WORDS.items():
-        for w in words:
-            if re.search(w + r"(?![a-z])", low) or low.startswith(w):
-                if digit == "middle" and w == "mid" and not re.search(r"mid(?![a-z])|mid\d", low):
-                    continue
-                if _METACARPAL.search(low) and digit != "thumb":
-                    return "metacarpal", digit
-                return "digit", digit
-    if _METACARPAL.search(low):
+    digit = _digit_of(low)
+    if digit is not None:
+        if conv.METACARPAL.search(low) and digit != "thumb":
+            return "metacarpal", digit
+        return "digit", digit
+    if conv.METACARPAL.search(low):
         return "metacarpal", None
-    if re.search(r"fore_?arm|lower_?arm|lowerarm|elbow|forearmtwist|forearmbend", low):
-        return "forearm", None
-    if re.search(r"(^|[^a-z])hand([^a-z]|$)|^hand|wrist", low) and not re.search(r"ik|pole|target", low):
-        return "hand", None
+    for role, pattern, veto in conv.LIMB_ROLES:
+        if pattern.search(low) and not (veto is not None and veto.search(low)):
+            return role, None
     return None, None
 
 
@@ -170,7 +105,7 @@ def _chain_from(bones, kids, start, allowed):
 
 def _prefer_controls(names):
     """Of names that differ only by a helper prefix (DEF-, ORG-), keep the control."""
-    return [n for n in names if not _HELPER.match(n.split(":")[-1])]
+    return [n for n in names if not _is_helper(n)]
 
 
 def hands_by_name(bones):
@@ -203,15 +138,10 @@ def hands_by_name(bones):
     return out
 
 
-# Digit-named bones that are not the digit's own segments.
-_NOT_SEGMENT = re.compile(r"master|tweak|(^|[^a-z])ik|pole|target|drv|driver|end$|_end|tip|nub|null|socket|helper|twist",
-                          re.I)
-
-
 def _segment_number(name):
     """The segment number of a digit bone: 'f_index.02.L' -> 2, 'finger2-3.L' -> 3, 'HandIndex1' -> 1."""
     low = _clean(name)
-    low = re.sub(r"finger\d", "finger", low)  # MPFB: the digit number is not the segment
+    low = conv.DIGIT_NUMBER.sub("finger", low)
     nums = re.findall(r"(\d+)", low)
     return int(nums[-1]) if nums else None
 
@@ -234,9 +164,9 @@ def _digits_below(bones, kids, hand, side):
 def _digit_chains(bones, kids, names, side):
     by_digit = {}
     for n in names:
-        if _HELPER.match(n.split(":")[-1]) or _NOT_SEGMENT.search(_clean(n)):
+        if _is_helper(n) or conv.NOT_SEGMENT.search(_clean(n)):
             continue
-        if re.search(r"\.\d{3}$", n) and n[:-4] in bones:
+        if conv.DUPLICATE_SUFFIX.search(n) and n[:-4] in bones:
             continue  # Blender's duplicate ("f_index.01.L.001") of a bone that exists
         role, digit = role_of(n)
         if role == "digit" and side_of(n) in (side, None if len(names) < len(bones) else side):
@@ -290,7 +220,7 @@ def hands_by_topology(bones, taken=()):
     kids = _children(bones)
     out = []
     for n in bones:
-        if n in taken or _HELPER.match(n.split(":")[-1]):
+        if n in taken or _is_helper(n):
             continue
         chains = _leaf_chains(bones, kids, n)
         if not 3 <= len(chains) <= 6 or not bones[n].parent:

@@ -14,9 +14,9 @@ from bpy.props import (
     StringProperty,
 )
 
-from .core import DOF_NAMES, N_DOF
-from .core.dofs import default_rest_angles
-from .rig_mapping import DIGITS, SEGMENTS
+from ..core import DOF_NAMES, N_DOF
+from ..core.hand.dofs import default_rest_angles
+from ..rig.mapping import DIGITS, SEGMENTS
 
 MAPPING_FIELDS = ["forearm", "hand"] + [f"{d}_{i + 1}" for d in DIGITS for i in range(SEGMENTS)]
 
@@ -122,37 +122,6 @@ def unregister():
     del bpy.types.Object.relaxed_hand
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-
-
-def mapping_from_props(hand):
-    """A HandMapping from a hand's bone fields."""
-    from .rig_mapping import HandMapping
-
-    digits = {}
-    for d in DIGITS:
-        chain = [getattr(hand, f"bone_{d}_{i + 1}") for i in range(SEGMENTS)]
-        chain = [c for c in chain if c]
-        if chain:
-            digits[d] = chain
-    m = HandMapping(side=hand.side, forearm=hand.bone_forearm, hand=hand.bone_hand, digits=digits,
-                    source="manual" if hand.manual_mapping else "names")
-    missing = [d for d in DIGITS if d not in digits]
-    m.skipped = [f"{d} (no bones)" for d in missing]
-    return m
-
-
-def mapping_to_props(hand, mapping):
-    hand.side = mapping.side
-    hand.bone_forearm = mapping.forearm
-    hand.bone_hand = mapping.hand
-    for d in DIGITS:
-        chain = list(mapping.digits.get(d, ()))
-        for i in range(SEGMENTS):
-            setattr(hand, f"bone_{d}_{i + 1}", chain[i] if i < len(chain) else "")
-
-
-def set_points_rad(hand):
-    return [math.radians(v) for v in hand.set_points_deg]
 
 
 DOF_LABELS = [n.replace("_", " ") for n in DOF_NAMES]

@@ -1,6 +1,6 @@
 """Blender side of the rig: bone tables from armatures, forearm orientation, writing poses.
 
-Converts Blender data to the plain inputs of rig_mapping / rig_geometry / core
+Converts Blender data to the plain inputs of the rig layer (rig.mapping / rig.measure) and the core
 and their outputs back to pose bones.  No physics here.
 """
 
@@ -11,11 +11,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Quaternion, Vector
 
-from . import core
-from .core.errors import GeometryError
-from .core.rotations import matrix_to_quat
-from .rig_geometry import measure
-from .rig_mapping import Bone, HandMapping, detect_hands
+from .. import core
+from ..core.errors import GeometryError
+from ..core.rotations import matrix_to_quat
+from ..rig.measure import measure
+from ..rig.mapping import Bone, HandMapping, detect_hands
 
 
 def matrices_to_array(mats):
@@ -122,7 +122,7 @@ class PosePlan:
     """
 
     def __init__(self, obj, rig_hand, tree):
-        from .rig_geometry import BODIES
+        from ..rig.measure import BODIES
 
         bones = obj.data.bones
         m = rig_hand.mapping
@@ -352,7 +352,7 @@ def bone_angles(obj_eval, rig_hand):
     Re-measures the posed bones with the same rules as the rest pose: the
     result is what an animator would read off the posed rig.
     """
-    from .rig_geometry import measure as measure_rest
+    from ..rig.measure import measure as measure_rest
 
     table = {}
     for pb in obj_eval.pose.bones:

@@ -13,9 +13,9 @@ import numpy as np
 
 from . import paper_data
 from .dofs import DOF_NAMES, FINGERS, N_DOF, joint_ranges
-from .errors import GeometryError
+from ..errors import GeometryError
 from .geometry import validate
-from .rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
+from ..rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
 
 TIMESTEP = 0.001  # s; implicitfast at 1 ms is stable for this hand (measured)
 

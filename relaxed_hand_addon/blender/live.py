@@ -15,38 +15,15 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import blender_rig, model_store
-from .anim_compat import action_fcurves, bone_rotation_fcurves, find_object_fcurve, keyed_rotation_bones, object_fcurves
-from .properties import mapping_from_props
-
-_LIVE = {}  # (object name, side, model key) -> per-hand derived data (rig measurement, tree)
-
-
-def clear_cache():
-    _LIVE.clear()
-    model_store.clear_cache()
-
-
-def hand_state(obj, hand):
-    """(KinematicModel, RigHand) of a built hand; raises RelaxedHandError with a sentence."""
-    key = (obj.name, hand.side, hand.model_id)
-    state = _LIVE.get(key) if hand.model_id else None
-    if state is None:
-        km = model_store.decode(hand.model_data, hand.model_id)
-        rig_hand = blender_rig.measure_hand(obj, mapping_from_props(hand))
-        ok, why = model_store.fits(hand.model_fingerprint, rig_hand)
-        if not ok:
-            from .core.errors import ModelFileError
-
-            raise ModelFileError(f"The stored model no longer fits this rig ({why}); rebuild it.")
-        tuned = km.hand
-        state = (km, rig_hand, blender_rig.PosePlan(obj, rig_hand, tuned.tree))
-        key = (obj.name, hand.side, hand.model_id or model_store._key(hand.model_data))
-        if len(_LIVE) > 32:
-            _LIVE.clear()
-        _LIVE[key] = state
-    return state
-
+from . import armature, hand_cache
+from .hand_cache import hand_state
+from .anim_compat import (
+    action_fcurves,
+    bone_rotation_fcurves,
+    find_object_fcurve,
+    keyed_rotation_bones,
+    object_fcurves,
+)
 
 @functools.lru_cache(maxsize=16)
 def _snapshot_of(text):
@@ -58,7 +35,7 @@ def _snapshot_of(text):
 
 
 def snapshot(obj, hand, rig_hand):
-    data = {name: list(blender_rig.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
+    data = {name: list(armature.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
             if name in obj.pose.bones}
     hand.snapshot = json.dumps(data)
 
@@ -75,7 +52,7 @@ def restore(obj, hand):
     for name, q in data.items():
         pb = obj.pose.bones.get(name)
         if pb is not None and name not in keyed:
-            blender_rig.set_basis(pb, Quaternion(q))
+            armature.set_basis(pb, Quaternion(q))
     hand.snapshot = ""
 
 
@@ -115,7 +92,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     weight = _influence(obj, index, hand, frame)
     if weight >= 1.0 and not hand.additive:
         # The relaxed pose itself is finite (a finite forearm, a checked model).
-        blender_rig.write_bases(obj, relaxed)
+        armature.write_bases(obj, relaxed)
         return
     # Only the animator's pose, blended in, can bring a NaN.
     keyed = keyed()
@@ -126,13 +103,13 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame):
     blended = {}
     for name, target in relaxed.items():
         pb = bones[name]
-        animator = blender_rig.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
+        animator = armature.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
         if hand.additive:
             target = animator @ (neutral[name].inverted() @ target)
         target = animator.slerp(target, weight) if weight < 1.0 else target
         if all(math.isfinite(c) for c in target):
             blended[name] = target  # else keep the animator's: never a NaN pose
-    blender_rig.write_bases(obj, blended)
+    armature.write_bases(obj, blended)
 
 
 def _live_armatures(scene):
@@ -257,7 +234,7 @@ def _animators_pose(scene):
             for name, q in base.items():
                 pb = obj.pose.bones.get(name)
                 if pb is not None and name not in keyed:
-                    blender_rig.set_basis(pb, Quaternion(q))
+                    armature.set_basis(pb, Quaternion(q))
         for name, prop, fc in channels:
             pb = obj.pose.bones.get(name)
             if name in names and pb is not None and not fc.mute:
@@ -285,7 +262,7 @@ def save_post(*_args):
 @persistent
 def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
-    clear_cache()
+    hand_cache.clear()
     scene = bpy.context.scene
     if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())
@@ -310,19 +287,6 @@ def register():
         handlers.append(fn)
 
 
-def suspend():
-    """Take the live handler out (bakes evaluate frames themselves); returns a token for resume()."""
-    had = any(_ours(h, frame_change_post) for h in bpy.app.handlers.frame_change_post)
-    for h in [h for h in bpy.app.handlers.frame_change_post if _ours(h, frame_change_post)]:
-        bpy.app.handlers.frame_change_post.remove(h)
-    return had
-
-
-def resume(token):
-    if token and not any(_ours(h, frame_change_post) for h in bpy.app.handlers.frame_change_post):
-        bpy.app.handlers.frame_change_post.append(frame_change_post)
-
-
 def unregister_handlers():
     for handlers, fn in _handlers():
         for h in [h for h in handlers if _ours(h, fn)]:
@@ -331,7 +295,7 @@ def unregister_handlers():
 
 def unregister():
     unregister_handlers()
-    clear_cache()
+    hand_cache.clear()
 
 
-__all__ = ["apply_scene", "frame_change_post", "hand_state", "resume", "suspend"]
+__all__ = ["apply_scene", "frame_change_post", "on_toggle", "restore"]

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dofs import DOF_NAMES, N_DOF
-from .rotations import quat_to_matrix
+from ..hand.dofs import DOF_NAMES, N_DOF
+from ..rotations import quat_to_matrix
 
 
 def _cross(a, b):

@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dofs import DOF_NAMES, N_DOF
-from .errors import ModelFileError, RelaxedHandError
-from .fold_columns import FoldColumns, evaluate as evaluate_fine, evaluate_one as evaluate_fine_one
-from .sampling import grid_axes
-from .tuning import TunedHand
+from ..hand.dofs import DOF_NAMES, N_DOF
+from ..errors import ModelFileError, RelaxedHandError
+from ..folds.fold_columns import FoldColumns, evaluate as evaluate_fine, evaluate_one as evaluate_fine_one
+from .grid import grid_axes
+from ..tuning import TunedHand
 
 FORMAT_NAME = "relaxed-hand-kinematic-model"
 FORMAT_VERSION = 2

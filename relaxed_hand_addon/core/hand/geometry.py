@@ -14,7 +14,7 @@ import numpy as np
 
 from . import paper_data
 from .dofs import FINGERS
-from .errors import GeometryError
+from ..errors import GeometryError
 
 SIDES = ("right", "left")
 

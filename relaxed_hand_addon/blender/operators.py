@@ -5,9 +5,9 @@ import threading
 import bpy
 from bpy.props import IntProperty
 
-from . import building, live
-from .core.dofs import default_rest_angles
-from .core.errors import RelaxedHandError
+from . import building, hand_cache, live
+from ..core.hand.dofs import default_rest_angles
+from ..core.errors import RelaxedHandError
 
 
 def _armature(context):
@@ -139,7 +139,7 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
             return {"CANCELLED"}
         finally:
             wm.progress_end()
-        live.clear_cache()
+        hand_cache.clear()
         self.report({"INFO"}, "; ".join(h.status for h, _ in jobs))
         return {"FINISHED"}
 
@@ -198,7 +198,7 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
         for side, job in self._jobs:
             if side in by_side:
                 building.store(obj, by_side[side], job)
-        live.clear_cache()
+        hand_cache.clear()
         self.report({"INFO"}, "; ".join(by_side[s].status for s, _ in self._jobs if s in by_side))
         return {"FINISHED"}
 
@@ -247,7 +247,7 @@ class RELAXEDHAND_OT_clear(_OneHandOperator, bpy.types.Operator):
         hand.model_data = ""  # removes its text and clears model_id
         hand.model_fingerprint = ""
         hand.status = "Not built"
-        live.clear_cache()
+        hand_cache.clear()
 
 
 CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear)

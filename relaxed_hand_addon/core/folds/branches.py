@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dofs import N_DOF
-from .forearm import gravity_vector_rates, gravity_vectors
-from .paper_data import GRAVITY_M_S2
-from .statics import MAX_ITERATIONS, equilibrium, tangents
+from ..hand.dofs import N_DOF
+from ..forearm import gravity_vector_rates, gravity_vectors
+from ..hand.paper_data import GRAVITY_M_S2
+from ..physics.statics import MAX_ITERATIONS, equilibrium, tangents
 
 # The relaxed pose of an orientation is reached along the paper's sweep:
 # from the hanging hand, raising the forearm at constant rotation through

@@ -11,7 +11,7 @@ once, with the exact gravity Hessian from :mod:`tree`.
 
 import numpy as np
 
-from .dofs import N_DOF
+from ..hand.dofs import N_DOF
 
 try:
     # NumPy's batched Cholesky kernel itself: a matrix it cannot factor comes

@@ -16,9 +16,11 @@ import bpy
 import numpy as np
 from mathutils import Quaternion
 
-from . import blender_rig, core, live
+from . import armature, hand_cache
+from .handler_pause import frame_handlers_paused
+from .. import core
 from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
-from .core.errors import RelaxedHandError
+from ..core.errors import RelaxedHandError
 
 MODES = ("kinematic", "dynamic")
 ORIGINAL_KEY = "relaxed_hand_original_action"
@@ -64,7 +66,7 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     tracks = []
     states = []
     for hand in hands:
-        km, rig_hand, plan = live.hand_state(obj, hand)
+        km, rig_hand, plan = hand_cache.hand_state(obj, hand)
         states.append((hand, km, rig_hand, plan))
         tracks.append(Track(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
                             np.empty((len(frames), 3, 3))))
@@ -90,8 +92,8 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     finally:
         scene.frame_set(original_frame)
     for k, t in enumerate(tracks):
-        t.rotations[:] = blender_rig.matrices_to_array(frames_read[k])
-        t.positions[:] = blender_rig.vectors_to_array(heads_read[k]) * unit
+        t.rotations[:] = armature.matrices_to_array(frames_read[k])
+        t.positions[:] = armature.vectors_to_array(heads_read[k]) * unit
     for t in tracks:
         if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
             raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")
@@ -105,7 +107,7 @@ def solve(track, km, mode, preroll=0.0):
         inc, rot = core.orientation(track.rotations[at_keys])
         return km.lookup_many(inc, rot)
     if mode == "dynamic":
-        from .core.rotations import matrix_to_quat
+        from ..core.rotations import matrix_to_quat
 
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
@@ -147,8 +149,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         if not h.model_id:
             raise RelaxedHandError(f"The {h.side} hand of {obj.name!r} has no model; build it first.")
     start, end = frame_range(scene, frames)
-    handler_was = live.suspend()
-    try:
+    with frame_handlers_paused():
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
         substeps = max(1, int(round(MOTION_RATE_HZ / fps))) if mode == "dynamic" else 1
@@ -170,8 +171,6 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         t_write = time.perf_counter()
         keys, action = _write(obj, per_hand, mode)
         t_write = time.perf_counter() - t_write
-    finally:
-        live.resume(handler_was)
     scene.frame_set(scene.frame_current)
     return {
         "mode": mode,
@@ -244,7 +243,7 @@ def _write_channels(obj, action, per_hand):
         bases = plan.bases_many(track.captured, q)
         for name, _ in plan.mapped:
             pb = obj.pose.bones[name]
-            path_attr, size = blender_rig.rotation_channels(pb)
+            path_attr, size = armature.rotation_channels(pb)
             path = f'pose.bones["{name}"].{path_attr}'
             values = _channel_values(pb, bases[name])
             for i in range(size):

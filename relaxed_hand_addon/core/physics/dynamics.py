@@ -13,10 +13,10 @@ import math
 import mujoco
 import numpy as np
 
-from . import mjcf
-from .dofs import N_DOF
-from .errors import SimulationError, TrajectoryError
-from .rotations import matrix_to_quat, quat_to_matrix, rotation_log
+from ..hand import mjcf
+from ..hand.dofs import N_DOF
+from ..errors import SimulationError, TrajectoryError
+from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
 from .spline import CubicSpline
 
 # Tracking bandwidth of the drive (rad/s): critically damped, well inside the
@@ -200,8 +200,8 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
 
 
 def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps):
-    from .statics import equilibrium  # local: statics does not need dynamics
-    from .forearm import orientation, gravity_vector
+    from .statics import equilibrium
+    from ..forearm import orientation, gravity_vector
 
     t, p, qt = _validate_trajectory(times, positions, quaternions)
     dt = mjcf.TIMESTEP / substeps
