@@ -28,11 +28,17 @@ def live_benchmarks(frames=250, repeats=3):
     obj = bpy.data.objects["metarig"]
     bpy.context.view_layer.objects.active = obj
     bpy.ops.relaxed_hand.detect()
-    out = {"build_seconds_per_hand": {}}
-    for i, hand in enumerate(obj.relaxed_hand.hands):
-        t = time.perf_counter()
-        bpy.ops.relaxed_hand.build(hand_index=i)
-        out["build_seconds_per_hand"][hand.side] = time.perf_counter() - t
+    out = {}
+    # Both passive models side by side; the physiological one (the default) last, so the
+    # playback and bakes below run on it.
+    for passive in ("paper", "physiological"):
+        key = "build_seconds_per_hand" + ("_paper" if passive == "paper" else "")
+        out[key] = {}
+        for i, hand in enumerate(obj.relaxed_hand.hands):
+            hand.passive_model = passive
+            t = time.perf_counter()
+            bpy.ops.relaxed_hand.build(hand_index=i)
+            out[key][hand.side] = time.perf_counter() - t
     scene = bpy.context.scene
 
     def playback(enabled, rounds=repeats):

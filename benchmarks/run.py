@@ -50,11 +50,12 @@ def accuracy(km, hand, n=1000, seed=0):
     }
 
 
-def core_benchmarks(sweep=True):
+def model_benchmarks(passive, sweep=False):
+    """Build time, lookup speed and accuracy of one passive model on the default hand."""
     geometry = core.default_hand("right")
     out = {}
-    out["tune_seconds"] = timed(lambda: core.tune(geometry))
-    hand = core.tune(geometry)
+    out["tune_seconds"] = timed(lambda: core.tune(geometry, passive=passive))
+    hand = core.tune(geometry, passive=passive)
     out["sample_static_seconds"] = timed(lambda: core.sample(hand), repeat=1)
     out["build_seconds_tune_plus_sample"] = out["tune_seconds"] + out["sample_static_seconds"]
     km = core.sample(hand)
@@ -74,6 +75,7 @@ def core_benchmarks(sweep=True):
     out["static_accuracy"] = [accuracy(km, hand, seed=s) for s in range(3)]
     out["damping_factors_s"] = hand.damping_factors
     out["relaxation_time_simulated_s"] = hand.report["relaxation_time_simulated_s"]
+    out["dynamic_realtime_factor"] = realtime_factor(hand)
     if sweep:
         t = time.perf_counter()
         kms = core.sample(hand, method="sweep")
@@ -83,6 +85,59 @@ def core_benchmarks(sweep=True):
         out["sweep_vs_static_grid_deg"] = {"max": float(d.max()), "median": float(np.median(d)),
                                            "p99": float(np.percentile(d, 99))}
     return out
+
+
+def realtime_factor(hand, seconds=10.0):
+    """Simulated seconds per wall-clock second of core.simulate on a brisk 10 s gesture."""
+    from relaxed_hand_addon.core.rotations import matrix_to_quat
+
+    t = np.arange(0.0, seconds, 1.0 / 24.0)
+    R = core.forearm_rotation(0.9 * np.sin(1.3 * t) - 0.3, 2.0 * np.sin(0.7 * t))
+    return seconds / timed(lambda: core.simulate(hand, t, 0.26 * R[:, :, 0], matrix_to_quat(R)), repeat=3)
+
+
+def step_costs():
+    """Microseconds per 1 ms MuJoCo step of the driven hand: the paper's joint springs, the
+    physiological law as fixed tendons (what the add-on uses), and the same law as a Python
+    mjcb_passive callback (the alternative the tendons replace)."""
+    import mujoco
+
+    from relaxed_hand_addon.core.hand import mjcf
+
+    geometry = core.default_hand("right")
+    paper = core.tune(geometry, passive="paper", fit_damping=False)
+    phys = core.tune(geometry, fit_damping=False)
+
+    def per_step(model, n=4000):
+        data = mujoco.MjData(model)
+        mujoco.mj_step(model, data, nstep=100)
+        return timed(lambda: mujoco.mj_step(model, data, nstep=n)) / n * 1e6
+
+    plain = mjcf.compile_model(mjcf.build_mjcf(geometry, phys.set_points, np.zeros(23), phys.damping,
+                                               phys.limit_mode, "free", phys.ranges))
+    qadr, vadr = mjcf.dof_qpos_addresses(plain), mjcf.dof_qvel_addresses(plain)
+    springs = phys.springs
+
+    def passive(model, data):
+        data.qfrc_passive[vadr] += springs.torques(data.qpos[qadr][None])[0]
+
+    out = {"paper_joint_springs_us": per_step(mjcf.compile_model(paper.mjcf("free"))),
+           "physiological_tendons_us": per_step(mjcf.compile_model(phys.mjcf("free"))),
+           "tendons": int(mjcf.compile_model(phys.mjcf("free")).ntendon)}
+    mujoco.set_mjcb_passive(passive)
+    try:
+        out["physiological_python_callback_us"] = per_step(plain)
+    finally:
+        mujoco.set_mjcb_passive(None)
+    return out
+
+
+def core_benchmarks(sweep=True):
+    return {
+        "physiological": model_benchmarks("physiological"),
+        "paper": model_benchmarks("paper", sweep=sweep),
+        "mujoco_step": step_costs(),
+    }
 
 
 def main():

@@ -7,7 +7,7 @@
 Commands
 --------
 bake IN.blend -o OUT.blend [--armature NAME] [--hands left,right] [--mode kinematic|dynamic]
-     [--frames A:B] [--preroll S] [--report R.json]
+     [--frames A:B] [--preroll S] [--passive physiological|paper] [--report R.json]
      Build the hands that have no (fitting) stored model, bake, write OUT atomically.
      IN is never modified.
 info IN.blend   Armatures, detected hands and their mapping, stored models.
@@ -46,6 +46,9 @@ def build_parser():
     bake.add_argument("--mode", default="kinematic", help="kinematic (default) or dynamic")
     bake.add_argument("--frames", help="A:B, inclusive (default: the scene's range)")
     bake.add_argument("--preroll", type=float, default=0.0, help="seconds holding the first pose (dynamic)")
+    bake.add_argument("--passive", choices=("physiological", "paper"),
+                      help="the passive joint model; a stored model of the other one is rebuilt "
+                           "(default: each hand's own setting, and stored models as they are)")
     bake.add_argument("--report", metavar="R.json", help="write a JSON report")
     bake.set_defaults(run=run_bake)
     info = sub.add_parser("info", help="armatures, hands and stored models of a .blend")
@@ -119,7 +122,7 @@ def _armatures(name):
     return arms
 
 
-def _hands_to_bake(obj, sides, log):
+def _hands_to_bake(obj, sides, log, passive=None):
     """Detect (if needed) and build (if needed) the requested hands of one armature."""
     from .blender import building, hand_cache
     from .core.errors import RelaxedHandError
@@ -130,10 +133,16 @@ def _hands_to_bake(obj, sides, log):
     for hand in obj.relaxed_hand.hands:
         if hand.side not in sides:
             continue
+        if passive is not None:
+            hand.passive_model = passive
         needs_build = not hand.model_id
         if not needs_build:
             try:
-                hand_cache.hand_state(obj, hand)
+                km = hand_cache.hand_state(obj, hand)[0]
+                differ = building.settings_differ(hand, km.hand) if passive is not None else ""
+                if differ:
+                    log(f"{obj.name} {hand.side}: {differ[:-1]}: rebuilding.")
+                    needs_build = True
             except RelaxedHandError as exc:
                 log(f"{obj.name} {hand.side}: {exc} Rebuilding.")
                 needs_build = True
@@ -165,6 +174,9 @@ def hand_report(obj, hand, build_seconds=None):
         "relaxation_time_simulated_s": rep.get("relaxation_time_simulated_s"),
         "calibration_residual_deg": rep.get("calibration_residual_deg"),
         "hand_mass_kg": rep.get("hand_mass_kg"),
+        "passive_model": tuned.passive,
+        "tenodesis": bool(tuned.tenodesis),
+        "passive_law": rep.get("passive_law"),
         "model_bytes": len(hand.model_data) * 3 // 4,
         "grid": list(km.shape),
         "grid_step_deg": km.step_deg,
@@ -225,7 +237,7 @@ def run_bake(args, log=print):
     for obj in _armatures(args.armature):
         if not args.armature and not _has_hands(obj):
             continue
-        hands, built = _hands_to_bake(obj, sides, log)
+        hands, built = _hands_to_bake(obj, sides, log, args.passive)
         bake = baking.bake(bpy.context.scene, obj, hands, args.mode, frames, args.preroll)
         bake["armature"] = obj.name
         log(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
@@ -256,7 +268,7 @@ def _has_hands(obj):
 def run_info(args, log=print):
     import bpy
 
-    from .blender import armature, hand_cache
+    from .blender import armature, building, hand_cache
 
     _open(args.input)
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -280,18 +292,39 @@ def run_info(args, log=print):
         for hand in obj.relaxed_hand.hands:
             if hand.model_id:
                 try:
-                    hand_cache.hand_state(obj, hand)
+                    km = hand_cache.hand_state(obj, hand)[0]
                     log(f"  stored model, {hand.side}: {hand.status}")
+                    log(f"    passive model: {building.model_label(km.hand)}")
                 except Exception as exc:
                     log(f"  stored model, {hand.side}: unusable: {exc}")
     return 0
+
+
+def _demo_picture(scene, obj, original, physiological, out, log):
+    """The rest pose, the paper's model and the physiological model of the left hand (the
+    sample's raised palm-up frames are the left hand's), each baked kinematically; the
+    paper's hand is built after the file was written, so the file keeps the default."""
+    import bpy
+
+    from .blender import baking, building, demo_render, hand_cache
+    from .blender.hand_props import mapping_from_props
+
+    left = next(h for h in obj.relaxed_hand.hands if h.side == "left")
+    left.passive_model = "paper"
+    building.build_now(obj, left)
+    hand_cache.clear()
+    log(f"{obj.name} left: {left.status}")
+    paper = baking.bake(scene, obj, [left], "kinematic")
+    rows = [("rest", original), ("paper", bpy.data.actions[paper["action"]]), ("physiological", physiological)]
+    return demo_render.model_rows_picture(scene, obj, rows, mapping_from_props(left),
+                                          os.path.join(out, "passive_models.png"), log=log)
 
 
 def run_demo(args, log=print):
     """The sample scene end to end (what ``make demo`` runs)."""
     import bpy
 
-    from .blender import baking, demo_render
+    from .blender import baking
 
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
@@ -320,8 +353,7 @@ def run_demo(args, log=print):
     report["output"] = blend
     log(f"wrote {blend}")
     if not args.no_render:
-        picture = demo_render.before_after(scene, obj, original, os.path.join(out, "before_after.png"), log=log)
-        report["picture"] = picture
+        report["picture"] = _demo_picture(scene, obj, original, kept, out, log)
     _write_json(os.path.join(out, "report.json"), report)
     log(f"report -> {os.path.join(out, 'report.json')}")
     return 0

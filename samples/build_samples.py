@@ -1,8 +1,11 @@
-"""Rebuild everything in samples/: gesture.blend, the default hands' model files, the grid plot.
+"""Rebuild samples/: gesture.blend, the default hand's model file, the grid plot.
 
-Run with the pip bpy (``make samples``).  The model files are the counterpart
-of the sample file the paper published: the default adult hand, tuned to the
-paper's Table 1-2 and sampled on the default 2-degree grid.
+Run with the pip bpy (``make samples``).  The model file is the counterpart of
+the sample file the paper published: the default adult hand with the default
+(physiological) passive model, calibrated to the paper's Table 1-2, sampled
+on the default 2-degree grid.  ``paper_right_format2.rhand`` is not rebuilt:
+it is the paper's model as the add-on stored it before the physiological
+model (format 2), kept so that a test can check such files still load.
 """
 
 import os

@@ -1,4 +1,5 @@
-"""Shared fixtures: the default tuned hands and their kinematic models, built once per session."""
+"""Shared fixtures: the tuned hands (the paper's and the physiological model) and their kinematic
+models, built once per session."""
 
 import os
 import tempfile
@@ -12,16 +13,39 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="relaxed
 
 @pytest.fixture(scope="session")
 def right_hand():
+    """The paper's model (passive="paper"), as the tests before the physiological model had it."""
     from relaxed_hand_addon import core
 
-    return core.tune(core.default_hand("right"))
+    return core.tune(core.default_hand("right"), passive="paper")
 
 
 @pytest.fixture(scope="session")
 def left_hand():
     from relaxed_hand_addon import core
 
+    return core.tune(core.default_hand("left"), passive="paper")
+
+
+@pytest.fixture(scope="session")
+def physio_right():
+    """The default: the physiological passive model with tenodesis."""
+    from relaxed_hand_addon import core
+
+    return core.tune(core.default_hand("right"))
+
+
+@pytest.fixture(scope="session")
+def physio_left():
+    from relaxed_hand_addon import core
+
     return core.tune(core.default_hand("left"))
+
+
+@pytest.fixture(scope="session")
+def physio_model(physio_right):
+    from relaxed_hand_addon import core
+
+    return core.sample(physio_right)
 
 
 @pytest.fixture(scope="session")

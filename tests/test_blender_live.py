@@ -351,7 +351,7 @@ def _sample_plan(tmp_path):
     obj = open_sample(tmp_path)
     mapping = [m for m in armature.find_hands(obj) if m.side == "right"][0]
     rig_hand = armature.measure_hand(obj, mapping)
-    tuned = core.tune(rig_hand.geometry, fit_damping=False)
+    tuned = core.tune(rig_hand.geometry, fit_damping=False, passive="paper")
     return obj, tuned, armature.PosePlan(obj, rig_hand, tuned.tree)
 
 

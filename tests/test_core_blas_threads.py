@@ -38,7 +38,7 @@ def test_tuning_sampling_and_steady_states_run_on_one_blas_thread(monkeypatch):
 
     monkeypatch.setattr(branches, "equilibrium", recording)
     before = blas_threads.blas_threads()
-    hand = core.tune(core.default_hand())
+    hand = core.tune(core.default_hand(), passive="paper")
     km = core.sample(hand, rotation_step_deg=10)
     core.steady_states(hand, np.array([0.3]), np.array([2.5]))
     assert km.angles.shape == (19, 36, 23)

@@ -45,7 +45,7 @@ def test_tuning_fuzz():
         geometry = geometries[n % 3]
         qd, dev = random_case(rng)
         try:
-            hand = core.tune(geometry, set_points=qd, deviations=dev, fit_damping=False)
+            hand = core.tune(geometry, set_points=qd, deviations=dev, fit_damping=False, passive="paper")
         except core.RelaxedHandError as exc:
             msg = str(exc)
             assert msg and msg.endswith(".") and "\n" not in msg and len(msg) < 400, msg
@@ -63,7 +63,7 @@ def test_fuzzed_models_fit_their_damping():
     while done < 3:
         qd, dev = random_case(rng)
         try:
-            hand = core.tune(core.default_hand("right"), set_points=qd, deviations=dev)
+            hand = core.tune(core.default_hand("right"), set_points=qd, deviations=dev, passive="paper")
         except core.RelaxedHandError as exc:
             assert str(exc).endswith(".")
             continue

@@ -80,8 +80,8 @@ def test_damping_factors_are_fitted_not_copied(right_hand):
 
 def test_slower_target_needs_more_damping():
     hand = core.default_hand("right")
-    slow = core.tune(hand, relaxation_times={"wrist_flexion": 0.8})
-    fast = core.tune(hand, relaxation_times={"wrist_flexion": 0.3})
+    slow = core.tune(hand, relaxation_times={"wrist_flexion": 0.8}, passive="paper")
+    fast = core.tune(hand, relaxation_times={"wrist_flexion": 0.3}, passive="paper")
     assert slow.damping_factors["wrist_flexion"] > fast.damping_factors["wrist_flexion"]
     assert abs(slow.report["relaxation_time_simulated_s"]["wrist_flexion"] - 0.8) < 0.02
 
@@ -97,7 +97,7 @@ def test_report_is_json_serialisable(right_hand):
 
 def test_wrong_sign_deviation_names_the_dof():
     with pytest.raises(core.TuningError, match="wrist_flexion") as e:
-        core.tune(core.default_hand("right"), deviations={"wrist_flexion": math.radians(-22)}, fit_damping=False)
+        core.tune(core.default_hand("right"), deviations={"wrist_flexion": math.radians(-22)}, fit_damping=False, passive="paper")
     assert "other way" in str(e.value)
 
 
@@ -107,18 +107,18 @@ def test_deviation_gravity_barely_touches_is_refused():
     with pytest.raises(core.TuningError, match="index_(mcp|pip|dip)_flexion"):
         core.tune(core.default_hand("right"), set_points=sp,
                   deviations={"index_mcp_flexion": math.radians(5), "index_pip_flexion": math.radians(5),
-                              "index_dip_flexion": math.radians(5)}, fit_damping=False)
+                              "index_dip_flexion": math.radians(5)}, fit_damping=False, passive="paper")
 
 
 def test_out_of_range_inputs_are_refused():
     with pytest.raises(core.TuningError, match="thumb_ip_flexion.*range"):
-        core.tune(core.default_hand("right"), set_points={"thumb_ip_flexion": math.radians(120)}, fit_damping=False)
+        core.tune(core.default_hand("right"), set_points={"thumb_ip_flexion": math.radians(120)}, fit_damping=False, passive="paper")
     with pytest.raises(core.TuningError, match="observed angle of index_pip_flexion"):
-        core.tune(core.default_hand("right"), deviations={"index_pip_flexion": math.radians(-80)}, fit_damping=False)
+        core.tune(core.default_hand("right"), deviations={"index_pip_flexion": math.radians(-80)}, fit_damping=False, passive="paper")
     with pytest.raises(core.TuningError, match="too small"):
-        core.tune(core.default_hand("right"), deviations={"wrist_flexion": 0.0}, fit_damping=False)
+        core.tune(core.default_hand("right"), deviations={"wrist_flexion": 0.0}, fit_damping=False, passive="paper")
     with pytest.raises(core.TuningError, match="Unknown DOF"):
-        core.tune(core.default_hand("right"), set_points={"pinky_tip": 0.1}, fit_damping=False)
+        core.tune(core.default_hand("right"), set_points={"pinky_tip": 0.1}, fit_damping=False, passive="paper")
 
 
 def test_calibration_of_every_tuned_dof():
@@ -128,7 +128,7 @@ def test_calibration_of_every_tuned_dof():
 
 
 def test_penalty_limit_mode_tunes_and_respects_limits():
-    hand = core.tune(core.default_hand("right"), limit_mode="penalty", fit_damping=False)
+    hand = core.tune(core.default_hand("right"), limit_mode="penalty", fit_damping=False, passive="paper")
     assert hand.report["max_calibration_residual_deg"] < 0.25
     q = core.steady_state(hand, math.radians(40), math.pi)
     lo = np.asarray(hand.ranges)[:, 0]
@@ -137,7 +137,7 @@ def test_penalty_limit_mode_tunes_and_respects_limits():
 
 
 def test_stiffness_scale():
-    hand = core.tune(core.default_hand("right"), fit_damping=False)
+    hand = core.tune(core.default_hand("right"), fit_damping=False, passive="paper")
     stiff = core.scaled_stiffness(hand, wrist=3.0)
     i = DOF_INDEX["wrist_flexion"]
     assert stiff.stiffness[i] == pytest.approx(3 * hand.stiffness[i])

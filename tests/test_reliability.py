@@ -195,7 +195,7 @@ def test_set_point_outside_its_range_is_refused_naming_the_joint(built_file):
 def test_deviation_gravity_cannot_produce_is_refused_naming_the_joint():
     geometry = core.default_hand("right")
     with pytest.raises(core.TuningError, match="wrist_flexion|wrist flexion"):
-        core.tune(geometry, deviations={"wrist_flexion": -math.radians(40.0)})
+        core.tune(geometry, deviations={"wrist_flexion": -math.radians(40.0)}, passive="paper")
 
 
 @pytest.mark.parametrize("value, stored", [(0.0, 0.05), (1e6, 100.0)])
@@ -393,10 +393,13 @@ def test_interrupted_build_leaves_everything_as_before(tmp_path, monkeypatch, ex
     obj = open_sample(tmp_path)
     activate(obj)
     before = file_state()
-    # Mid-sampling: the equilibrium solver fails on its 40th batch.
+    # Mid-sampling: the equilibrium solver fails on its 40th batch (in the sampler of
+    # whichever passive model the hands build: the physiological one by default).
     from relaxed_hand_addon.core.folds import branches
+    from relaxed_hand_addon.core.physics import relaxed
 
     monkeypatch.setattr(branches, "equilibrium", _Interrupt(branches.equilibrium, 40, exc))
+    monkeypatch.setattr(relaxed, "equilibrium", _Interrupt(relaxed.equilibrium, 40, exc))
     with pytest.raises(RuntimeError, match="KeyboardInterrupt|injected failure"):
         bpy.ops.relaxed_hand.build(hand_index=-1)
     assert file_state() == before  # not even the detected hands are kept

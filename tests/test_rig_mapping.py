@@ -160,3 +160,78 @@ def test_side_of():
     assert side_of("mixamorig:LeftHandIndex1") == "left" and side_of("J_Bip_R_Hand") == "right"
     assert side_of("lForearmBend") == "left" and side_of("rThumb1") == "right"
     assert side_of("spine") is None
+
+
+def _foot_and_face(bones, names):
+    """Hand-shaped chains under a foot and a jaw (toes and lips): MakeHuman's default skeleton."""
+    out = dict(bones)
+    for side, mirror in (("L", 1), ("R", -1)):
+        shift = lambda p: (p[0] * mirror, p[1], p[2] - 1.0)  # noqa: E731 - a metre lower
+        for role, (h, t) in HAND.items():
+            name = names(role, side)
+            parent = names(PARENT.get(role, ""), side) if PARENT.get(role) else ""
+            out[name] = Bone(name, parent, shift(h), shift(t))
+    lips = {}
+    for role, (h, t) in HAND.items():
+        name = {"upper_arm": "head", "forearm": "jaw", "hand": "lips"}.get(role, f"lip_{role}")
+        parent_role = PARENT.get(role, "")
+        parent = {"upper_arm": "head", "forearm": "jaw", "hand": "lips"}.get(parent_role, f"lip_{parent_role}")
+        lips[name] = Bone(name, parent if parent_role else "", (h[0] - 0.6, h[1], h[2] + 0.3),
+                          (t[0] - 0.6, t[1], t[2] + 0.3))
+    out.update(lips)
+    return out
+
+
+def test_named_hands_leave_feet_and_face_alone():
+    fn, _ = CONVENTIONS["mpfb"]
+
+    def feet(role, side):
+        return {"upper_arm": f"upperleg01.{side}", "forearm": f"lowerleg01.{side}", "hand": f"foot.{side}"}.get(
+            role, f"toe{role}.{side}") if role else ""
+
+    bones = _foot_and_face(table(fn), feet)
+    hands = detect_hands(bones)
+    assert sorted(h.hand for h in hands) == ["wrist.L", "wrist.R"]
+
+
+def test_at_most_one_hand_per_side_and_none_under_a_leg():
+    # Names find the right hand only; topology must not add a foot, a face or a second right hand.
+    fn, metacarpals = CONVENTIONS["mixamo"]
+    bones = _foot_and_face(table(fn, sides=("R",), metacarpals=metacarpals), lambda r, s: (
+        {"upper_arm": f"UpLeg_{s}", "forearm": f"Leg_{s}", "hand": f"Foot_{s}"}.get(r, f"Toe_{r}_{s}") if r else ""))
+    hands = detect_hands(bones)
+    assert [h.hand for h in hands] == ["mixamorig:RightHand"]
+
+
+def test_a_rig_in_centimetres_is_refused_with_the_factor():
+    from relaxed_hand_addon.rig.measure import UnitsError, measure
+
+    fn, metacarpals = CONVENTIONS["bvh"]
+    cm = {n: Bone(b.name, b.parent, tuple(100 * x for x in b.head), tuple(100 * x for x in b.tail))
+          for n, b in table(fn, metacarpals=metacarpals).items()}
+    mapping = [h for h in detect_hands(cm) if h.side == "left"][0]
+    with pytest.raises(UnitsError, match="'LeftHand' is [0-9.]+ m from wrist to knuckles, about 100 times a human hand") as err:
+        measure(cm, mapping, 1.0)
+    assert err.value.factor == 100
+    assert measure(cm, mapping, 0.01).geometry.palm_length == pytest.approx(
+        measure(table(fn, metacarpals=metacarpals), mapping, 1.0).geometry.palm_length)
+
+
+def test_offset_helper_joints_are_not_segments():
+    # MocapNET BVH: __lthumb (an offset joint) > lthumb > finger1-2.l > finger1-3.l.
+    fn, metacarpals = CONVENTIONS["mpfb"]
+    bones = table(fn, sides=("L",), metacarpals=metacarpals)
+    renamed = {"thumb1": "lthumb", "thumb2": "finger1-2.l", "thumb3": "finger1-3.l"}
+    out = {}
+    for n, b in bones.items():
+        new = {fn(r, "L"): v for r, v in renamed.items()}.get(n, n)
+        parent = {fn(r, "L"): v for r, v in renamed.items()}.get(b.parent, b.parent)
+        out[new] = Bone(new, parent, b.head, b.tail)
+    first = out["lthumb"]
+    out["__lthumb"] = Bone("__lthumb", first.parent, first.head, first.head[:2] + (first.head[2] + 1e-4,))
+    out["lthumb"] = Bone("lthumb", "__lthumb", first.head, first.tail)
+    out["lthumb_roll"] = Bone("lthumb_roll", "lthumb", first.head, first.tail)
+    hands = detect_hands(out)
+    assert len(hands) == 1
+    assert hands[0].digits["thumb"] == ["lthumb", "finger1-2.l", "finger1-3.l"]
+    assert not any("thumb" in s for s in hands[0].skipped)

@@ -14,7 +14,7 @@ from mathutils import Matrix, Quaternion, Vector
 from .. import core
 from ..core.errors import GeometryError
 from ..core.rotations import matrix_to_quat
-from ..rig.measure import measure
+from ..rig.measure import UnitsError, measure
 from ..rig.mapping import Bone, HandMapping, detect_hands
 
 
@@ -66,7 +66,14 @@ def find_hands(obj):
 
 def measure_hand(obj, mapping):
     """RigHand of one mapping of this armature."""
-    return measure(bone_table(obj), mapping, armature_scale(obj))
+    try:
+        return measure(bone_table(obj), mapping, armature_scale(obj))
+    except UnitsError as exc:
+        raise GeometryError(
+            f"{exc} Re-import it with Scale {1 / exc.factor:g} (the BVH and FBX importers' Scale option), "
+            f"or scale the armature {obj.name!r} by {1 / exc.factor:g} and apply it (Ctrl+A > Scale), "
+            "then detect and build again."
+        ) from None
 
 
 def _rot3(m):

@@ -27,6 +27,8 @@ class BuildJob:
     set_points: list
     scales: dict
     grid_step: float = 2.0
+    passive: str = "physiological"
+    tenodesis: bool = True
     result: object = None
     seconds: float = 0.0
 
@@ -49,6 +51,7 @@ def detect_into(obj):
         if hand is None:
             hand = settings.hands.add()
             hand.side = m.side
+            by_side[m.side] = hand
         if not hand.manual_mapping:
             mapping_to_props(hand, m)
     return mappings
@@ -65,11 +68,12 @@ def prepare(obj, hand):
         raise RelaxedHandError(f"The {hand.side} hand has no forearm or hand bone mapped.")
     rig_hand = armature.measure_hand(obj, mapping_from_props(hand))
     scales = {"wrist": hand.stiffness_wrist, "thumb": hand.stiffness_thumb, "fingers": hand.stiffness_fingers}
-    return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales, float(hand.grid_step))
+    return BuildJob(obj.name, hand.side, rig_hand, set_points_rad(hand), scales, float(hand.grid_step),
+                    hand.passive_model, bool(hand.tenodesis))
 
 
 def compute(job, progress=None, cancelled=None):
-    """Tune and sample (pure core).  ``cancelled()`` true -> raises Cancelled."""
+    """Tune and sample (pure core: ``core.build``).  ``cancelled()`` true -> raises Cancelled."""
     t0 = time.perf_counter()
 
     def step(fraction):
@@ -79,11 +83,9 @@ def compute(job, progress=None, cancelled=None):
             progress(fraction)
 
     step(0.0)
-    tuned = core.tune(job.rig_hand.geometry, set_points=job.set_points)
-    step(0.1)
-    if any(v != 1.0 for v in job.scales.values()):
-        tuned = core.scaled_stiffness(tuned, **job.scales)
-    km = core.sample(tuned, rotation_step_deg=job.grid_step, progress=lambda f: step(0.1 + 0.9 * f))
+    km = core.build(job.rig_hand.geometry, set_points=job.set_points, passive=job.passive, tenodesis=job.tenodesis,
+                    stiffness_scale=job.scales, rotation_step_deg=job.grid_step,
+                    progress=lambda f: step(0.1 + 0.9 * f))
     job.result = km
     job.seconds = time.perf_counter() - t0
     return job
@@ -104,6 +106,22 @@ def ik_warning(obj, mapping):
     return ""
 
 
+def model_label(tuned):
+    """How a tuned hand's joints are modelled, in a few words ("physiological, tenodesis")."""
+    if tuned.passive == "physiological":
+        return "physiological" + (", tenodesis" if tuned.tenodesis else "")
+    return "paper 2006"
+
+
+def settings_differ(hand, tuned):
+    """A sentence if the hand's passive-model settings are not those its stored model was built with."""
+    wanted = hand.passive_model, hand.passive_model == "physiological" and bool(hand.tenodesis)
+    have = tuned.passive, tuned.passive == "physiological" and bool(tuned.tenodesis)
+    if wanted == have:
+        return ""
+    return f"The stored model is {model_label(tuned)}; rebuild to apply the passive-model settings."
+
+
 def store(obj, hand, job):
     """Write a computed model into the hand's properties."""
     km = job.result
@@ -113,7 +131,7 @@ def store(obj, hand, job):
     n_i, n_r = km.shape
     hand.status = (
         f"Built for {job.rig_hand.mapping.hand} ({len(job.rig_hand.mapping.bones())} bones), "
-        f"grid {n_i}x{n_r} at {km.step_deg:g} deg, in {job.seconds:.1f} s"
+        f"{model_label(km.hand)}, grid {n_i}x{n_r} at {km.step_deg:g} deg, in {job.seconds:.1f} s"
         + (f"; skipped: {', '.join(skipped)}" if skipped else "")
     )
     warning = ik_warning(obj, job.rig_hand.mapping)

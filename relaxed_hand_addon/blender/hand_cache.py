@@ -37,3 +37,8 @@ def hand_state(obj, hand):
             _HANDS.clear()
         _HANDS[key] = state
     return state
+
+
+def cached_state(obj, hand):
+    """The hand's state if it is already decoded, else None (never decodes: for drawing)."""
+    return _HANDS.get((obj.name, hand.side, hand.model_id)) if hand.model_id else None

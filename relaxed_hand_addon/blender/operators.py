@@ -250,7 +250,26 @@ class RELAXEDHAND_OT_clear(_OneHandOperator, bpy.types.Operator):
         hand_cache.clear()
 
 
-CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear)
+class RELAXEDHAND_OT_remove_hand(_OneHandOperator, bpy.types.Operator):
+    """Remove a hand from the list, with its stored model (Detect Hands finds it again)"""
+
+    bl_idname = "relaxed_hand.remove_hand"
+    bl_label = "Remove Hand"
+
+    def apply(self, hand):
+        obj = hand.id_data
+        if hand.enabled:
+            hand.enabled = False  # puts the animator's pose back
+        hand.model_data = ""  # removes its text
+        settings = obj.relaxed_hand
+        index = next(i for i, h in enumerate(settings.hands) if h == hand)
+        settings.hands.remove(index)
+        settings.active = min(settings.active, max(len(settings.hands) - 1, 0))
+        hand_cache.clear()
+
+
+CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear,
+           RELAXEDHAND_OT_remove_hand)
 
 
 

@@ -2,6 +2,8 @@
 
 import bpy
 
+from .building import model_label, settings_differ
+from .hand_cache import cached_state
 from .properties import DOF_LABELS, MAPPING_FIELDS
 
 
@@ -31,7 +33,13 @@ class VIEW3D_PT_relaxed_hand(bpy.types.Panel):
             head = box.row()
             head.label(text=f"{hand.side.title()} hand", icon="VIEW_PAN")
             head.prop(hand, "enabled", text="Passive hand", toggle=True)
+            head.operator("relaxed_hand.remove_hand", text="", icon="X").hand_index = index
             box.label(text=hand.status)
+            state = cached_state(obj, hand)
+            if state is not None:
+                differ = settings_differ(hand, state[0].hand)
+                if differ:
+                    box.label(text=differ, icon="INFO")
             if hand.last_error:
                 box.label(text=hand.last_error, icon="ERROR")
             col = box.column(align=True)
@@ -43,6 +51,11 @@ class VIEW3D_PT_relaxed_hand(bpy.types.Panel):
             row.prop(hand, "stiffness_wrist")
             row.prop(hand, "stiffness_thumb")
             row.prop(hand, "stiffness_fingers")
+            col = box.column(align=True)
+            col.prop(hand, "passive_model")
+            sub = col.row()
+            sub.active = hand.passive_model == "physiological"
+            sub.prop(hand, "tenodesis")
             box.prop(hand, "grid_step")
             row = box.row(align=True)
             row.operator("relaxed_hand.build", text="Rebuild" if hand.model_id else "Build",

@@ -65,6 +65,22 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
         size=N_DOF,
         default=_default_set_points_deg(),
     )
+    passive_model: EnumProperty(
+        name="Passive model",
+        description="How the joints resist gravity (applies at the next build)",
+        items=[("physiological", "Physiological",
+                "Measured passive stiffness, soft about the rest angle and stiffening toward the range ends: "
+                "one relaxed pose at every forearm orientation (default)"),
+               ("paper", "Paper 2006",
+                "Neff & Seidel 2006's linear springs: softer, bistable with the palm up and the forearm raised")],
+        default="physiological",
+    )
+    tenodesis: BoolProperty(
+        name="Tenodesis",
+        description="The fingers curl as the wrist extends and open as it flexes (Su et al. 2005; "
+                    "physiological model; applies at the next build)",
+        default=True,
+    )
     grid_step: EnumProperty(
         name="Grid",
         description="Spacing of the sampled orientation grid: finer is smoother, coarser builds faster",

@@ -3,11 +3,13 @@
 Public API (angles in radians, SI units)::
 
     hand = default_hand(side="right")           # HandGeometry
-    model = tune(hand)                          # TunedHand (stiffness, damping, report)
+    model = tune(hand)                          # TunedHand: physiological passive joints (default)
+    paper = tune(hand, passive="paper")         # the paper's linear springs
     q = steady_state(model, inclination, rotation)      # (23,) DOF_NAMES order
     Q = simulate(model, times, forearm_positions, forearm_quaternions)  # (T, 23)
     inclination, rotation = orientation(R)      # forearm world rotation -> angles
     km = sample(model, method="static", rotation_step_deg=2)
+    km = build(hand, rotation_step_deg=2)       # tune + sample in one call (the damping fit overlapped)
     km.lookup(inclination, rotation); km.lookup_many(incs, rots)
     km.save(path); km = load_model(path)
 """
@@ -23,17 +25,19 @@ from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, 
 from .forearm import forearm_rotation, gravity_vector, orientation
 from .lookup.sampling import sample
 from .folds.branches import relaxed_poses
+from .physics.relaxed import relaxed_poses as single_branch_poses
 from .physics.statics import equilibrium
-from .tuning import TunedHand, scaled_stiffness, tune
+from .tuning import PASSIVE_MODELS, TunedHand, scaled_stiffness, tune
+from .build import build
 
 
 def steady_state(model, inclination, rotation):
     """Relaxed pose of a tuned hand: 23 angles (radians, DOF_NAMES order).
 
-    The free static equilibrium under gravity.  Where the tuned hand is
-    bistable (raised forearm, palm up), the one reached along the paper's
-    sweep: from hanging, raising the forearm at this rotation
-    (branches.relaxed_poses).
+    The free static equilibrium under gravity.  The physiological model has one
+    (physics/relaxed.py).  Where the paper's tuned hand is bistable (raised
+    forearm, palm up), the one reached along the paper's sweep: from hanging,
+    raising the forearm at this rotation (folds/branches.relaxed_poses).
 
     ``inclination``/``rotation`` in radians as in DESIGN.md 1 (rotation 0 = palm
     down at a horizontal forearm, positive right-handed about the distal axis).
@@ -44,16 +48,19 @@ def steady_state(model, inclination, rotation):
 @one_blas_thread
 def steady_states(model, inclinations, rotations):
     """Vectorised :func:`steady_state`: (N,) and (N,) radians -> (N, 23)."""
-    q, ok = relaxed_poses(
-        model.tree,
-        inclinations,
-        rotations,
-        model.set_points,
-        model.stiffness,
-        model.ranges,
-        model.limit_mode,
-        model.limit_stiffness,
-    )
+    if model.passive == "physiological":
+        q, ok = single_branch_poses(model, inclinations, rotations)
+    else:
+        q, ok = relaxed_poses(
+            model.tree,
+            inclinations,
+            rotations,
+            model.set_points,
+            model.stiffness,
+            model.ranges,
+            model.limit_mode,
+            model.limit_stiffness,
+        )
     if not ok.all() or not np.all(np.isfinite(q)):
         raise SimulationError("The static equilibrium did not converge for this orientation.")
     return q
@@ -64,6 +71,7 @@ __all__ = [
     "FINGERS",
     "GROUPS",
     "N_DOF",
+    "PASSIVE_MODELS",
     "FORMAT_VERSION",
     "FingerGeometry",
     "GeometryError",
@@ -76,6 +84,7 @@ __all__ = [
     "TrajectoryError",
     "TunedHand",
     "TuningError",
+    "build",
     "default_hand",
     "equilibrium",
     "relaxed_poses",

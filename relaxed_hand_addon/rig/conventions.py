@@ -51,8 +51,9 @@ NAME_CLEANUPS = (
 )
 
 # Prefixes of helper bones that an animator never poses (Rigify DEF/ORG/MCH, Auto-Rig Pro's
-# deform copies, IK targets); their control twins are preferred.
-HELPER_PREFIX = re.compile(r"^(def|org|mch|vis|tgt|ik|tweak)[-_.]", re.I)
+# deform copies, IK targets; MocapNET BVH's "__" offset joints, as "__lthumb" above "lthumb");
+# their control twins are preferred.
+HELPER_PREFIX = re.compile(r"^((def|org|mch|vis|tgt|ik|tweak)[-_.]|__)", re.I)
 
 # Digit words, per digit, tried in this order.  A word matches where no letter follows it
 # ("index1", "f_index.01") or at the start of the name ("indexfinger"); a word marked whole
@@ -76,10 +77,19 @@ LIMB_ROLES = (
 
 # Digit-named bones that are not the digit's own segments (controls, helpers, tips).
 NOT_SEGMENT = re.compile(
-    r"master|tweak|(^|[^a-z])ik|pole|target|drv|driver|end$|_end|tip|nub|null|socket|helper|twist", re.I)
+    r"master|tweak|(^|[^a-z])ik|pole|target|drv|driver|end$|_end|end ?site|tip|nub|null|socket|helper|twist|"
+    r"(^|[^a-z])roll", re.I)
 
 # The number in a digit's name that is not its segment (MPFB "finger2-3": digit 2, segment 3).
 DIGIT_NUMBER = re.compile(r"finger\d")
 
 # Blender's duplicate name of a bone that exists ("f_index.01.L.001").
 DUPLICATE_SUFFIX = re.compile(r"\.\d{3}$")
+
+# Bones a hand never hangs below: a chain whose nearest named limb above it is one of these is
+# a foot's toes or the face's lips, not fingers (MakeHuman's default skeleton has both),
+# whatever its shape.  A bone named as part of an arm ends the search.
+NOT_ABOVE_A_HAND = re.compile(
+    r"foot|toe|ankle|leg|thigh|shin|calf|knee|head|neck|jaw|lip|tongue|teeth|eye|brow|cheek|"
+    r"face|nose|ear(?![a-z])|chin|mouth", re.I)
+ARM = re.compile(r"arm|shoulder|clavicle|collar|elbow|wrist|hand", re.I)

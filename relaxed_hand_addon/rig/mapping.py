@@ -298,17 +298,37 @@ def _classify_chains(bones, hand, forearm, chains):
     return _finish(HandMapping(side=side, forearm=forearm, hand=hand, digits=digits, source="topology"))
 
 
-def detect_hands(bones):
-    """Every hand of a rig, names first, then topology for what names missed.
+def _under_a_non_hand(bones, name):
+    """Whether the nearest bone at or above ``name`` named as a limb is a foot, a leg or a part
+    of the head (not an arm)."""
+    seen = set()
+    while name and name in bones and name not in seen:
+        seen.add(name)
+        low = _clean(name)
+        if conv.NOT_ABOVE_A_HAND.search(low):
+            return True
+        if conv.ARM.search(low):
+            return False
+        name = bones[name].parent
+    return False
 
-    Returns a list of HandMapping, at most one per side unless the rig holds
-    several characters (bones of other sides are never mixed into a hand).
+
+def detect_hands(bones):
+    """Every hand of a rig, names first, then topology for a side the names missed.
+
+    Returns a list of HandMapping, at most one per side (bones of other sides are
+    never mixed into a hand); a chain below a foot, a leg or the head is never a hand.
     """
     found = hands_by_name(bones)
-    taken = {m.hand for m in found}
-    for m in hands_by_topology(bones, taken=taken):
-        if any(m.hand in f.bones() or f.hand in m.bones() for f in found):
-            continue
-        found.append(m)
+    sides = {m.side for m in found}
+    if len(sides) < 2:
+        taken = {m.hand for m in found}
+        for m in hands_by_topology(bones, taken=taken):
+            if m.side in sides or _under_a_non_hand(bones, m.hand):
+                continue
+            if any(m.hand in f.bones() or f.hand in m.bones() for f in found):
+                continue
+            found.append(m)
+            sides.add(m.side)
     found.sort(key=lambda m: (m.side, m.hand))
     return found

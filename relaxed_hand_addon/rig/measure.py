@@ -180,6 +180,7 @@ def measure(bones, mapping, scale=1.0):
         _vec(bones, mapping.forearm, "tail") - _vec(bones, mapping.forearm, "head")) * scale
     ys = [fingers[f].mcp[1] for f in FINGERS]
     palm_length = float(np.mean([fingers[f].mcp[0] for f in FINGERS]))
+    _check_size(palm_length, mapping.hand)
     g = geometry.HandGeometry(
         side=mapping.side, fingers=fingers, thumb=thumb,
         palm_length=max(palm_length, 1e-3), palm_breadth=max(max(ys) - min(ys), 0.3 * palm_length) * 1.25,
@@ -188,6 +189,27 @@ def measure(bones, mapping, scale=1.0):
     geometry.validate(g)
     return RigHand(mapping=mapping, geometry=g, rest_angles=q, hand_frame=H, forearm_frame=F, scale=scale,
                    bone_lengths=lengths)
+
+
+# A palm (wrist to knuckles) longer than this is a rig in other units than its scale says.
+MAX_PALM_M = 1.0
+
+
+class UnitsError(GeometryError):
+    """The rig measures as no human hand does: its units are not what its scale says.
+    ``factor`` is the power of ten that would bring it to a human size."""
+
+    def __init__(self, message, factor):
+        super().__init__(message)
+        self.factor = factor
+
+
+def _check_size(palm_length, hand_bone):
+    if palm_length > MAX_PALM_M:
+        factor = 10.0 ** round(math.log10(palm_length / 0.1))
+        raise UnitsError(
+            f"The hand at {hand_bone!r} is {palm_length:.2f} m from wrist to knuckles, about {factor:g} times "
+            f"a human hand: the rig's units are not metres (centimetres, most likely).", factor)
 
 
 def _hand_length(bases, wrist, scale):

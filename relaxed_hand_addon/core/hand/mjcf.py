@@ -4,7 +4,8 @@ One body per segment (palm, thumb metacarpal/proximal/distal, and proximal,
 middle, distal phalanx of each finger), one hinge joint per DOF named as in
 ``DOF_NAMES``; each body frame has x along its segment and z on its dorsal
 side, so flexion is always +y.  Joint ``stiffness``/``springref``/``damping``
-are exactly the PD terms of the paper's eq. 1.  Self-contact is off: the
+are exactly the PD terms of the paper's eq. 1; the physiological law is a set
+of fixed tendons instead (see physics/passive.py).  Self-contact is off: the
 paper's model has none and the joint limits keep fingers apart.
 """
 
@@ -70,12 +71,15 @@ def joint_axes(side):
     return axes
 
 
-def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None):
+def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None,
+               springs=None):
     """MJCF text of the hand.
 
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
     is turned instead of the arm).  ``forearm="free"``: a heavy free "drive"
     body carries the hand so that the arm's accelerations reach it.
+    ``springs``: the physiological passive law (:class:`..physics.passive.TendonSprings`)
+    as fixed tendons; the joints then carry no spring of their own.
     """
     validate(geometry)
     if limit_mode not in LIMIT_MODES:
@@ -95,13 +99,15 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     idx = {n: i for i, n in enumerate(DOF_NAMES)}
     dorsal = np.array([0.0, 0.0, 1.0])
 
+    joint_stiffness, joint_ref = (stiffness, set_points) if springs is None else springs.joint_springs()
+
     def joint(name):
         i = idx[name]
         lo, hi = ranges[i]
         limited = "true" if limit_mode == "mujoco" else "false"
         return (
             f'<joint name="{name}" axis="{_fmt(axes[name])}" range="{lo:.9g} {hi:.9g}" limited="{limited}" '
-            f'stiffness="{stiffness[i]:.9g}" springref="{set_points[i]:.9g}" damping="{damping[i]:.9g}"/>'
+            f'stiffness="{joint_stiffness[i]:.9g}" springref="{joint_ref[i]:.9g}" damping="{damping[i]:.9g}"/>'
         )
 
     def capsule(name, length, radius):
@@ -185,6 +191,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             "<worldbody>",
             *world,
             "</worldbody>",
+            *(["<tendon>", *springs.mjcf_tendons(DOF_NAMES), "</tendon>"] if springs is not None else []),
             "</mujoco>",
         ]
     )

@@ -17,6 +17,22 @@ Sources
 [Dem55] W. T. Dempster, "Space requirements of the seated operator", WADC TR
         55-159, 1955: segment tissue density about 1.1 g/cm^3.
 
+Beyond the paper (the physiological passive model; tags as in the shared
+reference notes "passive-hand-biomechanics": P primary source, S secondary
+transcription, D recomputed from the authors' data):
+[Knu00] J. S. Knutson, K. L. Kilgore, J. M. Mansour, P. E. Crago, "Intrinsic
+        and extrinsic contributions to the passive moment at the
+        metacarpophalangeal joint", J Biomech 33(12):1675-1681, 2000 (S): index
+        MCP passive moment, median of 8 subjects.
+[Tsa23] Tsakonas et al. 2023, free-release tests of relaxed fingers, linear
+        K-B-I fit per segment (D): mid-range stiffness.
+[Bar18] Barry, Murray & Kamper, J Biomech 77:206-210, 2018 (S): thumb MCP
+        stiffness = index MCP, thumb IP = index PIP.
+[Su05]  Su, Chou, Yang, Lin & An, Clin Biomech 20:491-497, 2005 (P abstract):
+        tenodesis, relaxed finger flexion against wrist angle, 50 adults.
+[For12] Formica et al., J Neurophysiol 108:1158-1166, 2012 (S values, P
+        abstract): wrist stiffness about neutral (for comparison only).
+
 Values are in degrees and seconds here, as printed in the sources; the code
 converts to radians where it uses them.
 """
@@ -131,3 +147,33 @@ REFERENCE_BODY_MASS_KG = 73.0
 TISSUE_DENSITY_KG_M3 = 1100.0
 
 GRAVITY_M_S2 = 9.81
+
+# --- beyond the paper: the physiological passive model ---------------------------
+
+# [Knu00] index MCP passive moment in N cm and degrees (wrist flexion psi, degrees):
+#   M = A1 (exp(-k1 (th - th1)) - 1) - A2 (exp(k2 (th - th2)) - 1)
+#     + A3 (exp(-k3 (th - th3)) - 1) - A4 (exp(k4 (th - th4)) - 1),
+#   th3 = B3 psi + phi3, th4 = B4 psi + phi4; measured over MCP -45..90 degrees.
+KNUTSON2000_MCP = {
+    "A1": 1.4, "k1": 0.068, "th1": -18.0, "A2": 1.6, "k2": 0.092, "th2": 79.4,
+    "A3": 1.2, "k3": 0.042, "B3": -0.8, "phi3": 10.9, "A4": 0.8, "k4": 0.054, "B4": -0.3, "phi4": 40.9,
+}
+KNUTSON2000_RANGE_DEG = (-45.0, 90.0)
+
+# [Tsa23] mid-range passive stiffness, N m/rad: MCP, PIP, DIP flexion and MCP abduction.
+TSAKONAS2023_STIFFNESS = {
+    "index": (0.0366, 0.0144, 0.0029, 0.115),
+    "middle": (0.0383, 0.0178, 0.0031, 0.122),
+    "ring": (0.0261, 0.0130, 0.0028, 0.0997),
+    "little": (0.0127, 0.0050, 0.0017, 0.0369),
+}
+
+# [Bar18] the thumb's phalangeal joints take the index finger's measured stiffness.
+BARRY2018_THUMB_AS_INDEX = {"thumb_mcp_flexion": "index_mcp_flexion", "thumb_ip_flexion": "index_pip_flexion"}
+
+# [Su05] degrees of finger flexion per degree of wrist extension (wrist 60 deg flexion ->
+# 60 deg extension: MCP 27 -> 63, PIP 19 -> 70, DIP 12 -> 31 degrees).
+SU2005_TENODESIS_SLOPES = {"mcp": 0.30, "pip": 0.43, "dip": 0.16}
+
+# [For12] wrist stiffness about neutral (+-17 deg), N m/rad, measured gripping a handle.
+FORMICA2012_WRIST_STIFFNESS = {"flexion": 0.554, "extension": 1.021, "radial": 1.71, "ulnar": 1.245}

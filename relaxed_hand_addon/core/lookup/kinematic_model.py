@@ -20,7 +20,7 @@ import math
 import os
 import tempfile
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,7 +31,9 @@ from .grid import grid_axes
 from ..tuning import TunedHand
 
 FORMAT_NAME = "relaxed-hand-kinematic-model"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+# Version 2 files (before the physiological passive model) load as the paper's model.
+READABLE_VERSIONS = (2, 3)
 _GRID_ARRAYS = ("inclinations", "rotations", "angles")
 _FINE_PREFIX = "fine_"
 _ARRAYS = _GRID_ARRAYS + tuple(_FINE_PREFIX + k for k in FoldColumns.ARRAYS)
@@ -51,6 +53,11 @@ class KinematicModel:
     build_seconds: float = 0.0
     metadata: dict = field(default_factory=dict)
     fine: FoldColumns = None  # fine columns across the snaps (static sampler)
+
+    def with_hand(self, hand, build_seconds=None):
+        """This grid with ``hand`` as its tuned hand (the same statics, e.g. with its damping
+        fitted since), and the build's time if given."""
+        return replace(self, hand=hand, build_seconds=self.build_seconds if build_seconds is None else build_seconds)
 
     def __post_init__(self):
         n_i, n_r = self.inclinations.shape
@@ -236,13 +243,13 @@ def model_from_bytes(data, source="The model data"):
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise ModelFileError(f"{source} is not a Relaxed Hand kinematic model.")
     version = meta.get("format_version")
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         if isinstance(version, int) and version > FORMAT_VERSION:
             raise ModelFileError(
                 f"{source} uses format version {version}, newer than this Relaxed Hand reads "
                 f"({FORMAT_VERSION}); update the add-on or rebuild the model."
             )
-        if isinstance(version, int) and 0 < version < FORMAT_VERSION:
+        if isinstance(version, int) and 0 < version < min(READABLE_VERSIONS):
             raise ModelFileError(
                 f"{source} uses format version {version}, from an older Relaxed Hand; rebuild the model."
             )

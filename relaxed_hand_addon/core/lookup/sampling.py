@@ -29,6 +29,7 @@ from ..folds import fold_columns
 from .kinematic_model import KinematicModel
 from ..folds.branches import Continuation, Snaps, Solver, climb, climb_levels
 from .grid import grid_axes
+from ..physics.relaxed import climb_rows
 
 SWEEP_SECONDS = 8.0
 
@@ -70,8 +71,17 @@ def _march_rows(hand, incs, rots, progress=None, share=1.0):
 
 
 def sample_static(hand, step_deg=2.0, progress=None):
-    """Grid by static equilibrium: (inclination, rotation, q, fine columns across snaps)."""
+    """Grid by static equilibrium: (inclination, rotation, q, fine columns across snaps).
+
+    A hand with one rest pose per orientation (the physiological model) has no
+    snap: its rows are solved directly, with no fold tracking and no fine column."""
     inc, rot = grid_axes(step_deg)
+    if hand.passive == "physiological":
+        Q, ok = climb_rows(hand, inc, rot, progress)
+        if not ok:
+            raise RelaxedHandError("The static equilibrium did not converge somewhere on the grid.")
+        I, R = np.meshgrid(inc, rot, indexing="ij")
+        return I.copy(), R.copy(), Q, fold_columns.FoldColumns.empty()
     Q, folds = _march_rows(hand, inc, rot, progress, share=0.7)
     fine = fold_columns.build(hand, inc, rot, Q, folds, None if progress is None else (lambda f: progress(0.7 + 0.3 * f)))
     if progress is not None:

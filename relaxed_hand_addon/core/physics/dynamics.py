@@ -219,9 +219,8 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
     if initial_q is None:
         inc, rot = orientation(R[0])
         G = gravity_vector(inc, rot) * abs(m.opt.gravity[2])
-        initial_q = equilibrium(
-            hand.tree, G, hand.set_points, hand.stiffness, hand.ranges, hand.limit_mode, hand.limit_stiffness
-        )[0][0]
+        args, kwargs = hand.statics_args()
+        initial_q = equilibrium(hand.tree, G, *args, **kwargs)[0][0]
     d.qpos[0:3] = pos[0]
     d.qpos[3:7] = matrix_to_quat(R[0])
     d.qvel[0:3] = vel[0]

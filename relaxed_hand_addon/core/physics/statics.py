@@ -48,6 +48,7 @@ def equilibrium(
     max_iterations=MAX_ITERATIONS,
     bound=None,
     gravity_rate=None,
+    springs=None,
 ):
     """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
 
@@ -59,6 +60,9 @@ def equilibrium(
     that has left the branch it asked about need not go on).
     gravity_rate: optional (N,3) dG/ds: the equilibria's tangents dq/ds (see
     :func:`tangents`) come back too, from the last evaluation of the tree.
+    springs: the physiological passive law (:class:`.passive.TendonSprings`) in
+    place of the paper's linear springs (``stiffness`` is then unused; the set
+    points are still the default start).
     Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque[, tangents]).
     """
     G_all = np.atleast_2d(np.asarray(gravity, dtype=float))
@@ -76,6 +80,14 @@ def equilibrium(
     if hard:
         q_all = np.where(fixed, q_all, np.clip(q_all, lo, hi))
 
+    statics = tree.statics
+    if springs is not None:
+        # The physiological law joins gravity in the tree's outputs (torques, their
+        # Jacobian, the potential), evaluated once per pose with them; the linear
+        # springs' terms below then vanish.
+        statics = with_springs(tree, springs)
+        ks = np.zeros(N_DOF)
+
     def V_of(qq, U):
         V = U + 0.5 * np.sum(ks * (qq - qd) ** 2, axis=-1)
         if not hard:
@@ -88,9 +100,9 @@ def equilibrium(
     rated = gravity_rate is not None
     if rated:
         Gr_all = np.broadcast_to(np.asarray(gravity_rate, dtype=float), (N, 3))
-        tau_all, J_all, U_all, R_all = tree.statics(q_all, G_all, Gr_all)
+        tau_all, J_all, U_all, R_all = statics(q_all, G_all, Gr_all)
     else:
-        tau_all, J_all, U_all = tree.statics(q_all, G_all)
+        tau_all, J_all, U_all = statics(q_all, G_all)
     todo = np.arange(N)  # samples still iterating
     definite = np.ones(N, dtype=bool)  # Hessian positive definite at the last iteration
     for _ in range(max_iterations):
@@ -123,9 +135,9 @@ def equilibrium(
             if hard:
                 trial = np.where(fixed, trial, np.clip(trial, lo, hi)) if any_fixed else np.clip(trial, lo, hi)
             if rated:
-                t_tau, t_J, t_U, t_R = tree.statics(trial, G[idx], Gr_all[todo[idx]])
+                t_tau, t_J, t_U, t_R = statics(trial, G[idx], Gr_all[todo[idx]])
             else:
-                t_tau, t_J, t_U = tree.statics(trial, G[idx])
+                t_tau, t_J, t_U = statics(trial, G[idx])
             ok = V_of(trial, t_U) <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
             took = idx[ok]
             moved[took] = np.max(np.abs(trial[ok] - q[took]), axis=1)
@@ -146,6 +158,17 @@ def equilibrium(
         return q_all, converged, residual
     Hf = _free_hessian(J_all, ks, active, hard, q_all, lo, hi, k_lim)
     return q_all, converged, residual, _tangent_solve(Hf, np.where(active, 0.0, R_all))
+
+
+def with_springs(tree, springs):
+    """``tree.statics`` with the passive springs' torques, Hessian and energy added in."""
+
+    def statics(q, gravity, gravity_rate=None):
+        out = tree.statics(q, gravity) if gravity_rate is None else tree.statics(q, gravity, gravity_rate)
+        energy, torques, hessian = springs.evaluate(q)
+        return (out[0] + torques, out[1] - hessian, out[2] + energy) + tuple(out[3:])
+
+    return statics
 
 
 def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):
@@ -181,7 +204,7 @@ def _free_hessian(J, ks, active, hard, q, lo, hi, k_lim):
 
 
 def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limit_mode="mujoco",
-             limit_stiffness=None):
+             limit_stiffness=None, springs=None):
     """dq/ds (N,23) of equilibria q (N,23) as gravity changes at ``gravity_rate`` = dG/ds (N,3).
 
     Differentiating ks (q - qd) - tau(q, G) = 0: H dq/ds = tau(q, dG/ds) on the
@@ -191,12 +214,14 @@ def tangents(tree, q, gravity, gravity_rate, set_points, stiffness, ranges, limi
     q = np.atleast_2d(np.asarray(q, dtype=float))
     rng = np.asarray(ranges, dtype=float)
     k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
-    tau, J, _, tau_rate = tree.statics(q, gravity, gravity_rate)
+    statics = tree.statics if springs is None else with_springs(tree, springs)
+    tau, J, _, tau_rate = statics(q, gravity, gravity_rate)
     lo, hi, hard = rng[:, 0], rng[:, 1], limit_mode == "mujoco"
-    ks = np.asarray(stiffness, dtype=float)
+    ks = np.asarray(stiffness, dtype=float) if springs is None else np.zeros(N_DOF)
     _, active = _free_gradient(tau, q, np.asarray(set_points, dtype=float), ks, lo, hi, hard, k_lim,
                                np.zeros(N_DOF, dtype=bool))
-    return _tangent_solve(_free_hessian(J, ks, active, hard, q, lo, hi, k_lim), np.where(active, 0.0, tau_rate))
+    Hf = _free_hessian(J, ks, active, hard, q, lo, hi, k_lim)
+    return _tangent_solve(Hf, np.where(active, 0.0, tau_rate))
 
 
 def _tangent_solve(Hf, rhs):

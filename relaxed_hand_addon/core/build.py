@@ -1,0 +1,52 @@
+"""Building a hand's kinematic model in one call: tune, then sample, with the damping fit
+overlapped.
+
+The grid is statics only, so it needs the tuned stiffness but not the damping;
+the damping fit is MuJoCo simulation, which releases the GIL.  So the fit runs
+in a worker thread while this thread samples the grid: on two cores the build
+takes about the longer of the two instead of their sum.  The result is the
+same as ``sample(tune(...))`` (the same calls, in another order; a test
+checks it).
+"""
+
+import threading
+import time
+
+from .blas_threads import one_blas_thread
+from .lookup.sampling import sample
+from .tuning import scaled_stiffness, tune, with_damping
+from .tuning.damping import fit_damping_factors
+
+
+@one_blas_thread
+def build(hand, set_points=None, deviations=None, passive="physiological", tenodesis=True, stiffness_scale=None,
+          rotation_step_deg=2.0, progress=None, relaxation_times=None):
+    """A :class:`KinematicModel` of ``hand`` (a HandGeometry): ``tune`` with these settings,
+    stiffness (and damping) scaled by ``stiffness_scale`` ({"wrist", "thumb", "fingers"}, as
+    :func:`scaled_stiffness`), sampled on the static grid.  ``progress(fraction)`` is called
+    as the grid fills (an exception it raises, such as a cancel, stops the build)."""
+    started = time.perf_counter()
+    statics_hand, pending = tune(hand, set_points=set_points, deviations=deviations, passive=passive,
+                                 tenodesis=tenodesis, relaxation_times=relaxation_times, fit_damping=None)
+    fitted = {}
+
+    def fit():
+        try:
+            fitted["result"] = fit_damping_factors(statics_hand, pending["times"])
+        except BaseException as exc:  # re-raised in the caller's thread
+            fitted["error"] = exc
+
+    worker = threading.Thread(target=fit, name="relaxed_hand damping fit", daemon=True)
+    worker.start()
+    # On an error (a cancel from ``progress``) the worker is left to finish on its own:
+    # its result is dropped, and waiting for it would only delay the cancel.
+    scale = {k: v for k, v in (stiffness_scale or {}).items() if v != 1.0}
+    grid_hand = scaled_stiffness(statics_hand, **scale) if scale else statics_hand
+    km = sample(grid_hand, rotation_step_deg=rotation_step_deg, progress=progress)
+    worker.join()
+    if "error" in fitted:
+        raise fitted["error"]
+    tuned = with_damping(statics_hand, pending, *fitted["result"])
+    if scale:
+        tuned = scaled_stiffness(tuned, **scale)
+    return km.with_hand(tuned, build_seconds=time.perf_counter() - started)

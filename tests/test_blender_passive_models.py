@@ -1,0 +1,132 @@
+"""The passive model in Blender: per-hand settings, the command line's --passive and info,
+models stored before the physiological model; detection on a MakeHuman character."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import ROOT, activate, measured_angles, open_sample, pose_forearm, register_addon, reopen  # noqa: E402
+
+from relaxed_hand_addon import cli, core  # noqa: E402
+from relaxed_hand_addon.blender import armature, building, hand_cache, model_store  # noqa: E402
+from relaxed_hand_addon.core.hand import paper_data  # noqa: E402
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX  # noqa: E402
+
+pytestmark = pytest.mark.blender
+MAKEHUMAN = ROOT.parent / "shared" / "rigs" / "makehuman_default_rig.blend"
+
+
+def hand_of(obj, side):
+    return next(h for h in obj.relaxed_hand.hands if h.side == side)
+
+
+def test_hands_build_physiological_by_default_and_the_paper_on_request(built_file):
+    obj = reopen(built_file)
+    right, left = hand_of(obj, "right"), hand_of(obj, "left")
+    km = hand_cache.hand_state(obj, right)[0]
+    assert right.passive_model == "physiological" and right.tenodesis
+    assert km.hand.passive == "physiological" and km.hand.tenodesis
+    assert "physiological, tenodesis" in right.status
+    left.passive_model = "paper"
+    left.tenodesis = False
+    activate(obj)
+    assert bpy.ops.relaxed_hand.build(hand_index=[h.side for h in obj.relaxed_hand.hands].index("left")) == {"FINISHED"}
+    km_left = hand_cache.hand_state(obj, left)[0]
+    assert km_left.hand.passive == "paper" and "paper 2006" in left.status
+    # Table 2 holds in both: the hanging fingers at their observed angles.
+    for hand in (right, left):
+        rig_hand = hand_cache.hand_state(obj, hand)[1]
+        pose_forearm(obj, rig_hand, -math.pi / 2, 0.0)
+        hand.enabled = True
+        bpy.context.scene.frame_set(1)
+        q = measured_angles(obj, rig_hand)
+        for name in paper_data.TUNED_IN["hanging"]:
+            assert abs(math.degrees(q[DOF_INDEX[name]]) - sum(paper_data.TABLE2_DEG[name])) < 3.0, name
+        hand.enabled = False
+    assert building.settings_differ(right, km.hand) == ""
+    right.passive_model = "paper"
+    assert "rebuild" in building.settings_differ(right, km.hand)
+
+
+def test_command_line_passive_option_rebuilds_and_reports(built_file, tmp_path, capsys):
+    out, report = tmp_path / "o.blend", tmp_path / "r.json"
+    assert cli.main(["bake", built_file, "-o", str(out), "--hands", "right", "--frames", "1:5",
+                     "--passive", "paper", "--report", str(report)]) == 0
+    log = capsys.readouterr().out
+    assert "rebuilding" in log and "paper 2006" in log
+    data = json.loads(report.read_text())
+    hand = data["hands"][0]
+    assert hand["passive_model"] == "paper" and hand["tenodesis"] is False
+    assert hand["passive_law"]["index_mcp_flexion"]["law"].startswith("linear spring")
+    assert cli.main(["info", str(out)]) == 0
+    info = capsys.readouterr().out
+    assert "passive model: paper 2006" in info and "passive model: physiological, tenodesis" in info
+    assert cli.main(["bake", built_file, "-o", str(out), "--passive", "linear"]) == 2
+    assert "invalid choice: 'linear'" in capsys.readouterr().err
+
+
+def test_a_model_stored_before_the_physiological_model_still_loads(built_file, tmp_path, capsys):
+    # The shipped format-2 file as a hand's stored model: it loads, and says it is the paper's.
+    obj = reopen(built_file)
+    hand = hand_of(obj, "right")
+    old = core.load_model(str(ROOT / "samples" / "paper_right_format2.rhand"))
+    data = model_store.encode(old)
+    hand.model_data = data
+    hand_cache.clear()
+    km = hand_cache.hand_state(obj, hand)[0]
+    assert km.hand.passive == "paper"
+    assert "paper 2006" in building.model_label(km.hand)
+
+
+@pytest.mark.skipif(not MAKEHUMAN.exists(), reason="the shared MakeHuman rig is not beside the checkout")
+def test_makehuman_character_has_two_hands_and_no_feet_or_jaw(tmp_path, capsys):
+    register_addon()
+    assert cli.main(["info", str(MAKEHUMAN)]) == 0
+    out = capsys.readouterr().out
+    hands = [line for line in out.splitlines() if line.strip().startswith(("left hand", "right hand"))]
+    assert len(hands) == 2 and "wrist.L" in out and "wrist.R" in out, out
+    assert "foot" not in " ".join(hands) and "jaw" not in " ".join(hands)
+    bpy.ops.wm.open_mainfile(filepath=str(MAKEHUMAN))
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    activate(obj)
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    assert sorted(h.side for h in obj.relaxed_hand.hands) == ["left", "right"]
+    # Detecting again keeps one hand per side; a hand can be removed and detected again.
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    assert len(obj.relaxed_hand.hands) == 2
+    assert bpy.ops.relaxed_hand.remove_hand(hand_index=0) == {"FINISHED"}
+    assert len(obj.relaxed_hand.hands) == 1
+    assert bpy.ops.relaxed_hand.detect() == {"FINISHED"}
+    assert sorted(h.side for h in obj.relaxed_hand.hands) == ["left", "right"]
+
+
+def test_remove_hand_takes_its_stored_model_with_it(built_file):
+    obj = reopen(built_file)
+    activate(obj)
+    hand = hand_of(obj, "left")
+    text = hand.model_text.name
+    index = [h.side for h in obj.relaxed_hand.hands].index("left")
+    assert bpy.ops.relaxed_hand.remove_hand(hand_index=index) == {"FINISHED"}
+    assert [h.side for h in obj.relaxed_hand.hands] == ["right"] and text not in bpy.data.texts
+
+
+def test_centimetre_rig_is_refused_with_a_blender_fix(tmp_path):
+    register_addon()
+    rig = open_sample(tmp_path)
+    activate(rig)
+    # A rig in centimetres: scaled by 100 with the scale applied (Ctrl+A), as an importer at
+    # scale 1 leaves a centimetre BVH.
+    rig.scale = (100.0, 100.0, 100.0)
+    bpy.ops.object.transform_apply(location=False, rotation=False, scale=True)
+    bpy.ops.relaxed_hand.detect()
+    hand = rig.relaxed_hand.hands[0]
+    with pytest.raises(core.GeometryError) as err:
+        building.prepare(rig, hand)
+    msg = str(err.value)
+    assert "about 100 times a human hand" in msg and "Scale 0.01" in msg and "Ctrl+A > Scale" in msg
+    assert msg.count(".") >= 2 and "\n" not in msg
