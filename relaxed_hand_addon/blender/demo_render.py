@@ -19,7 +19,7 @@ import numpy as np
 # the frames where the paper's kinematic and dynamic bakes disagree).
 FRAMES = (1, 55, 105, 126, 136)
 TILE_PIXELS = 240
-FILL = 0.85  # share of the tile the hand's extent takes
+FILL = 0.72  # share of the tile the hand's bones span (the mesh reaches past them)
 
 
 def _render(scene, path):
