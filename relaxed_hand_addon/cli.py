@@ -152,6 +152,8 @@ def _hands_to_bake(obj, sides, log, passive=None):
             hand_cache.clear()
             built[hand.side] = time.perf_counter() - t
             log(f"{obj.name} {hand.side}: {hand.status}")
+            if hand.last_error:
+                log(f"{obj.name} {hand.side}: {hand.last_error}")
         out.append(hand)
     if not out:
         raise CliError(f"the armature {obj.name!r} has no {' or '.join(sides)} hand")
@@ -238,6 +240,7 @@ def run_bake(args, log=print):
         if not args.armature and not _has_hands(obj):
             continue
         hands, built = _hands_to_bake(obj, sides, log, args.passive)
+        _warn_ik(obj, hands)
         bake = baking.bake(bpy.context.scene, obj, hands, args.mode, frames, args.preroll)
         bake["armature"] = obj.name
         log(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
@@ -252,6 +255,18 @@ def run_bake(args, log=print):
         _write_json(args.report, report)
         log(f"report -> {os.path.abspath(args.report)}")
     return 0
+
+
+def _warn_ik(obj, hands):
+    """One line on stderr per hand whose arm is in IK mode: its keys go onto FK controls that
+    do not show until the arm is switched to FK."""
+    from .blender import building
+    from .blender.hand_props import mapping_from_props
+
+    for hand in hands:
+        warning = building.ik_warning(obj, mapping_from_props(hand))
+        if warning:
+            print(f"relaxed_hand: warning: {obj.name} {hand.side} hand: {warning}.", file=sys.stderr)
 
 
 def _has_hands(obj):

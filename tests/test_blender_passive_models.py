@@ -130,3 +130,15 @@ def test_centimetre_rig_is_refused_with_a_blender_fix(tmp_path):
     msg = str(err.value)
     assert "about 100 times a human hand" in msg and "Scale 0.01" in msg and "Ctrl+A > Scale" in msg
     assert msg.count(".") >= 2 and "\n" not in msg
+
+
+def test_command_line_warns_on_stderr_when_the_arm_is_in_ik_mode(built_file, tmp_path, capsys):
+    # A Rigify-style IK/FK switch left in IK (Rigify's default): the keys go onto FK controls.
+    obj = reopen(built_file)
+    obj.pose.bones["upper_arm.L"]["IK_FK"] = 0.0
+    ik_file = str(tmp_path / "ik.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=ik_file)
+    assert cli.main(["bake", ik_file, "-o", str(tmp_path / "o.blend"), "--frames", "1:3"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("relaxed_hand:")]
+    assert len(err) == 1 and err[0].startswith("relaxed_hand: warning: metarig left hand: the arm is in IK mode")
+    assert "IK_FK to 1" in err[0]

@@ -1,5 +1,6 @@
 """Hand detection on plain bone tables: naming conventions, topology fallback, partial hands."""
 
+import numpy as np
 import pytest
 
 from relaxed_hand_addon.rig.mapping import Bone, detect_hands, side_of
@@ -235,3 +236,28 @@ def test_offset_helper_joints_are_not_segments():
     assert len(hands) == 1
     assert hands[0].digits["thumb"] == ["lthumb", "finger1-2.l", "finger1-3.l"]
     assert not any("thumb" in s for s in hands[0].skipped)
+
+
+def test_an_imported_leaf_bone_is_judged_against_the_hand():
+    """glTF's bone heuristic makes a Mixamo fingertip 830 times its joint spacing: the
+    fingertip is measured from the hand's proportions and a note names the bone."""
+    from relaxed_hand_addon.rig.measure import measure
+
+    fn, metacarpals = CONVENTIONS["mixamo"]
+    bones = table(fn, sides=("L",), metacarpals=metacarpals)
+    mapping = detect_hands(bones)[0]
+    normal = measure(bones, mapping, 1.0)
+    tip = mapping.digits["index"][-1]
+    b = bones[tip]
+    long_tail = tuple(np.add(b.head, 830 * np.subtract(b.tail, b.head)))
+    bones[tip] = Bone(b.name, b.parent, b.head, long_tail)
+    leafy = measure(bones, mapping, 1.0)
+    assert len(leafy.notes) == 1 and repr(tip) in leafy.notes[0] and "830 times" not in leafy.notes[0]
+    L_normal, L_leafy = normal.geometry.fingers["index"].lengths, leafy.geometry.fingers["index"].lengths
+    assert L_leafy[:2] == pytest.approx(L_normal[:2]) and 0.4 * L_normal[2] < L_leafy[2] < 2.5 * L_normal[2]
+    assert normal.notes == []
+    # A tail that does not sit on the next joint does not change a segment (joint spacing).
+    mid = mapping.digits["index"][1]
+    m = bones[mid]
+    bones[mid] = Bone(m.name, m.parent, m.head, tuple(np.add(m.head, 5 * np.subtract(m.tail, m.head))))
+    assert measure(bones, mapping, 1.0).geometry.fingers["index"].lengths[1] == pytest.approx(L_normal[1])

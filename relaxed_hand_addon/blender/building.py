@@ -135,7 +135,8 @@ def store(obj, hand, job):
         + (f"; skipped: {', '.join(skipped)}" if skipped else "")
     )
     warning = ik_warning(obj, job.rig_hand.mapping)
-    hand.last_error = warning[0].upper() + warning[1:] + "." if warning else ""
+    sentences = ([warning[0].upper() + warning[1:] + "."] if warning else []) + list(job.rig_hand.notes)
+    hand.last_error = " ".join(sentences)
 
 
 def build_now(obj, hand, progress=None):

@@ -48,6 +48,7 @@ class RigHand:
     forearm_frame: np.ndarray  # (3,3) forearm frame in armature space (rest)
     scale: float  # metres per armature unit
     bone_lengths: dict = field(default_factory=dict)  # mapped bone -> rest length (m)
+    notes: list = field(default_factory=list)  # sentences on what the measurement had to assume
 
     @property
     def side(self):
@@ -113,22 +114,23 @@ def measure(bones, mapping, scale=1.0):
     default = geometry.default_hand(mapping.side, hand_length=_hand_length(bases, wrist, scale))
     fingers = {}
     lengths = {}
+    notes = []
     for f in FINGERS:
         chain = digits.get(f, [])
         dflt = default.fingers[f]
         if not chain:
             fingers[f] = dflt
             continue
-        segs = [np.linalg.norm(_vec(bones, b, "tail") - _vec(bones, b, "head")) * scale for b in chain]
-        for b, L in zip(chain, segs):
-            lengths[b] = L
+        segs, spans = _segments(bones, chain, scale, dflt.lengths, notes)
+        for b in chain:
+            lengths[b] = np.linalg.norm(_vec(bones, b, "tail") - _vec(bones, b, "head")) * scale
         seg_lengths = list(segs) + [dflt.lengths[i] * segs[-1] / dflt.lengths[len(segs) - 1] for i in range(len(segs), 3)]
         mcp = local(bases[f] - wrist) * scale
         fingers[f] = geometry.FingerGeometry(
             mcp=tuple(mcp), direction=(1.0, 0.0, 0.0), lengths=tuple(seg_lengths),
             radii=tuple(r * seg_lengths[0] / dflt.lengths[0] for r in dflt.radii),
         )
-        dirs = [local(_unit(_vec(bones, b, "tail") - _vec(bones, b, "head"), f"bone {b!r}")) for b in chain]
+        dirs = [local(_unit(v, f"bone {b!r}")) for b, v in zip(chain, spans)]
         d = dirs[0]
         flex = math.asin(np.clip(-d[2], -1, 1))
         abd = math.atan2(s * d[1], d[0])
@@ -144,11 +146,11 @@ def measure(bones, mapping, scale=1.0):
     thumb_chain = digits.get("thumb", [])
     tg = default.thumb
     if thumb_chain:
-        segs = [np.linalg.norm(_vec(bones, b, "tail") - _vec(bones, b, "head")) * scale for b in thumb_chain]
-        for b, L in zip(thumb_chain, segs):
-            lengths[b] = L
+        segs, spans = _segments(bones, thumb_chain, scale, tg.lengths, notes)
+        for b in thumb_chain:
+            lengths[b] = np.linalg.norm(_vec(bones, b, "tail") - _vec(bones, b, "head")) * scale
         seg_lengths = list(segs) + [tg.lengths[i] * segs[-1] / tg.lengths[len(segs) - 1] for i in range(len(segs), 3)]
-        dirs = [local(_unit(_vec(bones, b, "tail") - _vec(bones, b, "head"), f"bone {b!r}")) for b in thumb_chain]
+        dirs = [local(_unit(v, f"bone {b!r}")) for b, v in zip(thumb_chain, spans)]
         d1 = dirs[0]
         abd = math.atan2(s * d1[1], d1[0])
         flex = math.asin(np.clip(-d1[2], -1, 1))
@@ -188,7 +190,43 @@ def measure(bones, mapping, scale=1.0):
     )
     geometry.validate(g)
     return RigHand(mapping=mapping, geometry=g, rest_angles=q, hand_frame=H, forearm_frame=F, scale=scale,
-                   bone_lengths=lengths)
+                   bone_lengths=lengths, notes=notes)
+
+
+# A digit's last bone whose own length is off its neighbour's by more than this factor (either
+# way, against the hand's proportions) is not taken as anatomy: importers make leaf bones up.
+LEAF_TOLERANCE = 2.5
+
+
+def _segments(bones, chain, scale, proportions, notes):
+    """(segment lengths in metres, segment vectors in armature units) of a digit's chain.
+
+    A bone with a child in the chain spans from its head to its child's head (the joint
+    spacing: imported rigs' tails need not sit on the next joint); the last bone spans its
+    own head to tail, unless that length is off the segment before it by more than
+    LEAF_TOLERANCE against the hand's proportions (glTF, FBX and BVH importers invent leaf
+    lengths), when the proportions give it and ``notes`` says which bone."""
+    heads = [_vec(bones, b, "head") for b in chain]
+    spans = [heads[k + 1] - heads[k] for k in range(len(chain) - 1)]
+    last = _vec(bones, chain[-1], "tail") - heads[-1]
+    spans.append(last)
+    segs = [float(np.linalg.norm(v)) * scale for v in spans]
+    k = len(chain) - 1
+    if k >= 1 and segs[k - 1] > 0:
+        expected = segs[k - 1] * proportions[k] / proportions[k - 1]
+        if not expected / LEAF_TOLERANCE <= segs[k] <= expected * LEAF_TOLERANCE:
+            notes.append(
+                f"The last bone {chain[-1]!r} is {segs[k] / expected:.3g} times as long as its place in the hand "
+                f"implies (imported leaf bones often are): its length was taken from the hand's proportions "
+                f"({1000 * expected:.1f} mm)."
+            )
+            segs[k] = expected
+            spans[k] = last / max(np.linalg.norm(last), 1e-12) * expected / scale
+    for b, L in zip(chain, segs):
+        if L < 1e-4:
+            raise GeometryError(f"The bone {b!r} ends where the next finger joint starts: its segment is "
+                                f"{1000 * L:.3g} mm long.")
+    return segs, spans
 
 
 # A palm (wrist to knuckles) longer than this is a rig in other units than its scale says.
