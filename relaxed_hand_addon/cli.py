@@ -245,6 +245,9 @@ def run_bake(args, log=print):
         bake["armature"] = obj.name
         log(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
             f"{bake['frames'][1]}, {bake['keys_written']} keys in {bake['seconds']:.2f} s")
+        for side, at in bake.get("cuts", {}).items():
+            log(f"{obj.name} {side}: the animation cuts at frame(s) {', '.join(map(str, at))} (the forearm jumps "
+                "farther than an arm moves in a frame): the simulation restarted there from the relaxed pose")
         report["hands"] += [hand_report(obj, h, built.get(h.side)) for h in hands]
         report["bakes"].append(bake)
     if not report["bakes"]:

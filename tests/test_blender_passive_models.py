@@ -142,3 +142,42 @@ def test_command_line_warns_on_stderr_when_the_arm_is_in_ik_mode(built_file, tmp
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("relaxed_hand:")]
     assert len(err) == 1 and err[0].startswith("relaxed_hand: warning: metarig left hand: the arm is in IK mode")
     assert "IK_FK to 1" in err[0]
+
+
+def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
+    """A forearm that jumps 62 degrees between two frames (a cut, not a motion) restarts
+    from the relaxed pose there, says so, and keeps every joint inside its range."""
+    obj = reopen(built_file)
+    hand = hand_of(obj, "left")
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    obj.animation_data.action = bpy.data.actions.new("cut")
+    pb = obj.pose.bones[rig_hand.mapping.forearm]
+    pb.rotation_mode = "QUATERNION"
+    for frame, (inc, rot) in ((1, (0.2, 0.3)), (10, (0.2, 0.3)), (11, (0.2 - math.radians(62), 0.3)),
+                              (40, (0.2 - math.radians(62), 0.3))):
+        pose_forearm(obj, rig_hand, inc, rot)
+        pb.keyframe_insert("rotation_quaternion", frame=frame)
+    from relaxed_hand_addon.blender import baking
+    from relaxed_hand_addon.blender.anim_compat import object_fcurves
+
+    for fc in object_fcurves(obj):
+        for kp in fc.keyframe_points:
+            kp.interpolation = "CONSTANT"
+    report = baking.bake(bpy.context.scene, obj, [hand], "dynamic", frames=(1, 40))
+    assert report["cuts"] == {"left": [11]}
+    angles = []
+    for f in range(1, 41):
+        bpy.context.scene.frame_set(f)
+        angles.append(measured_angles(obj, rig_hand))
+    angles = np.array(angles)
+    lo, hi = np.asarray(km.hand.ranges).T
+    assert np.degrees(np.max(np.maximum(lo - angles, angles - hi))) < 0.5
+    # right after the cut the hand is at the relaxed pose of the new orientation
+    bpy.context.scene.frame_set(11)
+    q11 = measured_angles(obj, rig_hand)
+    inc, rot = armature.forearm_orientation(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
+    assert np.degrees(np.max(np.abs(q11 - km.lookup(inc, rot)))) < 2.0
+    # a brisk but real motion is not a cut: the sample's flick and twist
+    obj2 = reopen(built_file)
+    report = baking.bake(bpy.context.scene, obj2, None, "dynamic")
+    assert report["cuts"] == {}

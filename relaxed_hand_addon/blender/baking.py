@@ -100,8 +100,38 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     return tracks, states
 
 
-def solve(track, km, mode, preroll=0.0):
-    """DOF angles (K,23) for a track, at its whole (key) frames."""
+# A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
+# wrist moves more than CUT_DISTANCE_M, from one frame to the next, and CUT_RATIO times more
+# than in the frame before and the frame after (a fast gesture builds up and slows down; a cut
+# jumps between two calm frames).  The simulation restarts there from the relaxed pose.
+CUT_ANGLE_DEG = 35.0
+CUT_DISTANCE_M = 0.3
+CUT_RATIO = 3.0
+
+
+def cuts(track):
+    """Indices k into the track's whole frames where the step from frame k-1 to k is a cut."""
+    from ..core.rotations import rotation_log
+
+    at_keys = np.isin(track.frames, track.key_frames)
+    R, P = track.rotations[at_keys], track.positions[at_keys]
+    if len(R) < 2:
+        return []
+    turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=1))
+    move = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    out = []
+    for k in range(len(turn)):
+        around = [j for j in (k - 1, k + 1) if 0 <= j < len(turn)]
+        big_turn = turn[k] > CUT_ANGLE_DEG and all(turn[k] > CUT_RATIO * turn[j] for j in around)
+        big_move = move[k] > CUT_DISTANCE_M and all(move[k] > CUT_RATIO * move[j] for j in around)
+        if big_turn or big_move:
+            out.append(k + 1)
+    return out
+
+
+def solve(track, km, mode, preroll=0.0, cut_frames=()):
+    """DOF angles (K,23) for a track, at its whole (key) frames.  A dynamic solve restarts from
+    the relaxed pose at each index of ``cut_frames`` (see :func:`cuts`)."""
     at_keys = np.isin(track.frames, track.key_frames)
     if mode == "kinematic":
         inc, rot = core.orientation(track.rotations[at_keys])
@@ -111,7 +141,19 @@ def solve(track, km, mode, preroll=0.0):
 
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
-        q = core.simulate(km.hand, track.times, track.positions, matrix_to_quat(track.rotations), preroll=preroll)
+        keys = np.nonzero(at_keys)[0]
+        # Pieces between cuts, each from a whole frame to the whole frame before the next cut:
+        # the sub-frames inside a cut (the jump itself) are not simulated.
+        starts = [0] + [int(keys[k]) for k in cut_frames]
+        ends = [int(keys[k - 1]) + 1 for k in cut_frames] + [len(track.times)]
+        q = np.full((len(track.times), core.N_DOF), np.nan)
+        for n, (a, b) in enumerate(zip(starts, ends)):
+            if b - a < 2:  # a lone frame between two cuts: its relaxed pose
+                inc, rot = core.orientation(track.rotations[a:b])
+                q[a:b] = core.steady_states(km.hand, inc, rot)
+                continue
+            q[a:b] = core.simulate(km.hand, track.times[a:b], track.positions[a:b],
+                                   matrix_to_quat(track.rotations[a:b]), preroll=preroll if n == 0 else 0.0)
         return q[at_keys]
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
@@ -162,8 +204,12 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 break
         t_eval = time.perf_counter() - t_eval
         per_hand = []
+        restarts = {}
         for track, (hand, km, rig_hand, plan) in zip(tracks, states):
-            q = solve(track, km, mode, preroll)
+            cut_at = cuts(track) if mode == "dynamic" else []
+            if cut_at:
+                restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at]
+            q = solve(track, km, mode, preroll, cut_at)
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
@@ -182,6 +228,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "seconds": time.perf_counter() - t0,
         "scene_evaluation_seconds": t_eval,
         "key_writing_seconds": t_write,
+        # per hand, the frames where a cut in the animation restarted the simulation
+        "cuts": restarts,
     }
 
 
