@@ -303,3 +303,18 @@ def test_build_progress_can_cancel():
     with pytest.raises(Stop):
         core.build(core.default_hand(), rotation_step_deg=10, progress=progress)
     assert calls and max(calls) > 0.5
+
+
+def test_a_cancelled_build_leaves_no_simulation_running():
+    import threading
+
+    class Stop(Exception):
+        pass
+
+    def progress(f):
+        if f > 0.2:
+            raise Stop()
+
+    with pytest.raises(Stop):
+        core.build(core.default_hand(), rotation_step_deg=10, progress=progress)
+    assert not [t for t in threading.enumerate() if t.name == "relaxed_hand damping fit"]

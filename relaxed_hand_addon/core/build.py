@@ -29,20 +29,27 @@ def build(hand, set_points=None, deviations=None, passive="physiological", tenod
     statics_hand, pending = tune(hand, set_points=set_points, deviations=deviations, passive=passive,
                                  tenodesis=tenodesis, relaxation_times=relaxation_times, fit_damping=None)
     fitted = {}
+    stop = threading.Event()
 
     def fit():
         try:
-            fitted["result"] = fit_damping_factors(statics_hand, pending["times"])
+            fitted["result"] = fit_damping_factors(statics_hand, pending["times"], stop=stop)
         except BaseException as exc:  # re-raised in the caller's thread
             fitted["error"] = exc
 
     worker = threading.Thread(target=fit, name="relaxed_hand damping fit", daemon=True)
     worker.start()
-    # On an error (a cancel from ``progress``) the worker is left to finish on its own:
-    # its result is dropped, and waiting for it would only delay the cancel.
-    scale = {k: v for k, v in (stiffness_scale or {}).items() if v != 1.0}
-    grid_hand = scaled_stiffness(statics_hand, **scale) if scale else statics_hand
-    km = sample(grid_hand, rotation_step_deg=rotation_step_deg, progress=progress)
+    try:
+        scale = {k: v for k, v in (stiffness_scale or {}).items() if v != 1.0}
+        grid_hand = scaled_stiffness(statics_hand, **scale) if scale else statics_hand
+        km = sample(grid_hand, rotation_step_deg=rotation_step_deg, progress=progress)
+    except BaseException:
+        # A cancel (from ``progress``) or an error: the fit stops at its next release and
+        # is waited for, so no simulation outlives the build (one left running crashed
+        # Blender 4.5 later in the session).
+        stop.set()
+        worker.join()
+        raise
     worker.join()
     if "error" in fitted:
         raise fitted["error"]

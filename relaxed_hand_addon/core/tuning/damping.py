@@ -110,12 +110,18 @@ def _with_factors(hand, factors):
     return out
 
 
-def fit_damping_factors(hand, targets, tolerance=0.002):
+class Stopped(Exception):
+    """The caller asked the damping fit to stop (its ``stop`` event was set)."""
+
+
+def fit_damping_factors(hand, targets, tolerance=0.002, stop=None):
     """Fit the three damping factors (s) to the target relaxation times.
 
     Each factor is searched on the overdamped side, where the settling time
     grows monotonically with damping; two passes absorb the small coupling
     between the wrist and finger releases.  Returns (factors, simulated times).
+    ``stop``: a threading.Event; once set, the fit raises Stopped before its next
+    simulated release (for a build cancelled meanwhile).
     """
     from ..physics.dynamics import HandSim
 
@@ -127,6 +133,8 @@ def fit_damping_factors(hand, targets, tolerance=0.002):
     sim = HandSim(hand, forearm="fixed")
 
     def timed(trial, test, duration=3.0):
+        if stop is not None and stop.is_set():
+            raise Stopped()
         return relaxation_time(_with_factors(hand, trial), test, duration, releases[test], sim)
 
     for _pass in range(2):
