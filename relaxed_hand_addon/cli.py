@@ -13,7 +13,8 @@ bake IN.blend -o OUT.blend [--armature NAME] [--hands left,right] [--mode kinema
 info IN.blend   Armatures, detected hands and their mapping, stored models.
 demo [--out DIR]  The sample scene end to end: build, bake both modes, save, report, picture.
 
-Exit status 0 on success; 2 with one line on stderr for any bad input.
+Exit status 0 on success; 2 with one line on stderr for any bad input; 1 when OUT was
+written but a hand could not be built (one line on stderr per such hand; the others baked).
 """
 
 import argparse
@@ -122,8 +123,10 @@ def _armatures(name):
     return arms
 
 
-def _hands_to_bake(obj, sides, log, passive=None):
-    """Detect (if needed) and build (if needed) the requested hands of one armature."""
+def _hands_to_bake(obj, sides, log, passive=None, failed=None):
+    """Detect (if needed) and build (if needed) the requested hands of one armature.  With a
+    ``failed`` list, a hand that cannot be built is recorded there (armature, side, sentence)
+    instead of stopping the others."""
     from .blender import building, hand_cache
     from .core.errors import RelaxedHandError
 
@@ -148,14 +151,21 @@ def _hands_to_bake(obj, sides, log, passive=None):
                 needs_build = True
         if needs_build:
             t = time.perf_counter()
-            building.build_now(obj, hand)
+            try:
+                building.build_now(obj, hand)
+            except RelaxedHandError as exc:
+                if failed is None:
+                    raise
+                # This hand is left out; the others still bake.
+                failed.append((obj.name, hand.side, str(exc)))
+                continue
             hand_cache.clear()
             built[hand.side] = time.perf_counter() - t
             log(f"{obj.name} {hand.side}: {hand.status}")
             if hand.last_error:
                 log(f"{obj.name} {hand.side}: {hand.last_error}")
         out.append(hand)
-    if not out:
+    if not out and not (failed and any(f[0] == obj.name for f in failed)):
         raise CliError(f"the armature {obj.name!r} has no {' or '.join(sides)} hand")
     return out, built
 
@@ -236,10 +246,13 @@ def run_bake(args, log=print):
     _open(args.input)
     report = {"input": os.path.abspath(args.input), "output": os.path.abspath(args.output),
               "blender": bpy.app.version_string, "hands": [], "bakes": []}
+    failed = []
     for obj in _armatures(args.armature):
         if not args.armature and not _has_hands(obj):
             continue
-        hands, built = _hands_to_bake(obj, sides, log, args.passive)
+        hands, built = _hands_to_bake(obj, sides, log, args.passive, failed)
+        if not hands:
+            continue
         _warn_ik(obj, hands)
         bake = baking.bake(bpy.context.scene, obj, hands, args.mode, frames, args.preroll)
         bake["armature"] = obj.name
@@ -250,14 +263,19 @@ def run_bake(args, log=print):
                 "farther than an arm moves in a frame): the simulation restarted there from the relaxed pose")
         report["hands"] += [hand_report(obj, h, built.get(h.side)) for h in hands]
         report["bakes"].append(bake)
+    report["failed"] = [{"armature": a, "side": side, "error": why} for a, side, why in failed]
     if not report["bakes"]:
+        if failed:
+            raise CliError(f"no hand could be baked: the {failed[0][1]} hand of {failed[0][0]!r}: {failed[0][2]}")
         raise CliError("no armature in the file has a hand")
     save_atomically(args.output)
     log(f"wrote {os.path.abspath(args.output)}")
     if args.report:
         _write_json(args.report, report)
         log(f"report -> {os.path.abspath(args.report)}")
-    return 0
+    for armature_name, side, why in failed:
+        print(f"relaxed_hand: error: the {side} hand of {armature_name!r} was not baked: {why}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _warn_ik(obj, hands):
@@ -381,7 +399,7 @@ def run_demo(args, log=print):
 
 
 def main(argv=None):
-    """Run a command; returns the exit status (0, or 2 for bad input)."""
+    """Run a command; returns the exit status (0; 1 if a bake left a hand out; 2 for bad input)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     try:

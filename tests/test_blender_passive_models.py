@@ -181,3 +181,28 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     obj2 = reopen(built_file)
     report = baking.bake(bpy.context.scene, obj2, None, "dynamic")
     assert report["cuts"] == {}
+
+
+def test_a_bad_hand_does_not_stop_the_good_one(built_file, tmp_path, capsys):
+    # The left hand mapped by hand onto a bone the rig does not have: the right still bakes.
+    obj = reopen(built_file)
+    left = hand_of(obj, "left")
+    left.manual_mapping = True
+    left.bone_hand = "no_such_bone"
+    left.model_data = ""
+    bad_file = str(tmp_path / "bad.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=bad_file)
+    out, report = tmp_path / "o.blend", tmp_path / "r.json"
+    code = cli.main(["bake", bad_file, "-o", str(out), "--frames", "1:4", "--report", str(report)])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("relaxed_hand:")]
+    assert code == 1 and out.exists()
+    assert len(err) == 1 and err[0].startswith("relaxed_hand: error: the left hand of 'metarig' was not baked: ")
+    assert "'no_such_bone'" in err[0]
+    data = json.loads(report.read_text())
+    assert data["bakes"][0]["hands"] == ["right"] and data["failed"][0]["side"] == "left"
+    # The right hand's keys are there, nothing for the left.
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    from relaxed_hand_addon.blender.anim_compat import object_fcurves
+
+    paths = {fc.data_path for fc in object_fcurves(bpy.data.objects["metarig"]) if "rotation" in fc.data_path}
+    assert any('"hand.R"' in p for p in paths) and not any('"f_index.02.L"' in p for p in paths)
