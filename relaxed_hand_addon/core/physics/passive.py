@@ -74,73 +74,56 @@ class TendonSprings:
         return (q + self.coupling * q[:, self.partner])[:, :, None]
 
     def _stretch(self, q):
+        """(stretch past each spring's dead band (N,23,S), which springs act (N,23,S))."""
         L = self.lengths(q)
-        return np.maximum(L - self.upper, 0.0) + np.minimum(L - self.lower, 0.0)
+        over, under = L - self.upper, L - self.lower
+        above, below = over > 0.0, under < 0.0
+        return np.where(above, over, 0.0) + np.where(below, under, 0.0), above | below
 
-    def energy(self, q):
-        """Potential (N,) of the springs at poses q (N,23)."""
-        s = self._stretch(q)
-        return 0.5 * np.sum(self.stiffness * s * s, axis=(1, 2))
+    def _torques(self, F):
+        """Joint torques (N,23) from the blocks' tendon forces F (N,23)."""
+        torques = -F
+        coupled = np.nonzero(self.coupling)[0]
+        if len(coupled):
+            np.add.at(torques.T, self.partner[coupled], -(F[:, coupled] * self.coupling[coupled]).T)
+        return torques
 
     def block_forces(self, q):
         """(N,23): each block's tendon force (its springs summed; positive = pulls L down)."""
-        return np.sum(self.stiffness * self._stretch(q), axis=2)
+        return np.sum(self.stiffness * self._stretch(q)[0], axis=2)
 
-    def gradient(self, q):
-        """dV/dq (N,23): minus the passive joint torques."""
-        F = self.block_forces(q)
-        g = F.copy()
-        coupled = self.coupling != 0.0
-        if coupled.any():
-            np.add.at(g.T, self.partner[coupled], (F[:, coupled] * self.coupling[coupled]).T)
-        return g
+    def block_stiffness(self, q):
+        """(N,23): each block's active stiffness dF/dL at q."""
+        return np.sum(np.where(self._stretch(q)[1], self.stiffness, 0.0), axis=2)
+
+    def energy(self, q):
+        """Potential (N,) of the springs at poses q (N,23)."""
+        stretch = self._stretch(q)[0]
+        return 0.5 * np.sum(self.stiffness * stretch * stretch, axis=(1, 2))
+
+    def torques(self, q):
+        """Passive joint torques (N,23) (what MuJoCo's qfrc_spring holds)."""
+        return self._torques(self.block_forces(q))
 
     def evaluate(self, q):
         """(energy (N,), torques (N,23), Hessian d2V/dq2 (N,23,23)) at poses q (N,23), in one pass."""
         q = np.atleast_2d(q)
-        L = (q + self.coupling * q[:, self.partner])[:, :, None]
-        over, under = L - self.upper, L - self.lower
-        above, below = over > 0.0, under < 0.0
-        stretch = np.where(above, over, 0.0) + np.where(below, under, 0.0)
+        stretch, acting = self._stretch(q)
         k_stretch = self.stiffness * stretch
         energy = 0.5 * np.sum(k_stretch * stretch, axis=(1, 2))
-        F = np.sum(k_stretch, axis=2)
-        kappa = np.sum(np.where(above | below, self.stiffness, 0.0), axis=2)
-        torques = -F
+        torques = self._torques(np.sum(k_stretch, axis=2))
+        kappa = np.sum(np.where(acting, self.stiffness, 0.0), axis=2)
         H = np.zeros((len(q), N_DOF, N_DOF))
         diag = np.arange(N_DOF)
         H[:, diag, diag] = kappa
         coupled = np.nonzero(self.coupling)[0]
         if len(coupled):
             p, c = self.partner[coupled], self.coupling[coupled]
-            np.add.at(torques.T, p, -(F[:, coupled] * c).T)
             cross = kappa[:, coupled] * c
             H[:, coupled, p] += cross
             H[:, p, coupled] += cross
             np.add.at(H, (slice(None), p, p), cross * c)
         return energy, torques, H
-
-    def torques(self, q):
-        """Passive joint torques (N,23) (what MuJoCo's qfrc_spring holds)."""
-        return -self.gradient(q)
-
-    def block_stiffness(self, q):
-        """(N,23): each block's active stiffness dF/dL at q."""
-        L = self.lengths(q)
-        active = (L > self.upper) | (L < self.lower)
-        return np.sum(np.where(active, self.stiffness, 0.0), axis=2)
-
-    def add_hessian(self, H, q):
-        """H (N,23,23) += d2V/dq2 at q."""
-        kappa = self.block_stiffness(q)
-        diag = np.arange(N_DOF)
-        H[:, diag, diag] += kappa
-        for i in np.nonzero(self.coupling)[0]:
-            p, c = int(self.partner[i]), float(self.coupling[i])
-            H[:, i, p] += c * kappa[:, i]
-            H[:, p, i] += c * kappa[:, i]
-            H[:, p, p] += c * c * kappa[:, i]
-        return H
 
     def joint_springs(self):
         """(stiffness (23,), springref (23,)) of the springs MuJoCo can hold as plain joint
