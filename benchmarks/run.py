@@ -132,11 +132,25 @@ def step_costs():
     return out
 
 
+def size_benchmarks(lengths=(0.021, 0.189, 0.5)):
+    """Build time (core.build, 2-degree grid) and dynamic speed of the default model at several
+    hand sizes (a character's size, or an object scale read through to metres)."""
+    out = {}
+    for length in lengths:
+        geometry = core.default_hand("right", hand_length=length)
+        t = time.perf_counter()
+        km = core.build(geometry)
+        out[f"{length:g} m"] = {"build_seconds": time.perf_counter() - t,
+                                "dynamic_realtime_factor": realtime_factor(km.hand)}
+    return out
+
+
 def core_benchmarks(sweep=True):
     return {
         "physiological": model_benchmarks("physiological"),
         "paper": model_benchmarks("paper", sweep=sweep),
         "mujoco_step": step_costs(),
+        "hand_sizes": size_benchmarks(),
     }
 
 
