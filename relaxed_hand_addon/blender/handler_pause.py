@@ -29,4 +29,4 @@ def frame_handlers_paused():
     finally:
         for i, h in taken:
             if not any(x is h for x in handlers):
-                handlers.insert(min(i, len(handlers)), h) if hasattr(handlers, "insert") else handlers.append(h)
+                handlers.insert(min(i, len(handlers)), h)

@@ -7,7 +7,7 @@ pose below it (extrapolated along the last two), because a Newton solve
 started near its answer takes three or four iterations where one started from
 the set points takes a dozen; the climb also keeps the answer the one reached
 along the paper's sampling path should a user's settings make a hand bistable
-again (:func:`..tuning.physiological` is checked for one rest pose).
+again (the default hand is tested for one rest pose everywhere).
 """
 
 import math

@@ -18,7 +18,7 @@ import numpy as np
 from ..blas_threads import one_blas_thread
 from ..errors import TuningError
 from ..hand import mjcf, paper_data
-from ..hand.dofs import DAMPING_GROUPS, DOF_NAMES, N_DOF, damping_group, dof_group
+from ..hand.dofs import DAMPING_GROUPS, DOF_NAMES, N_DOF, dof_group
 from ..hand.dofs import default_deviations, default_rest_angles, joint_ranges
 from ..hand.geometry import validate
 from .calibration import calibration_gravity, calibration_members, calibration_residuals, checked_inputs
@@ -111,7 +111,6 @@ def tune(
 def with_damping(hand_k, pending, factors, measured):
     """The tuned hand with its damping factors and its report (``tune``'s last step)."""
     ks = np.asarray(hand_k.stiffness)
-    kd = np.array([factors[damping_group(n)] * ks[i] for i, n in enumerate(DOF_NAMES)])
     residuals = pending["residuals"]
     report = {
         "hand_mass_kg": mjcf.hand_mass(mjcf.compile_model(hand_k.mjcf("fixed"))),
@@ -129,11 +128,7 @@ def with_damping(hand_k, pending, factors, measured):
         "passive_law": pending["law"],
         "tuning_seconds": time.perf_counter() - pending["started"],
     }
-    out = replace(hand_k, damping=tuple(kd), damping_factors=factors, report=report)
-    object.__setattr__(out, "_tree", hand_k.tree)
-    if hand_k.springs is not None:
-        object.__setattr__(out, "_springs", hand_k.springs)
-    return out
+    return hand_k.with_damping_factors(factors, report)
 
 
 def _paper_law_report(qd, ks, dev):

@@ -10,13 +10,12 @@ stiffness K0 there.
 """
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from ..errors import TuningError
 from ..hand import mjcf, paper_data
-from ..hand.dofs import DAMPING_GROUPS, DOF_INDEX, DOF_NAMES, FINGERS, damping_group
+from ..hand.dofs import DAMPING_GROUPS, DOF_INDEX, DOF_NAMES, FINGERS
 from ..physics.statics import equilibrium
 from .calibration import calibration_gravity
 
@@ -100,16 +99,6 @@ def relaxation_time(hand, test, duration=3.0, release=None, sim=None):
     return float(t[k] + frac * (t[k + 1] - t[k]))
 
 
-def _with_factors(hand, factors):
-    ks = np.asarray(hand.stiffness)
-    kd = np.array([factors[damping_group(n)] * ks[i] for i, n in enumerate(DOF_NAMES)])
-    out = replace(hand, damping=tuple(kd), damping_factors=dict(factors))
-    object.__setattr__(out, "_tree", hand.tree)  # damping changes neither the statics nor the springs
-    if hand.springs is not None:
-        object.__setattr__(out, "_springs", hand.springs)
-    return out
-
-
 class Stopped(Exception):
     """The caller asked the damping fit to stop (its ``stop`` event was set)."""
 
@@ -135,7 +124,7 @@ def fit_damping_factors(hand, targets, tolerance=0.002, stop=None):
     def timed(trial, test, duration=3.0):
         if stop is not None and stop.is_set():
             raise Stopped()
-        return relaxation_time(_with_factors(hand, trial), test, duration, releases[test], sim)
+        return relaxation_time(hand.with_damping_factors(trial), test, duration, releases[test], sim)
 
     for _pass in range(2):
         for group, test in test_of.items():

@@ -1,12 +1,12 @@
 """A tuned hand: its geometry, its passive joints (the paper's or the physiological law), damping."""
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..errors import TuningError
 from ..hand import mjcf
-from ..hand.dofs import DOF_INDEX, N_DOF
+from ..hand.dofs import DOF_INDEX, DOF_NAMES, N_DOF, damping_group
 from ..hand.geometry import HandGeometry
 from ..physics import passive
 from ..physics.tree import Tree
@@ -66,6 +66,18 @@ class TunedHand:
                                       self.coupling, np.full(N_DOF, TENODESIS_PARTNER))
             object.__setattr__(self, "_springs", s)
         return s
+
+    def with_damping_factors(self, factors, report=None):
+        """This hand with damping kd = factor x stiffness per damping group (and ``report`` if
+        given); its statics tree and springs carry over, since damping changes neither."""
+        ks = np.asarray(self.stiffness)
+        kd = np.array([factors[damping_group(n)] * ks[i] for i, n in enumerate(DOF_NAMES)])
+        out = replace(self, damping=tuple(kd), damping_factors=dict(factors),
+                      report=self.report if report is None else report)
+        object.__setattr__(out, "_tree", self.tree)
+        if self.springs is not None:
+            object.__setattr__(out, "_springs", self.springs)
+        return out
 
     def statics_args(self):
         """The passive-law arguments of :func:`..physics.statics.equilibrium` after gravity:
