@@ -11,6 +11,8 @@ and the command line (:mod:`.cli`) on top.  Importing the package does not
 import bpy, so the core and the rig reading can be used from any Python.
 """
 
+__version__ = "0.1.0"  # the same as blender_manifest.toml and pyproject.toml (a test checks)
+
 
 def register():
     from . import blender

@@ -6,15 +6,22 @@
 
 Commands
 --------
+build IN.blend -o OUT.blend [--armature NAME] [--hands left,right] [--passive physiological|paper]
+      [--grid-step DEG] [--force] [--report R.json]
+     Build and store the hands' models (those not up to date), write OUT atomically.
 bake IN.blend -o OUT.blend [--armature NAME] [--hands left,right] [--mode kinematic|dynamic]
-     [--frames A:B] [--preroll S] [--passive physiological|paper] [--report R.json]
-     Build the hands that have no (fitting) stored model, bake, write OUT atomically.
-     IN is never modified.
+     [--frames A:B] [--preroll 24f|1.0s] [--passive physiological|paper] [--report R.json]
+     Bake, building the hands that have no (fitting) stored model first; write OUT atomically.
+bake-many SHOT.blend... [--shot-list FILE] --out-dir DIR [--jobs N] [--mode M] [--hands H]
+     [--preroll D] [--passive P] [--force] [--report R.json] [--command CMD]
+     One worker process per shot, N at a time; shots whose output is up to date are skipped.
 info IN.blend   Armatures, detected hands and their mapping, stored models.
 demo [--out DIR]  The sample scene end to end: build, bake both modes, save, report, picture.
 
+IN is never modified.  On a terminal, long work shows a progress bar with an ETA.
 Exit status 0 on success; 2 with one line on stderr for any bad input; 1 when OUT was
-written but a hand could not be built (one line on stderr per such hand; the others baked).
+written but a hand could not be built (one line on stderr per such hand; the others baked),
+or when a shot of bake-many failed (one line on stderr per shot; the others baked).
 """
 
 import argparse
@@ -36,22 +43,51 @@ class _Parser(argparse.ArgumentParser):
         raise CliError(message)
 
 
+def _common(p, passive_help):
+    p.add_argument("input", metavar="IN.blend")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.blend")
+    p.add_argument("--armature", help="the armature object (default: every one with hands)")
+    p.add_argument("--hands", default="left,right", help="left, right or left,right (default)")
+    p.add_argument("--passive", choices=("physiological", "paper"), help=passive_help)
+    p.add_argument("--report", metavar="R.json", help="write a JSON report")
+
+
+def _bake_options(p):
+    p.add_argument("--mode", default="kinematic", help="kinematic (default) or dynamic")
+    p.add_argument("--preroll", metavar="DURATION",
+                   help="dynamic only: simulate holding the first pose this long first: frames (24f, or 24) "
+                        "or seconds (1.0s)")
+
+
 def build_parser():
     parser = _Parser(prog="relaxed_hand", description="Relaxed Hand: passive hands under gravity.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    build = sub.add_parser("build", help="build and store the hands' models in a copy of a .blend")
+    _common(build, "the passive joint model (default: each hand's own setting)")
+    build.add_argument("--grid-step", type=float, metavar="DEG",
+                       help="grid spacing in degrees: 1, 2 (default), 3, 5, 6 or 10")
+    build.add_argument("--force", action="store_true", help="rebuild models that are up to date too")
+    build.set_defaults(run=run_build)
     bake = sub.add_parser("bake", help="bake relaxed hands into a copy of a .blend")
-    bake.add_argument("input", metavar="IN.blend")
-    bake.add_argument("-o", "--output", required=True, metavar="OUT.blend")
-    bake.add_argument("--armature", help="the armature object to bake (default: every one with hands)")
-    bake.add_argument("--hands", default="left,right", help="left, right or left,right (default)")
-    bake.add_argument("--mode", default="kinematic", help="kinematic (default) or dynamic")
+    _common(bake, "the passive joint model; a stored model of the other one is rebuilt "
+                  "(default: each hand's own setting, and stored models as they are)")
+    _bake_options(bake)
     bake.add_argument("--frames", help="A:B, inclusive (default: the scene's range)")
-    bake.add_argument("--preroll", type=float, default=0.0, help="seconds holding the first pose (dynamic)")
-    bake.add_argument("--passive", choices=("physiological", "paper"),
-                      help="the passive joint model; a stored model of the other one is rebuilt "
-                           "(default: each hand's own setting, and stored models as they are)")
-    bake.add_argument("--report", metavar="R.json", help="write a JSON report")
     bake.set_defaults(run=run_bake)
+    many = sub.add_parser("bake-many", help="bake many shots in parallel worker processes")
+    many.add_argument("shots", nargs="*", metavar="SHOT.blend")
+    many.add_argument("--shot-list", metavar="FILE",
+                      help="a text file of shot paths, one per line (# comments; relative to the file)")
+    many.add_argument("--out-dir", required=True, metavar="DIR", help="where OUT/<shot name> is written")
+    many.add_argument("--jobs", type=int, help="worker processes (default: the machine's cores)")
+    many.add_argument("--hands", default="left,right", help="left, right or left,right (default)")
+    many.add_argument("--passive", choices=("physiological", "paper"), help="as for bake")
+    _bake_options(many)
+    many.add_argument("--force", action="store_true", help="bake shots whose output is up to date too")
+    many.add_argument("--report", metavar="R.json", help="write a JSON summary")
+    many.add_argument("--command", dest="worker_command", metavar="CMD",
+                      help="how a worker runs Relaxed Hand (default: this same Blender or Python)")
+    many.set_defaults(run=run_bake_many)
     info = sub.add_parser("info", help="armatures, hands and stored models of a .blend")
     info.add_argument("input", metavar="IN.blend")
     info.set_defaults(run=run_info)
@@ -65,15 +101,6 @@ def build_parser():
 # --- shared steps ------------------------------------------------------------------
 
 
-def _ensure_registered():
-    import bpy
-
-    if not hasattr(bpy.types.Object, "relaxed_hand"):
-        from . import blender
-
-        blender.register()
-
-
 def _open(path):
     import bpy
 
@@ -83,7 +110,9 @@ def _open(path):
         bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
     except RuntimeError as exc:
         raise CliError(f"cannot open {path}: {str(exc).strip().splitlines()[-1]}") from None
-    _ensure_registered()
+    from .api import ensure_registered
+
+    ensure_registered()
 
 
 def _parse_frames(text):
@@ -123,79 +152,6 @@ def _armatures(name):
     return arms
 
 
-def _hands_to_bake(obj, sides, log, passive=None, failed=None):
-    """Detect (if needed) and build (if needed) the requested hands of one armature.  With a
-    ``failed`` list, a hand that cannot be built is recorded there (armature, side, sentence)
-    instead of stopping the others."""
-    from .blender import building, hand_cache
-    from .core.errors import RelaxedHandError
-
-    if not len(obj.relaxed_hand.hands):
-        building.detect_into(obj)
-    out, built = [], {}
-    for hand in obj.relaxed_hand.hands:
-        if hand.side not in sides:
-            continue
-        if passive is not None:
-            hand.passive_model = passive
-        needs_build = not hand.model_id
-        if not needs_build:
-            try:
-                km = hand_cache.hand_state(obj, hand)[0]
-                differ = building.settings_differ(hand, km.hand) if passive is not None else ""
-                if differ:
-                    log(f"{obj.name} {hand.side}: {differ[:-1]}: rebuilding.")
-                    needs_build = True
-            except RelaxedHandError as exc:
-                log(f"{obj.name} {hand.side}: {exc} Rebuilding.")
-                needs_build = True
-        if needs_build:
-            t = time.perf_counter()
-            try:
-                building.build_now(obj, hand)
-            except RelaxedHandError as exc:
-                if failed is None:
-                    raise
-                # This hand is left out; the others still bake.
-                failed.append((obj.name, hand.side, str(exc)))
-                continue
-            hand_cache.clear()
-            built[hand.side] = time.perf_counter() - t
-            log(f"{obj.name} {hand.side}: {hand.status}")
-            if hand.last_error:
-                log(f"{obj.name} {hand.side}: {hand.last_error}")
-        out.append(hand)
-    if not out and not (failed and any(f[0] == obj.name for f in failed)):
-        raise CliError(f"the armature {obj.name!r} has no {' or '.join(sides)} hand")
-    return out, built
-
-
-def hand_report(obj, hand, build_seconds=None):
-    """The report entry of one hand (documented in the README)."""
-    from .blender import hand_cache
-
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
-    tuned = km.hand
-    rep = tuned.report
-    return {
-        "armature": obj.name,
-        "side": hand.side,
-        "mapping": rig_hand.mapping.to_dict(),
-        "stiffness_N_m_per_rad": rep.get("stiffness_N_m_per_rad"),
-        "damping_factors_s": tuned.damping_factors,
-        "relaxation_time_simulated_s": rep.get("relaxation_time_simulated_s"),
-        "calibration_residual_deg": rep.get("calibration_residual_deg"),
-        "hand_mass_kg": rep.get("hand_mass_kg"),
-        "passive_model": tuned.passive,
-        "tenodesis": bool(tuned.tenodesis),
-        "passive_law": rep.get("passive_law"),
-        "model_bytes": len(hand.model_data) * 3 // 4,
-        "grid": list(km.shape),
-        "grid_step_deg": km.step_deg,
-        "build_seconds": build_seconds if build_seconds is not None else km.build_seconds,
-    }
-
-
 def save_atomically(path):
     """Save the open file as ``path`` via a temp file renamed into place."""
     import bpy
@@ -230,39 +186,87 @@ def _write_json(path, data):
 # --- commands --------------------------------------------------------------------
 
 
-def run_bake(args, log=print):
+def _check_output(args):
+    if os.path.abspath(args.output) == os.path.abspath(args.input):
+        raise CliError("the output must be another file: the input is never modified")
+    folder = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(folder):
+        raise CliError(f"the output folder {folder} does not exist")
+    if getattr(args, "report", None) and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
+        raise CliError(f"the report folder {os.path.dirname(os.path.abspath(args.report))} does not exist")
+
+
+def _report_head(args):
     import bpy
 
+    from . import __version__
+
+    return {"input": os.path.abspath(args.input), "output": os.path.abspath(args.output),
+            "blender": bpy.app.version_string, "relaxed_hand": __version__, "hands": [], "failed": []}
+
+
+def _for_each_armature(args, sides, call, progress):
+    """Run ``call(obj, share)`` (an api call) on each armature to work on; returns the results
+    and the failed hands as (armature, side, sentence).  ``share`` is the armature's slice of
+    the progress bar."""
+    from .core.errors import NoHandError
+
+    objs = [o for o in _armatures(args.armature) if args.armature or _has_hands(o)]
+    results, failed = [], []
+    for n, obj in enumerate(objs):
+        share = (lambda f, n=n: progress.update((n + f) / len(objs), obj.name))
+        try:
+            result = call(obj, share)
+        except NoHandError as exc:
+            if args.armature or len(objs) == 1:
+                raise CliError(_lower_first(str(exc)).rstrip(".")) from None
+            continue  # another armature of the file has the hands asked for
+        for line in result.messages:
+            progress.line(line)
+        failed += [(obj.name, side, why) for side, why in result.failed.items()]
+        results.append(result)
+    return results, failed
+
+
+def _lower_first(text):
+    return text[:1].lower() + text[1:]
+
+
+def _print_failed(failed, what):
+    for armature_name, side, why in failed:
+        print(f"relaxed_hand: error: the {side} hand of {armature_name!r} was not {what}: {why}", file=sys.stderr)
+
+
+def run_bake(args, log=print):
+    from . import api
     from .blender import baking
+    from .progress import Progress
 
     frames = _parse_frames(args.frames)
     sides = _parse_hands(args.hands)
     if args.mode not in baking.MODES:
         raise CliError(f"bad --mode {args.mode!r}: use kinematic or dynamic")
-    if os.path.abspath(args.output) == os.path.abspath(args.input):
-        raise CliError("the output must be another file: the input is never modified")
-    if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
-        raise CliError(f"the report folder {os.path.dirname(os.path.abspath(args.report))} does not exist")
+    if args.preroll is not None and args.mode == "kinematic":
+        raise CliError("--preroll applies to dynamic bakes only: drop it, or add --mode dynamic")
+    preroll = _parse_preroll(args.preroll)
+    _check_output(args)
     _open(args.input)
-    report = {"input": os.path.abspath(args.input), "output": os.path.abspath(args.output),
-              "blender": bpy.app.version_string, "hands": [], "bakes": []}
-    failed = []
-    for obj in _armatures(args.armature):
-        if not args.armature and not _has_hands(obj):
-            continue
-        hands, built = _hands_to_bake(obj, sides, log, args.passive, failed)
-        if not hands:
-            continue
-        _warn_ik(obj, hands)
-        bake = baking.bake(bpy.context.scene, obj, hands, args.mode, frames, args.preroll)
-        bake["armature"] = obj.name
-        log(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
-            f"{bake['frames'][1]}, {bake['keys_written']} keys in {bake['seconds']:.2f} s")
-        for side, at in bake.get("cuts", {}).items():
-            log(f"{obj.name} {side}: the animation cuts at frame(s) {', '.join(map(str, at))} (the forearm jumps "
-                "farther than an arm moves in a frame): the simulation restarted there from the relaxed pose")
-        report["hands"] += [hand_report(obj, h, built.get(h.side)) for h in hands]
-        report["bakes"].append(bake)
+    report = {**_report_head(args), "bakes": []}
+    with Progress(f"baking {os.path.basename(args.input)}") as progress:
+        def bake_one(obj, share):
+            result = api.bake(obj, sides, args.mode, frames, preroll, passive=args.passive, keep_going=True,
+                              progress=share)
+            _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
+            bake = result.bake
+            progress.line(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
+                          f"{bake['frames'][1]}, {bake['keys_written']} keys in {bake['seconds']:.2f} s"
+                          + ("" if result.built else " (stored models)"))
+            return result
+
+        results, failed = _for_each_armature(args, sides, bake_one, progress)
+    for result in results:
+        report["hands"] += list(result.hands.values())
+        report["bakes"].append(result.bake)
     report["failed"] = [{"armature": a, "side": side, "error": why} for a, side, why in failed]
     if not report["bakes"]:
         if failed:
@@ -273,9 +277,118 @@ def run_bake(args, log=print):
     if args.report:
         _write_json(args.report, report)
         log(f"report -> {os.path.abspath(args.report)}")
-    for armature_name, side, why in failed:
-        print(f"relaxed_hand: error: the {side} hand of {armature_name!r} was not baked: {why}", file=sys.stderr)
+    _print_failed(failed, "baked")
     return 1 if failed else 0
+
+
+def run_build(args, log=print):
+    from . import api
+    from .progress import Progress
+
+    sides = _parse_hands(args.hands)
+    _check_output(args)
+    _open(args.input)
+    report = _report_head(args)
+    with Progress(f"building {os.path.basename(args.input)}") as progress:
+        def build_one(obj, share):
+            result = api.build(obj, sides, passive=args.passive, grid_step=args.grid_step, force=args.force,
+                               keep_going=True, progress=share)
+            _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
+            for side in result.up_to_date:
+                progress.line(f"{obj.name} {side}: the stored model is up to date (--force rebuilds it)")
+            return result
+
+        results, failed = _for_each_armature(args, sides, build_one, progress)
+    for result in results:
+        report["hands"] += list(result.hands.values())
+    report["failed"] = [{"armature": a, "side": side, "error": why} for a, side, why in failed]
+    if not report["hands"]:
+        if failed:
+            raise CliError(f"no hand could be built: the {failed[0][1]} hand of {failed[0][0]!r}: {failed[0][2]}")
+        raise CliError("no armature in the file has a hand")
+    save_atomically(args.output)
+    log(f"wrote {os.path.abspath(args.output)}")
+    if args.report:
+        _write_json(args.report, report)
+        log(f"report -> {os.path.abspath(args.report)}")
+    _print_failed(failed, "built")
+    return 1 if failed else 0
+
+
+def run_bake_many(args, log=print):
+    """Bake shots in parallel worker processes (see :mod:`.batch`); exit 1 if any shot failed."""
+    from . import batch
+    from .progress import Progress
+
+    sides = _parse_hands(args.hands)
+    if args.mode not in ("kinematic", "dynamic"):
+        raise CliError(f"bad --mode {args.mode!r}: use kinematic or dynamic")
+    if args.preroll is not None and args.mode == "kinematic":
+        raise CliError("--preroll applies to dynamic bakes only: drop it, or add --mode dynamic")
+    _parse_preroll(args.preroll)
+    jobs = (os.cpu_count() or 1) if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise CliError(f"bad --jobs {args.jobs}: use 1 or more worker processes")
+    if args.report and not os.path.isdir(os.path.dirname(os.path.abspath(args.report))):
+        raise CliError(f"the report folder {os.path.dirname(os.path.abspath(args.report))} does not exist")
+    try:
+        inputs = list(args.shots) + (batch.read_shot_list(args.shot_list) if args.shot_list else [])
+        shots = batch.plan(inputs, args.out_dir)
+    except batch.BatchError as exc:
+        raise CliError(str(exc)) from None
+    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise CliError(f"--out-dir {args.out_dir} is a file, not a folder")
+    os.makedirs(args.out_dir, exist_ok=True)
+    options = {"mode": args.mode, "hands": ",".join(sides), "preroll": args.preroll, "passive": args.passive}
+    command = batch.worker_command(args.worker_command)
+    runner = batch.Batch(shots, options, min(jobs, len(shots)), command, force=args.force)
+    t0 = time.perf_counter()
+    progress = Progress(f"bake-many ({runner.jobs} jobs)")
+    width = len(str(len(shots)))
+
+    def done(shot, n, total):
+        if shot.status == "baked":
+            keys = sum(b.get("keys_written", 0) for b in shot.report.get("bakes", []))
+            what = f"baked {keys} keys in {shot.seconds:.1f} s -> {shot.output}"
+        elif shot.status == "skipped":
+            what = f"skipped: up to date ({shot.output}; --force bakes it again)"
+        else:
+            what = f"FAILED: {shot.reason}"
+        progress.line(f"[{n:{width}d}/{total}] {shot.name}: {what}")
+        progress.update(n / total, f"{n}/{total} shots")
+
+    try:
+        with progress:
+            runner.run(on_done=done, on_tick=lambda n, total: progress.update(n / total, f"{n}/{total} shots"))
+    except KeyboardInterrupt:
+        print("relaxed_hand: error: interrupted; the shots being baked were stopped and left unwritten",
+              file=sys.stderr)
+        return 130
+    seconds = time.perf_counter() - t0
+    result = batch.summary(shots, runner.jobs, seconds)
+    log(f"bake-many: {result['baked']} baked, {result['skipped']} skipped, {result['failed']} failed "
+        f"in {seconds:.1f} s with {runner.jobs} job(s)")
+    for shot in shots:
+        if shot.status == "failed":
+            print(f"relaxed_hand: error: {shot.input}: {shot.reason}", file=sys.stderr)
+    if args.report:
+        _write_json(args.report, result)
+        log(f"report -> {os.path.abspath(args.report)}")
+    return 1 if result["failed"] else 0
+
+
+def _parse_preroll(text):
+    """The --preroll text checked for its form (converted to seconds with the scene's rate later)."""
+    from . import api
+    from .core.errors import RelaxedHandError
+
+    if text is None:
+        return 0
+    try:
+        api.parse_duration(text, 24.0)
+    except RelaxedHandError as exc:
+        raise CliError(f"bad --preroll {text!r}: {_lower_first(str(exc)).rstrip('.')}") from None
+    return text
 
 
 def _warn_ik(obj, hands):
@@ -360,6 +473,7 @@ def run_demo(args, log=print):
     """The sample scene end to end (what ``make demo`` runs)."""
     import bpy
 
+    from . import api
     from .blender import baking
 
     out = os.path.abspath(args.out)
@@ -370,7 +484,10 @@ def run_demo(args, log=print):
                        "the installed extension does not ship it")
     _open(sample)
     obj = bpy.data.objects["metarig"]
-    hands, built = _hands_to_bake(obj, ["left", "right"], log)
+    built = api.build(obj)
+    for line in built.messages:
+        log(line)
+    hands = list(obj.relaxed_hand.hands)
     scene = bpy.context.scene
     original = obj.animation_data.action
     report = {"input": sample, "blender": bpy.app.version_string, "hands": [], "bakes": []}
@@ -384,7 +501,7 @@ def run_demo(args, log=print):
             kept = bpy.data.actions[bake["action"]]
             kept.use_fake_user = True  # keep the kinematic bake beside the dynamic one
             baking.restore_original(obj)
-    report["hands"] = [hand_report(obj, h, built.get(h.side)) for h in hands]
+    report["hands"] = list(built.hands.values())
     blend = save_atomically(os.path.join(out, "gesture_relaxed.blend"))
     report["output"] = blend
     log(f"wrote {blend}")
@@ -405,7 +522,7 @@ def main(argv=None):
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "run", None):
-            raise CliError("no command given: use bake, info or demo (see --help)")
+            raise CliError("no command given: use build, bake, bake-many, info or demo (see --help)")
         return args.run(args)
     except CliError as exc:
         print(f"relaxed_hand: error: {exc}", file=sys.stderr)

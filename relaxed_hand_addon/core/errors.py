@@ -23,3 +23,7 @@ class ModelFileError(RelaxedHandError):
 
 class TrajectoryError(RelaxedHandError):
     """A forearm trajectory is malformed (shapes, non-finite values, time order)."""
+
+
+class NoHandError(RelaxedHandError):
+    """An armature has no hand of the side asked for (nothing to detect, or another side only)."""

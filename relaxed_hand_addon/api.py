@@ -1,0 +1,345 @@
+"""Relaxed Hand from Blender Python: detect, build, bake, restore and live, per armature.
+
+    import bpy
+    from relaxed_hand_addon import api as relaxed_hand      # bl_ext.<repo>.relaxed_hand when installed
+
+    arm = bpy.data.objects["metarig"]
+    relaxed_hand.build(arm)                                  # both hands; stored models that fit are kept
+    result = relaxed_hand.bake(arm, hands="left", mode="dynamic", frames=(1, 240), preroll="24f")
+    print(result.keys_written, result.seconds, result.hands["left"]["calibration_residual_deg"])
+    relaxed_hand.restore(arm)                                # the animator's action active again
+
+Hands are given as ``"left"``, ``"right"``, ``"both"`` (the default), ``"left,right"`` or a list of
+sides; the armature as an object or its name.  Every function registers the add-on if it is not
+registered yet.  A user error raises :class:`~relaxed_hand_addon.core.errors.RelaxedHandError`
+(or a subclass) with one sentence, and leaves the file as it was.
+
+This is the code path the operators' building blocks and the command line share: the command line
+is this module plus opening and saving files.
+"""
+
+import re
+import time
+from dataclasses import dataclass, field
+
+from .core.errors import NoHandError, RelaxedHandError
+
+SIDES = ("left", "right")
+
+
+@dataclass
+class Result:
+    """What a call did.  ``hands``: per side, the figures of the hand (the report entry the
+    README documents); ``built``: per side built in this call, its build time in seconds;
+    ``failed``: per side that could not be built (with ``keep_going``), its sentence;
+    ``messages``: lines worth showing (rebuild reasons, warnings, cuts)."""
+
+    armature: str
+    hands: dict = field(default_factory=dict)
+    built: dict = field(default_factory=dict)
+    up_to_date: list = field(default_factory=list)
+    failed: dict = field(default_factory=dict)
+    messages: list = field(default_factory=list)
+    seconds: float = 0.0
+    keys_written: int = 0
+    bake: dict = None  # the bake's own report (mode, frames, action, timings, cuts), when one ran
+
+    def to_dict(self):
+        return {"armature": self.armature, "hands": self.hands, "built": self.built, "up_to_date": self.up_to_date,
+                "failed": self.failed, "messages": self.messages, "seconds": self.seconds,
+                "keys_written": self.keys_written, "bake": self.bake}
+
+
+# --- plain values in ---------------------------------------------------------------
+
+
+def parse_sides(hands):
+    """``"left"``, ``"right"``, ``"both"``/None, ``"left,right"`` or a list -> a tuple of sides."""
+    if hands is None:
+        return SIDES
+    items = hands.split(",") if isinstance(hands, str) else list(hands)
+    sides = []
+    for item in items:
+        side = str(item).strip().lower()
+        if side == "both" or side == "all":
+            sides += [s for s in SIDES if s not in sides]
+        elif side in SIDES:
+            sides += [side] if side not in sides else []
+        elif side:
+            raise RelaxedHandError(f"{item!r} is not a hand: use 'left', 'right' or 'both'.")
+    if not sides:
+        raise RelaxedHandError(f"No hand given in {hands!r}: use 'left', 'right' or 'both'.")
+    return tuple(sides)
+
+
+_DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+)\s*(f|frames?|s|sec|seconds?)?\s*$", re.IGNORECASE)
+
+
+def parse_duration(value, fps):
+    """A pre-roll as seconds: ``"24f"``/``"24"``/24 (frames, the default unit, as the peers
+    count), ``"1.0s"`` (seconds).  Raises RelaxedHandError with the accepted forms."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        frames, unit = float(value), "f"
+    else:
+        m = _DURATION.match(str(value))
+        if m is None:
+            raise RelaxedHandError(f"The pre-roll {value!r} is not a duration: give frames (24f, or 24) or seconds (1.0s).")
+        frames, unit = float(m.group(1)), (m.group(2) or "f").lower()
+    if frames != frames or frames < 0 or frames == float("inf"):
+        raise RelaxedHandError(f"The pre-roll {value!r} must be a finite duration of zero or more.")
+    seconds = frames if unit.startswith("s") else frames / fps
+    if seconds > 60.0:
+        raise RelaxedHandError(f"The pre-roll {value!r} is {seconds:.0f} s; at most 60 s is taken (a hand settles in about 1 s).")
+    return seconds
+
+
+def ensure_registered():
+    """Register the add-on in this Blender session if it is not (scripts run before it is
+    enabled, the pip bpy module)."""
+    import bpy
+
+    if not hasattr(bpy.types.Object, "relaxed_hand"):
+        from . import register
+
+        register()
+
+
+def armature_object(armature):
+    """The armature object given as an object or a name; RelaxedHandError otherwise."""
+    import bpy
+
+    ensure_registered()
+    obj = bpy.data.objects.get(armature) if isinstance(armature, str) else armature
+    if obj is None:
+        raise RelaxedHandError(f"There is no object named {armature!r} in this file.")
+    if getattr(obj, "type", None) != "ARMATURE":
+        kind = getattr(obj, "type", type(obj).__name__)
+        raise RelaxedHandError(f"{getattr(obj, 'name', obj)!r} is a {str(kind).lower()}, not an armature object.")
+    return obj
+
+
+def _hands_of(obj, sides):
+    """The requested hands' property groups (detecting first when the armature has none)."""
+    from .blender import building
+
+    if not len(obj.relaxed_hand.hands):
+        building.detect_into(obj)
+    hands = [h for h in obj.relaxed_hand.hands if h.side in sides]
+    missing = [s for s in sides if s not in {h.side for h in hands}]
+    return hands, missing
+
+
+# --- the calls -----------------------------------------------------------------------
+
+
+def detect(armature):
+    """Find the armature's hands (keeping the settings of sides it already has); returns the
+    sides found."""
+    from .blender import building
+
+    obj = armature_object(armature)
+    return [m.side for m in building.detect_into(obj)]
+
+
+def stale_reason(obj, hand, grid_step=None):
+    """Why a hand's stored model cannot be used as it is ("" when it can): none, corrupted,
+    no longer fitting the rig, or built with other passive-model settings or grid."""
+    from .blender import building, hand_cache
+
+    if not hand.model_id:
+        return "not built yet"
+    try:
+        km = hand_cache.hand_state(obj, hand)[0]
+    except RelaxedHandError as exc:
+        return str(exc).rstrip(".")
+    differ = building.settings_differ(hand, km.hand)
+    if differ:
+        return differ.rstrip(".")
+    step = float(hand.grid_step if grid_step is None else grid_step)
+    if abs(step - km.step_deg) > 1e-9:
+        return f"the stored model's grid is {km.step_deg:g} degrees, {step:g} asked"
+    return ""
+
+
+def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, force=False, keep_going=False,
+          progress=None):
+    """Build (tune and sample) the hands that need it, and store their models in the file.
+
+    A hand whose stored model still fits the rig and was built with the hand's settings is left
+    as it is (``result.up_to_date``) unless ``force``.  ``passive`` ("physiological" or "paper"),
+    ``tenodesis`` and ``grid_step`` (degrees: 1, 2, 3, 5, 6 or 10) set the hands' settings first.
+    With ``keep_going`` a hand that cannot be built is recorded in ``result.failed`` and the
+    others are built; otherwise the first such hand raises (the ones built before it are kept).
+    ``progress(fraction)`` is called as the work goes.
+    """
+    from .blender import building, hand_cache
+
+    t0 = time.perf_counter()
+    obj = armature_object(armature)
+    sides = parse_sides(hands)
+    if passive is not None and passive not in ("physiological", "paper"):
+        raise RelaxedHandError(f"The passive model {passive!r} is unknown: use 'physiological' or 'paper'.")
+    step = None
+    if grid_step is not None:
+        step = f"{float(grid_step):g}"
+        if step not in {"1", "2", "3", "5", "6", "10"}:
+            raise RelaxedHandError(f"The grid step {grid_step!r} is not offered: use 1, 2, 3, 5, 6 or 10 degrees.")
+    requested, missing = _hands_of(obj, sides)
+    if not requested:
+        raise NoHandError(f"The armature {obj.name!r} has no {' or '.join(sides)} hand.")
+    result = Result(obj.name)
+    for side in missing:
+        result.messages.append(f"{obj.name}: no {side} hand was found.")
+    for n, hand in enumerate(requested):
+        if passive is not None:
+            hand.passive_model = passive
+        if tenodesis is not None:
+            hand.tenodesis = bool(tenodesis)
+        if step is not None:
+            hand.grid_step = step
+        why = "rebuild asked" if force else stale_reason(obj, hand)
+        if not why:
+            result.up_to_date.append(hand.side)
+            continue
+        if hand.model_id:
+            result.messages.append(f"{obj.name} {hand.side}: {why}: rebuilding.")
+        share = (lambda f, n=n: progress((n + f) / len(requested))) if progress is not None else None
+        try:
+            job = building.build_now(obj, hand, progress=share)
+        except RelaxedHandError as exc:
+            if not keep_going:
+                raise
+            result.failed[hand.side] = str(exc)
+            continue
+        finally:
+            hand_cache.clear()  # a rebuilt hand gets a new key; drop decoded copies of the old one
+        result.built[hand.side] = job.seconds
+        result.messages.append(f"{obj.name} {hand.side}: {hand.status}")
+        if hand.last_error:
+            result.messages.append(f"{obj.name} {hand.side}: {hand.last_error}")
+    for hand in requested:
+        if hand.side not in result.failed:
+            result.hands[hand.side] = hand_figures(obj, hand, result.built.get(hand.side))
+    if progress is not None:
+        progress(1.0)
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def hand_figures(obj, hand, build_seconds=None):
+    """The figures of one built hand (the report entry the README documents).  ``build_seconds``
+    is there only for a hand built in this run (None otherwise)."""
+    from .blender import hand_cache
+
+    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    tuned = km.hand
+    rep = tuned.report
+    return {
+        "armature": obj.name,
+        "side": hand.side,
+        "mapping": rig_hand.mapping.to_dict(),
+        "stiffness_N_m_per_rad": rep.get("stiffness_N_m_per_rad"),
+        "damping_factors_s": tuned.damping_factors,
+        "relaxation_time_simulated_s": rep.get("relaxation_time_simulated_s"),
+        "calibration_residual_deg": rep.get("calibration_residual_deg"),
+        "hand_mass_kg": rep.get("hand_mass_kg"),
+        "passive_model": tuned.passive,
+        "tenodesis": bool(tuned.tenodesis),
+        "passive_law": rep.get("passive_law"),
+        "model_bytes": len(hand.model_data) * 3 // 4,
+        "grid": list(km.shape),
+        "grid_step_deg": km.step_deg,
+        "built": build_seconds is not None,
+        "build_seconds": build_seconds,
+    }
+
+
+def bake(armature, hands="both", mode="kinematic", frames=None, preroll=0, passive=None, keep_going=False,
+         progress=None, scene=None):
+    """Bake the hands into a copy of the active action (the animator's stays in the file).
+
+    Hands without a usable model are built first (:func:`build`; ``result.built`` says which).
+    ``mode``: "kinematic" or "dynamic"; ``frames``: (first, last), inclusive, default the scene's
+    range; ``preroll``: dynamic only, frames (24, "24f") or seconds ("1.0s") holding the first
+    pose.  ``progress(fraction)`` is called as the work goes.
+    """
+    import bpy
+
+    from .blender import baking
+
+    t0 = time.perf_counter()
+    obj = armature_object(armature)
+    scene = scene or bpy.context.scene
+    if mode not in baking.MODES:
+        raise RelaxedHandError(f"The bake mode {mode!r} is unknown: use 'kinematic' or 'dynamic'.")
+    fps = scene.render.fps / scene.render.fps_base
+    preroll_s = parse_duration(preroll or 0, fps)
+    if mode == "kinematic" and preroll_s > 0:
+        raise RelaxedHandError("A pre-roll applies to dynamic bakes only: drop it, or bake with mode 'dynamic'.")
+    if frames is not None:
+        frames = _frame_pair(frames)
+    part = (lambda a, b: (lambda f: progress(a + (b - a) * f))) if progress is not None else (lambda a, b: None)
+    built = build(obj, hands, passive=passive, keep_going=keep_going, progress=part(0.0, 0.5))
+    hands_now = [h for h in obj.relaxed_hand.hands if h.side in built.hands]
+    result = Result(obj.name, hands=built.hands, built=built.built, up_to_date=built.up_to_date,
+                    failed=built.failed, messages=list(built.messages))
+    if not hands_now:
+        side, why = next(iter(built.failed.items()))
+        raise RelaxedHandError(f"No hand of {obj.name!r} could be baked: the {side} hand: {why}")
+    done = part(0.5 if built.built else 0.0, 1.0)
+    report = baking.bake(scene, obj, hands_now, mode, frames, preroll_s, progress=done)
+    report["armature"] = obj.name
+    report["preroll_seconds"] = preroll_s
+    for side, at in report.get("cuts", {}).items():
+        result.messages.append(
+            f"{obj.name} {side}: the animation cuts at frame(s) {', '.join(map(str, at))} (the forearm jumps "
+            "farther than an arm moves in a frame): the simulation restarted there from the relaxed pose")
+    result.bake = report
+    result.keys_written = report["keys_written"]
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _frame_pair(frames):
+    try:
+        a, b = (int(x) for x in frames)
+    except (TypeError, ValueError):
+        raise RelaxedHandError(f"The frame range {frames!r} is not two frame numbers (first, last).") from None
+    if b < a:
+        raise RelaxedHandError(f"The frame range {a}:{b} ends before it starts.")
+    return a, b
+
+
+def restore(armature):
+    """Make the animator's original action active again (the baked one stays in the file);
+    returns the original action (None when the bake had none)."""
+    from .blender import baking
+
+    return baking.restore_original(armature_object(armature))
+
+
+def live(armature, hands="both", on=True):
+    """Turn the live (kinematic) mode of the hands on or off; hands without a usable model are
+    built first.  Returns the sides switched."""
+    import bpy
+
+    obj = armature_object(armature)
+    sides = parse_sides(hands)
+    if on:
+        build(obj, sides)
+    from .blender import hand_cache
+
+    switched = []
+    for hand in obj.relaxed_hand.hands:
+        if hand.side in sides and bool(hand.enabled) != bool(on):
+            if on:
+                hand_cache.hand_state(obj, hand)  # a model that cannot be used says why here
+            hand.enabled = bool(on)  # the property's update snapshots or restores the pose
+            switched.append(hand.side)
+    scene = bpy.context.scene
+    if scene is not None:
+        scene.frame_set(scene.frame_current)
+    return switched
+
+
+__all__ = ["Result", "bake", "build", "detect", "live", "parse_duration", "parse_sides", "restore"]
