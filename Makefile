@@ -26,13 +26,13 @@ help:
 $(VENV)/.ready: constraints.txt
 	@test -n "$(PY313)" || { echo "Python 3.13 not found (needed for Blender 5.3's bpy)"; exit 1; }
 	$(PY313) -m venv $(VENV)
-	$(VENV)/bin/pip install -q -c constraints.txt bpy mujoco-core numpy pytest
+	$(VENV)/bin/pip install -q -c constraints.txt bpy mujoco-core numpy pytest openjd-cli
 	touch $@
 
 $(VENV_LTS)/.ready: constraints.txt
 	@test -n "$(PY311)" || { echo "Python 3.11 not found (needed for Blender 4.5 LTS's bpy)"; exit 1; }
 	$(PY311) -m venv $(VENV_LTS)
-	$(VENV_LTS)/bin/pip install -q -c constraints.txt bpy mujoco-core numpy pytest
+	$(VENV_LTS)/bin/pip install -q -c constraints.txt bpy mujoco-core numpy pytest openjd-cli
 	touch $@
 
 venv: $(VENV)/.ready
