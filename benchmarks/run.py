@@ -169,6 +169,9 @@ def main():
         from blender_live import live_benchmarks
 
         result["blender"] = {"version": bpy.app.version_string, **live_benchmarks()}
+        from pipelines import pipeline_benchmarks
+
+        result["pipelines"] = pipeline_benchmarks()
     except ImportError:
         result["blender"] = "skipped: no bpy module"
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)

@@ -11,7 +11,7 @@ and the command line (:mod:`.cli`) on top.  Importing the package does not
 import bpy, so the core and the rig reading can be used from any Python.
 """
 
-__version__ = "0.1.0"  # the same as blender_manifest.toml and pyproject.toml (a test checks)
+from .version import __version__  # noqa: F401
 
 
 def register():

@@ -31,12 +31,15 @@ SIDES = ("left", "right")
 class Result:
     """What a call did.  ``hands``: per side, the figures of the hand (the report entry the
     README documents); ``built``: per side built in this call, its build time in seconds;
-    ``failed``: per side that could not be built (with ``keep_going``), its sentence;
+    ``from_cache``: the sides loaded from a model cache instead; ``up_to_date``: the sides whose
+    stored model was kept; ``failed``: per side that could not be built (with ``keep_going``),
+    its sentence;
     ``messages``: lines worth showing (rebuild reasons, warnings, cuts)."""
 
     armature: str
     hands: dict = field(default_factory=dict)
     built: dict = field(default_factory=dict)
+    from_cache: list = field(default_factory=list)
     up_to_date: list = field(default_factory=list)
     failed: dict = field(default_factory=dict)
     messages: list = field(default_factory=list)
@@ -45,7 +48,8 @@ class Result:
     bake: dict = None  # the bake's own report (mode, frames, action, timings, cuts), when one ran
 
     def to_dict(self):
-        return {"armature": self.armature, "hands": self.hands, "built": self.built, "up_to_date": self.up_to_date,
+        return {"armature": self.armature, "hands": self.hands, "built": self.built, "from_cache": self.from_cache,
+                "up_to_date": self.up_to_date,
                 "failed": self.failed, "messages": self.messages, "seconds": self.seconds,
                 "keys_written": self.keys_written, "bake": self.bake}
 
@@ -99,9 +103,9 @@ def ensure_registered():
     import bpy
 
     if not hasattr(bpy.types.Object, "relaxed_hand"):
-        from . import register
+        from . import blender
 
-        register()
+        blender.register()  # without ``blender -c relaxed_hand``: a script does not need it
 
 
 def armature_object(armature):
@@ -162,7 +166,7 @@ def stale_reason(obj, hand, grid_step=None):
 
 
 def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, force=False, keep_going=False,
-          progress=None):
+          progress=None, model_cache=None):
     """Build (tune and sample) the hands that need it, and store their models in the file.
 
     A hand whose stored model still fits the rig and was built with the hand's settings is left
@@ -170,7 +174,9 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
     ``tenodesis`` and ``grid_step`` (degrees: 1, 2, 3, 5, 6 or 10) set the hands' settings first.
     With ``keep_going`` a hand that cannot be built is recorded in ``result.failed`` and the
     others are built; otherwise the first such hand raises (the ones built before it are kept).
-    ``progress(fraction)`` is called as the work goes.
+    ``progress(fraction)`` is called as the work goes.  ``model_cache``: a folder of built
+    models (see :mod:`.core.build_cache`): a hand built before from the same inputs (rig, settings,
+    add-on version) is loaded from there, and a new build is added to it.
     """
     from .blender import building, hand_cache
 
@@ -205,7 +211,7 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
             result.messages.append(f"{obj.name} {hand.side}: {why}: rebuilding.")
         share = (lambda f, n=n: progress((n + f) / len(requested))) if progress is not None else None
         try:
-            job = building.build_now(obj, hand, progress=share)
+            job = building.build_now(obj, hand, progress=share, cache_dir=model_cache)
         except RelaxedHandError as exc:
             if not keep_going:
                 raise
@@ -213,13 +219,17 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
             continue
         finally:
             hand_cache.clear()  # a rebuilt hand gets a new key; drop decoded copies of the old one
-        result.built[hand.side] = job.seconds
+        if job.from_cache:
+            result.from_cache.append(hand.side)
+        else:
+            result.built[hand.side] = job.seconds
         result.messages.append(f"{obj.name} {hand.side}: {hand.status}")
         if hand.last_error:
             result.messages.append(f"{obj.name} {hand.side}: {hand.last_error}")
     for hand in requested:
         if hand.side not in result.failed:
             result.hands[hand.side] = hand_figures(obj, hand, result.built.get(hand.side))
+            result.hands[hand.side]["from_cache"] = hand.side in result.from_cache
     if progress is not None:
         progress(1.0)
     result.seconds = time.perf_counter() - t0
@@ -255,13 +265,13 @@ def hand_figures(obj, hand, build_seconds=None):
 
 
 def bake(armature, hands="both", mode="kinematic", frames=None, preroll=0, passive=None, keep_going=False,
-         progress=None, scene=None):
+         progress=None, scene=None, model_cache=None):
     """Bake the hands into a copy of the active action (the animator's stays in the file).
 
     Hands without a usable model are built first (:func:`build`; ``result.built`` says which).
     ``mode``: "kinematic" or "dynamic"; ``frames``: (first, last), inclusive, default the scene's
     range; ``preroll``: dynamic only, frames (24, "24f") or seconds ("1.0s") holding the first
-    pose.  ``progress(fraction)`` is called as the work goes.
+    pose.  ``progress(fraction)`` is called as the work goes; ``model_cache`` as for :func:`build`.
     """
     import bpy
 
@@ -279,9 +289,10 @@ def bake(armature, hands="both", mode="kinematic", frames=None, preroll=0, passi
     if frames is not None:
         frames = _frame_pair(frames)
     part = (lambda a, b: (lambda f: progress(a + (b - a) * f))) if progress is not None else (lambda a, b: None)
-    built = build(obj, hands, passive=passive, keep_going=keep_going, progress=part(0.0, 0.5))
+    built = build(obj, hands, passive=passive, keep_going=keep_going, progress=part(0.0, 0.5), model_cache=model_cache)
     hands_now = [h for h in obj.relaxed_hand.hands if h.side in built.hands]
-    result = Result(obj.name, hands=built.hands, built=built.built, up_to_date=built.up_to_date,
+    result = Result(obj.name, hands=built.hands, built=built.built, from_cache=built.from_cache,
+                    up_to_date=built.up_to_date,
                     failed=built.failed, messages=list(built.messages))
     if not hands_now:
         side, why = next(iter(built.failed.items()))

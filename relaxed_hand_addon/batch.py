@@ -20,7 +20,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 
-from . import __version__
+from .version import __version__
 
 RECORDS = ".relaxed_hand"
 PACKAGE_PARENT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -125,8 +125,9 @@ def _error_line(stderr, code):
 class Batch:
     """Runs the shots; ``on_done(shot, done, total)`` after each (in the calling thread)."""
 
-    def __init__(self, shots, options, jobs, command, force=False, env=None):
+    def __init__(self, shots, options, jobs, command, force=False, env=None, model_cache=None):
         self.shots = shots
+        self.model_cache = model_cache
         self.options = options  # the bake options, as the worker's arguments take them
         self.jobs = max(1, int(jobs))
         self.command = command
@@ -146,6 +147,8 @@ class Batch:
             args += ["--preroll", str(self.options["preroll"])]
         if self.options.get("passive"):
             args += ["--passive", self.options["passive"]]
+        if self.model_cache:
+            args += ["--model-cache", self.model_cache]
         return self.command + args
 
     def _run(self, shot):

@@ -50,6 +50,9 @@ def _common(p, passive_help):
     p.add_argument("--hands", default="left,right", help="left, right or left,right (default)")
     p.add_argument("--passive", choices=("physiological", "paper"), help=passive_help)
     p.add_argument("--report", metavar="R.json", help="write a JSON report")
+    p.add_argument("--model-cache", metavar="DIR",
+                   help="a folder of built models: a hand built before from the same rig and settings is "
+                        "loaded from there, and new builds are added")
 
 
 def _bake_options(p):
@@ -85,6 +88,10 @@ def build_parser():
     _bake_options(many)
     many.add_argument("--force", action="store_true", help="bake shots whose output is up to date too")
     many.add_argument("--report", metavar="R.json", help="write a JSON summary")
+    many.add_argument("--model-cache", metavar="DIR",
+                      help="the workers' folder of built models (default: DIR/.relaxed_hand/models, so a "
+                           "character's hands are built once for all its shots)")
+    many.add_argument("--no-model-cache", action="store_true", help="every shot builds its own hands")
     many.add_argument("--command", dest="worker_command", metavar="CMD",
                       help="how a worker runs Relaxed Hand (default: this same Blender or Python)")
     many.set_defaults(run=run_bake_many)
@@ -199,7 +206,7 @@ def _check_output(args):
 def _report_head(args):
     import bpy
 
-    from . import __version__
+    from .version import __version__
 
     return {"input": os.path.abspath(args.input), "output": os.path.abspath(args.output),
             "blender": bpy.app.version_string, "relaxed_hand": __version__, "hands": [], "failed": []}
@@ -255,12 +262,12 @@ def run_bake(args, log=print):
     with Progress(f"baking {os.path.basename(args.input)}") as progress:
         def bake_one(obj, share):
             result = api.bake(obj, sides, args.mode, frames, preroll, passive=args.passive, keep_going=True,
-                              progress=share)
+                              progress=share, model_cache=args.model_cache)
             _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
             bake = result.bake
             progress.line(f"{obj.name}: baked {bake['mode']} {', '.join(bake['hands'])} frames {bake['frames'][0]}-"
                           f"{bake['frames'][1]}, {bake['keys_written']} keys in {bake['seconds']:.2f} s"
-                          + ("" if result.built else " (stored models)"))
+                          + ("" if result.built or result.from_cache else " (stored models)"))
             return result
 
         results, failed = _for_each_armature(args, sides, bake_one, progress)
@@ -292,7 +299,7 @@ def run_build(args, log=print):
     with Progress(f"building {os.path.basename(args.input)}") as progress:
         def build_one(obj, share):
             result = api.build(obj, sides, passive=args.passive, grid_step=args.grid_step, force=args.force,
-                               keep_going=True, progress=share)
+                               keep_going=True, progress=share, model_cache=args.model_cache)
             _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
             for side in result.up_to_date:
                 progress.line(f"{obj.name} {side}: the stored model is up to date (--force rebuilds it)")
@@ -341,7 +348,9 @@ def run_bake_many(args, log=print):
     os.makedirs(args.out_dir, exist_ok=True)
     options = {"mode": args.mode, "hands": ",".join(sides), "preroll": args.preroll, "passive": args.passive}
     command = batch.worker_command(args.worker_command)
-    runner = batch.Batch(shots, options, min(jobs, len(shots)), command, force=args.force)
+    cache = None if args.no_model_cache else (args.model_cache or os.path.join(args.out_dir, batch.RECORDS, "models"))
+    runner = batch.Batch(shots, options, min(jobs, len(shots)), command, force=args.force,
+                         model_cache=cache and os.path.abspath(cache))
     t0 = time.perf_counter()
     progress = Progress(f"bake-many ({runner.jobs} jobs)")
     width = len(str(len(shots)))

@@ -157,7 +157,8 @@ def test_circle_check_catches_circles(tmp_path):
 LAYER_MAY_IMPORT = {
     "relaxed_hand_addon.core": ("relaxed_hand_addon.core",),
     "relaxed_hand_addon.rig": ("relaxed_hand_addon.rig", "relaxed_hand_addon.core"),
-    "relaxed_hand_addon.blender": ("relaxed_hand_addon.blender", "relaxed_hand_addon.rig", "relaxed_hand_addon.core"),
+    "relaxed_hand_addon.blender": ("relaxed_hand_addon.blender", "relaxed_hand_addon.rig", "relaxed_hand_addon.core",
+                                   "relaxed_hand_addon.version"),
 }
 
 
@@ -168,3 +169,34 @@ def test_imports_go_one_way_down_the_layers():
             if module == layer or module.startswith(layer + "."):
                 bad = [e for e in edges if not any(e == a or e.startswith(a + ".") for a in allowed)]
                 assert not bad, (module, bad)
+
+
+# Above the Blender package: the scripting API on it, the command line on top; the batch runner
+# and the progress display hold no Blender at all (bake-many's parent process never imports bpy).
+TOP_MAY_IMPORT = {
+    "relaxed_hand_addon.version": (),
+    "relaxed_hand_addon.progress": (),
+    "relaxed_hand_addon.batch": ("relaxed_hand_addon.version",),
+    "relaxed_hand_addon.api": ("relaxed_hand_addon.blender", "relaxed_hand_addon.rig", "relaxed_hand_addon.core",
+                               "relaxed_hand_addon.progress", "relaxed_hand_addon.version"),
+}
+
+
+def test_the_top_modules_keep_their_layers():
+    graph = import_graph(PACKAGE)
+    for module, allowed in TOP_MAY_IMPORT.items():
+        assert module in graph, module
+        bad = [e for e in graph[module] if not any(e == a or e.startswith(a + ".") for a in allowed)]
+        assert not bad, (module, bad)
+    # The command line may use everything; nothing below it imports it.
+    for module, edges in graph.items():
+        if module not in ("relaxed_hand_addon", "relaxed_hand_addon.cli", "relaxed_hand_addon.__main__"):
+            assert "relaxed_hand_addon.cli" not in edges, module
+
+
+def test_batch_and_progress_import_no_blender():
+    code = GUARD.split("names = []")[0] + (
+        "import relaxed_hand_addon.batch, relaxed_hand_addon.progress\n"
+        "assert not [m for m in sys.modules if m.split('.')[0] in ('bpy', 'mathutils')]\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr

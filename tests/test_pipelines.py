@@ -61,7 +61,9 @@ def test_readme_api_example_runs_as_written(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env={**env(), "PWD": str(tmp_path)}, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
-    lines = [line for line in out.stdout.splitlines() if not re.match(r"^\d\d:\d\d\.\d+ |^Info:", line)]
+    # The example's prints, not Blender's own lines (timestamped logs, "Info:", "Warning:", ...).
+    lines = [line for line in out.stdout.splitlines()
+             if re.match(r"^[\[{\-\d]", line) and not re.match(r"^\d\d:\d\d\.\d+ ", line)]
     assert lines[0] == "['left', 'right']"
     built = eval(lines[1])  # {'right': seconds}
     assert list(built) == ["right"] and built["right"] > 0
@@ -359,3 +361,30 @@ def test_openjd_run_bakes_two_shots_and_writes_the_summary(built_file, tmp_path)
         assert bake["mode"] == "dynamic" and bake["preroll_seconds"] == pytest.approx(0.25)
         assert bake["keys_written"] == KEYS_PER_FRAME * 250 and pathlib.Path(shot["output"]).is_file()
     assert sorted(p.name for p in out_dir.glob("*.blend")) == ["sh010.blend", "sh020.blend"]
+
+
+def test_model_cache_builds_a_hand_once_for_many_shots(built_file, tmp_path):
+    from relaxed_hand_addon.blender import hand_cache
+
+    cache = tmp_path / "models"
+    obj = reopen(built_file)
+    first = api.build(obj, hands="right", force=True, model_cache=str(cache))
+    assert list(first.built) == ["right"] and first.from_cache == [] and len(list(cache.glob("*.rhand"))) == 1
+    model_id = hand_of(obj, "right").model_id
+    km = hand_cache.hand_state(obj, hand_of(obj, "right"))[0]
+    # Another shot of the same character: loaded, not built, and the same model.
+    obj = reopen(built_file)
+    again = api.build(obj, hands="right", force=True, model_cache=str(cache))
+    assert again.built == {} and again.from_cache == ["right"] and again.hands["right"]["from_cache"]
+    assert "from the model cache (built in" in hand_of(obj, "right").status
+    loaded = hand_cache.hand_state(obj, hand_of(obj, "right"))[0]
+    assert (loaded.angles == km.angles).all() and loaded.hand.damping_factors == km.hand.damping_factors
+    assert hand_of(obj, "right").model_id == model_id  # the same bytes stored in the file
+    # Other settings are another model: built, and added.
+    other = api.build(obj, hands="right", tenodesis=False, model_cache=str(cache))
+    assert list(other.built) == ["right"] and len(list(cache.glob("*.rhand"))) == 2
+    # A damaged cache file is a miss, built over.
+    for p in cache.glob("*.rhand"):
+        p.write_bytes(p.read_bytes()[:1000])
+    obj = reopen(built_file)
+    assert list(api.build(obj, hands="right", force=True, model_cache=str(cache)).built) == ["right"]

@@ -30,6 +30,12 @@ class Cancelled(Exception):
     """The bake was cancelled; the scene is as before."""
 
 
+def _at_whole_frames(frames):
+    """Mask of the whole frames among evaluated ones (keys go there); not np.isin, whose first
+    call imports numpy.ma (26 ms, a fifth of a short bake after opening a file)."""
+    return np.abs(frames - np.round(frames)) < 1e-9
+
+
 @dataclass
 class Track:
     """What the bake reads off the evaluated scene for one hand, frame by frame."""
@@ -113,7 +119,7 @@ def cuts(track):
     """Indices k into the track's whole frames where the step from frame k-1 to k is a cut."""
     from ..core.rotations import rotation_log
 
-    at_keys = np.isin(track.frames, track.key_frames)
+    at_keys = _at_whole_frames(track.frames)
     R, P = track.rotations[at_keys], track.positions[at_keys]
     if len(R) < 2:
         return []
@@ -132,7 +138,7 @@ def cuts(track):
 def solve(track, km, mode, preroll=0.0, cut_frames=()):
     """DOF angles (K,23) for a track, at its whole (key) frames.  A dynamic solve restarts from
     the relaxed pose at each index of ``cut_frames`` (see :func:`cuts`)."""
-    at_keys = np.isin(track.frames, track.key_frames)
+    at_keys = _at_whole_frames(track.frames)
     if mode == "kinematic":
         inc, rot = core.orientation(track.rotations[at_keys])
         return km.lookup_many(inc, rot)

@@ -31,6 +31,9 @@ class BuildJob:
     tenodesis: bool = True
     result: object = None
     seconds: float = 0.0
+    cache_dir: str = None  # a folder of built models (core.build_cache) to load from and add to
+    from_cache: bool = False
+    cache_note: str = ""
 
 
 def detect_into(obj):
@@ -83,11 +86,28 @@ def compute(job, progress=None, cancelled=None):
             progress(fraction)
 
     step(0.0)
+    cache_key = None
+    if job.cache_dir:
+        from ..core import build_cache
+        from ..version import __version__
+
+        cache_key = build_cache.key(job.rig_hand.geometry, job.set_points, job.scales, job.grid_step, job.passive,
+                                    job.tenodesis, __version__)
+        km = build_cache.load(job.cache_dir, cache_key)
+        if km is not None:
+            job.result, job.from_cache = km, True
+            job.seconds = time.perf_counter() - t0
+            return job
     km = core.build(job.rig_hand.geometry, set_points=job.set_points, passive=job.passive, tenodesis=job.tenodesis,
                     stiffness_scale=job.scales, rotation_step_deg=job.grid_step,
                     progress=lambda f: step(0.1 + 0.9 * f))
     job.result = km
     job.seconds = time.perf_counter() - t0
+    if cache_key is not None:
+        try:
+            build_cache.store(job.cache_dir, cache_key, km)
+        except OSError as exc:
+            job.cache_note = f"The model could not be added to the model cache {job.cache_dir} ({exc.strerror})."
     return job
 
 
@@ -129,19 +149,24 @@ def store(obj, hand, job):
     hand.model_fingerprint = model_store.fingerprint(job.rig_hand)
     skipped = job.rig_hand.mapping.skipped
     n_i, n_r = km.shape
+    made = (f"from the model cache (built in {km.build_seconds:.1f} s)" if job.from_cache
+            else f"in {job.seconds:.1f} s")
     hand.status = (
         f"Built for {job.rig_hand.mapping.hand} ({len(job.rig_hand.mapping.bones())} bones), "
-        f"{model_label(km.hand)}, grid {n_i}x{n_r} at {km.step_deg:g} deg, in {job.seconds:.1f} s"
+        f"{model_label(km.hand)}, grid {n_i}x{n_r} at {km.step_deg:g} deg, {made}"
         + (f"; skipped: {', '.join(skipped)}" if skipped else "")
     )
     warning = ik_warning(obj, job.rig_hand.mapping)
     sentences = ([warning[0].upper() + warning[1:] + "."] if warning else []) + list(job.rig_hand.notes)
+    sentences += [job.cache_note] if job.cache_note else []
     hand.last_error = " ".join(sentences)
 
 
-def build_now(obj, hand, progress=None):
-    """Synchronous build of one hand (scripts, command line, tests)."""
+def build_now(obj, hand, progress=None, cache_dir=None):
+    """Synchronous build of one hand (scripts, command line, tests); with ``cache_dir``, a model
+    built before from the same inputs is loaded from there instead (and a new one added)."""
     job = prepare(obj, hand)
+    job.cache_dir = cache_dir
     compute(job, progress=progress)
     store(obj, hand, job)
     return job
