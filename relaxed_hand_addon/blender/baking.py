@@ -56,9 +56,47 @@ def frame_range(scene, frames=None):
     return start, end
 
 
-# The dynamic bake reads the arm at this rate whatever the scene's frame rate
-# (sub-frames in between), so the same shot gives the same motion at 24 or 60 fps.
-MOTION_RATE_HZ = 120.0
+def read_subframes(scene, obj, states, wanted, start):
+    """Forearm poses at sub-frames: ``wanted`` maps a hand's index to {frame index k of its
+    track: [sub-frame numbers inside the step ending at k]}; returns the same shape with
+    [(time, position, rotation)].  Each sub-frame is evaluated once for all hands."""
+    fps = scene.render.fps / scene.render.fps_base
+    unit = scene.unit_settings.scale_length or 1.0
+    at = sorted({f for per_hand in wanted.values() for subs in per_hand.values() for f in subs})
+    out = {i: {k: [] for k in per_hand} for i, per_hand in wanted.items()}
+    original = scene.frame_current
+    try:
+        for f in at:
+            i_frame = int(np.floor(f + 1e-9))
+            scene.frame_set(i_frame, subframe=float(f - i_frame))
+            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            for i, per_hand in wanted.items():
+                hand, km, rig_hand, plan = states[i]
+                for k, subs in per_hand.items():
+                    if f in subs:
+                        R = np.array(plan.forearm_frame(obj_eval), dtype=float)
+                        p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head,
+                                     dtype=float) * unit
+                        out[i][k].append(((f - start) / fps, p, R))
+    finally:
+        scene.frame_set(original)
+    return out
+
+
+def subframes_wanted(track, fps, cut_frames=()):
+    """{k: [sub-frames inside the step to whole frame k]} where the motion changes fast there
+    (:func:`core.physics.stepping.needs_subframes`), cuts left out (a cut restarts)."""
+    from ..core.physics.stepping import needs_subframes, subframes_per_frame
+
+    n = subframes_per_frame(fps)
+    P, R, F = track.positions, track.rotations, track.key_frames
+    out = {}
+    for k in range(2, len(F)):
+        if k in cut_frames or k - 1 in cut_frames:
+            continue
+        if needs_subframes((P[k - 2], R[k - 2]), (P[k - 1], R[k - 1]), (P[k], R[k])) and n > 1:
+            out[k] = [float(F[k - 1]) + j / n for j in range(1, n)]
+    return out
 
 
 def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
@@ -135,32 +173,22 @@ def cuts(track):
     return out
 
 
-def solve(track, km, mode, preroll=0.0, cut_frames=()):
-    """DOF angles (K,23) for a track, at its whole (key) frames.  A dynamic solve restarts from
-    the relaxed pose at each index of ``cut_frames`` (see :func:`cuts`)."""
+def solve(track, km, mode, preroll=0.0, cut_frames=(), between=None):
+    """DOF angles (K,23) for a track, at its whole (key) frames.  A dynamic solve is the live
+    preview's frame-to-frame simulation (:func:`core.physics.stepping.simulate_frames`) through
+    the sub-frame readings ``between``, restarting from the relaxed pose at each index of
+    ``cut_frames`` (see :func:`cuts`)."""
     at_keys = _at_whole_frames(track.frames)
     if mode == "kinematic":
         inc, rot = core.orientation(track.rotations[at_keys])
         return km.lookup_many(inc, rot)
     if mode == "dynamic":
-        from ..core.rotations import matrix_to_quat
+        from ..core.physics.stepping import simulate_frames
 
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
-        keys = np.nonzero(at_keys)[0]
-        # Pieces between cuts, each from a whole frame to the whole frame before the next cut:
-        # the sub-frames inside a cut (the jump itself) are not simulated.
-        starts = [0] + [int(keys[k]) for k in cut_frames]
-        ends = [int(keys[k - 1]) + 1 for k in cut_frames] + [len(track.times)]
-        q = np.full((len(track.times), core.N_DOF), np.nan)
-        for n, (a, b) in enumerate(zip(starts, ends)):
-            if b - a < 2:  # a lone frame between two cuts: its relaxed pose
-                inc, rot = core.orientation(track.rotations[a:b])
-                q[a:b] = core.steady_states(km.hand, inc, rot)
-                continue
-            q[a:b] = core.simulate(km.hand, track.times[a:b], track.positions[a:b],
-                                   matrix_to_quat(track.rotations[a:b]), preroll=preroll if n == 0 else 0.0)
-        return q[at_keys]
+        return simulate_frames(km.hand, track.times[at_keys], track.positions[at_keys], track.rotations[at_keys],
+                               between, preroll=preroll, restarts=set(cut_frames))
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
 
@@ -200,22 +228,27 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
     with frame_handlers_paused():
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
-        substeps = max(1, int(round(MOTION_RATE_HZ / fps))) if mode == "dynamic" else 1
-        reader = read_tracks_steps(scene, obj, hands, start, end, substeps)
+        reader = read_tracks_steps(scene, obj, hands, start, end)
         while True:
             try:
-                yield 0.7 * next(reader)
+                yield 0.6 * next(reader)
             except StopIteration as done:
                 tracks, states = done.value
                 break
+        cut_at = [cuts(track) if mode == "dynamic" else [] for track in tracks]
+        wanted = {i: subframes_wanted(track, fps, cut_at[i]) for i, track in enumerate(tracks)} if mode == "dynamic" else {}
+        between = read_subframes(scene, obj, states, wanted, start) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
+        yield 0.7
         per_hand = []
         restarts = {}
-        for track, (hand, km, rig_hand, plan) in zip(tracks, states):
-            cut_at = cuts(track) if mode == "dynamic" else []
-            if cut_at:
-                restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at]
-            q = solve(track, km, mode, preroll, cut_at)
+        subframes = {}
+        for i, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
+            if cut_at[i]:
+                restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
+            if wanted.get(i):
+                subframes[hand.side] = len(wanted[i])
+            q = solve(track, km, mode, preroll, cut_at[i], between.get(i))
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
@@ -236,6 +269,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "key_writing_seconds": t_write,
         # per hand, the frames where a cut in the animation restarted the simulation
         "cuts": restarts,
+        # per hand, how many frames' motion changed fast enough to be read at sub-frames (dynamic)
+        "subframe_frames": subframes,
     }
 
 

@@ -12,11 +12,13 @@ import json
 import math
 
 import bpy
+import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import armature, hand_cache
+from . import armature, hand_cache, sim_cache
 from .hand_cache import hand_state
+from ..core.errors import GeometryError
 from .anim_compat import (
     action_fcurves,
     bone_rotation_fcurves,
@@ -83,11 +85,118 @@ def _influence(obj, index, hand, frame):
     return min(max(float(v), 0.0), 1.0) if math.isfinite(v) else 0.0
 
 
-def apply_hand(obj, obj_eval, index, hand, keyed, frame):
+def on_mode_change(hand, context):
+    obj = hand.id_data
+    sim_cache.clear(obj.name, hand.side)
+    if hand.enabled and context.scene:
+        apply_scene(context.scene, context.evaluated_depsgraph_get())
+
+
+def forearm_pose(scene, obj_eval, rig_hand, plan):
+    """(wrist position in metres, forearm rotation (3,3)), world, from evaluated data."""
+    unit = scene.unit_settings.scale_length or 1.0
+    R = np.array(plan.forearm_frame(obj_eval), dtype=float)
+    p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head, dtype=float) * unit
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+        raise GeometryError(f"The forearm bone {rig_hand.mapping.forearm!r} has a non-finite pose.")
+    return p, R
+
+
+_READING = []  # set while the live mode itself moves the scene to read frames (handlers skip)
+
+
+def _read_frames(scene, obj, rig_hand, plan, frames, back_to):
+    """Forearm poses at ``frames`` (sub-frames allowed) read from the evaluated scene (the view
+    layer's depsgraph), then the scene put back at ``back_to``."""
+    out = []
+    _READING.append(True)
+    try:
+        for f in frames:
+            whole = int(math.floor(f + 1e-9))
+            scene.frame_set(whole, subframe=float(f - whole))
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            out.append(forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan))
+    finally:
+        scene.frame_set(back_to)
+        _READING.pop()
+    return out
+
+
+def _step(cache, F, position, rotation, read):
+    """Simulate frame F from the cached frame before it, through sub-frame readings where the
+    arm's motion changes fast (as the bake does; ``read(frames)`` gives poses, or None when the
+    scene cannot be moved)."""
+    from ..core.physics.stepping import needs_subframes, subframes_per_frame
+
+    prev = cache.states[F - 1]
+    run = cache.run_start[F - 1]
+    between = ()
+    if F - 2 >= run and F - 2 in cache.poses and read is not None:
+        if needs_subframes(cache.poses[F - 2], cache.poses[F - 1], (position, rotation)):
+            n = subframes_per_frame(cache.fps)
+            frames = [F - 1 + j / n for j in range(1, n)]
+            between = [(cache.time(f), p, R) for f, (p, R) in zip(frames, read(frames))]
+    state = cache.sim.advance_frame(prev, cache.time(F), position, rotation, between)
+    cache.store(F, state, position, rotation, run)
+    return state
+
+
+def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
+    """The live dynamic hand's DOF angles at ``frame`` (see :mod:`.sim_cache`): a cached frame
+    as it is; the next frame simulated from the one before; a frame up to NEAR_FRAMES past the
+    last simulated one (or past the scene's start) resimulated through the frames between
+    (``can_read``: the scene may be moved to read them); a render always simulates its lead-in
+    from the scene's start, so that it renders what the bake gives; otherwise a restart from
+    the static equilibrium there, which the panel says."""
+    fps = scene.render.fps / scene.render.fps_base
+    cache = sim_cache.cache_for(obj, hand, km, fps)
+    F = int(math.floor(frame + 1e-6))
+    position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
+    state = cache.states.get(F)
+    if state is not None:
+        if cache.matches(F, position, rotation):
+            return state.q
+        cache.invalidate_from(F)
+        cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
+
+    def read(frames):
+        return _read_frames(scene, obj, rig_hand, plan, frames, F) if can_read else None
+
+    start = scene.frame_start
+    if F - 1 not in cache.states and can_read and F > start:
+        K = cache.last_before(F)
+        first = K + 1 if K is not None and K >= start else start
+        if F - first <= sim_cache.NEAR_FRAMES or rendering:
+            frames = list(range(first, F))
+            for f, (p, R) in zip(frames, read(frames)):
+                if f - 1 in cache.states:
+                    _step(cache, f, p, R, read)
+                else:
+                    cache.store(f, cache.sim.start(cache.time(f), p, R), p, R, f)
+            cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
+                          (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
+            position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
+    if F - 1 in cache.states:
+        state = _step(cache, F, position, rotation, read)
+    else:
+        state = cache.sim.start(cache.time(F), position, rotation)
+        cache.store(F, state, position, rotation, F)
+        if F != start:
+            cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "
+                          f"resimulate); play from frame {start} for the bake's motion.")
+    return state.q
+
+
+def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=None, can_read=False):
     """Pose one hand for the current frame.  ``keyed()``: the names of the bones whose
     rotation the active action keys (asked only when the animator's pose is blended in)."""
     km, rig_hand, plan = hand_state(obj, hand)
-    q = km.lookup(*plan.orientation(obj_eval))
+    if hand.live_mode == "DYNAMIC" and depsgraph is not None:
+        rendering = getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
+        q = dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering)
+        obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
+    else:
+        q = km.lookup(*plan.orientation(obj_eval))
     relaxed = plan.bases(obj, obj_eval, q)
     weight = _influence(obj, index, hand, frame)
     if weight >= 1.0 and not hand.additive:
@@ -202,7 +311,8 @@ def apply_scene(scene, depsgraph):
             if not hand.enabled:
                 continue
             try:
-                apply_hand(obj, obj_eval, index, hand, keyed, scene.frame_current + scene.frame_subframe)
+                apply_hand(obj, obj_eval, index, hand, keyed, scene.frame_current + scene.frame_subframe, scene,
+                           depsgraph, can_read=not rendering or bpy.app.background)
                 if hand.last_error:
                     hand.last_error = ""
             except Exception as exc:  # reported in the panel, the rig stays as keyed
@@ -213,6 +323,8 @@ def apply_scene(scene, depsgraph):
 
 @persistent
 def frame_change_post(scene, depsgraph):
+    if _READING:
+        return  # the live mode is reading frames itself
     apply_scene(scene, depsgraph)
 
 
@@ -263,6 +375,7 @@ def save_post(*_args):
 def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
     hand_cache.clear()
+    sim_cache.clear()
     scene = bpy.context.scene
     if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())
@@ -296,6 +409,7 @@ def unregister_handlers():
 def unregister():
     unregister_handlers()
     hand_cache.clear()
+    sim_cache.clear()
 
 
 __all__ = ["apply_scene", "frame_change_post", "on_toggle", "restore"]

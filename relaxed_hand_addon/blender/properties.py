@@ -27,6 +27,12 @@ def _toggle_update(self, context):
     live.on_toggle(self, context)
 
 
+def _mode_update(self, context):
+    from . import live
+
+    live.on_mode_change(self, context)
+
+
 def _default_set_points_deg():
     return [math.degrees(a) for a in default_rest_angles()]
 
@@ -40,6 +46,17 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
         description="Drive this hand's wrist and fingers from the forearm's orientation (kinematic model)",
         default=False,
         update=_toggle_update,
+    )
+    live_mode: EnumProperty(
+        name="Mode",
+        description="How the live hand follows the arm",
+        items=[("KINEMATIC", "Kinematic", "The relaxed pose of each frame's forearm orientation, looked up: instant, "
+                                          "no inertia"),
+               ("DYNAMIC", "Dynamic", "The hand simulated from frame to frame, with inertia: it swings as the arm "
+                                      "moves and settles when it stops (the same physics as a dynamic bake); "
+                                      "frames are cached as they are simulated")],
+        default="KINEMATIC",
+        update=_mode_update,
     )
     influence: FloatProperty(
         name="Influence",

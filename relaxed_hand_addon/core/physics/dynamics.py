@@ -199,6 +199,94 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
         substeps *= 2
 
 
+class ForearmDrive:
+    """The hand on its free, driven forearm: one MuJoCo model and the drive's constants,
+    placed at a state and run along dense forearm targets.  The bake runs it over a whole
+    trajectory; the live preview (:mod:`.stepping`) one frame at a time from a saved state,
+    so both are the same physics."""
+
+    def __init__(self, hand, substeps=1):
+        self.sim = sim = HandSim(hand, forearm="free")
+        m = sim.model
+        self.substeps = substeps
+        self.dt = mjcf.TIMESTEP / substeps
+        if substeps > 1:
+            m.opt.timestep = self.dt
+            m.jnt_solref[:, 0] = np.minimum(m.jnt_solref[:, 0], 2 * self.dt)
+        self.body = m.body("forearm").id
+        kp = DRIVE_BANDWIDTH**2
+        kv = 2.0 * DRIVE_BANDWIDTH
+        mass, inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
+        self.mass, self.inertia = mass, inertia
+        self.c_lp, self.c_lv, self.c_ap, self.c_av = mass * kp, mass * kv, inertia * kp, inertia * kv
+
+    def place(self, pos, R, vel, omega, q):
+        """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
+        m, d = self.sim.model, self.sim.data
+        mujoco.mj_resetData(m, d)  # a fresh start: no warnings, forces or warm start of an earlier run
+        d.qpos[0:3] = pos
+        d.qpos[3:7] = matrix_to_quat(R)
+        d.qvel[:] = 0.0
+        d.qvel[0:3] = vel
+        d.qvel[3:6] = np.asarray(R).T @ omega  # free-joint angular velocity is in the body frame
+        d.qpos[self.sim.qadr] = q
+        mujoco.mj_forward(m, d)
+
+    def state(self):
+        """The full state (qpos, qvel) as copies."""
+        return self.sim.data.qpos.copy(), self.sim.data.qvel.copy()
+
+    def restore(self, qpos, qvel):
+        """Back to a saved state (warnings and solver warm start cleared with the rest)."""
+        m, d = self.sim.model, self.sim.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_forward(m, d)
+
+    def run(self, pos, vel, acc, R, omega, alpha, timestep=None, quats=None):
+        """Step once per target after the first (targets at the start of each step); returns
+        the qpos after each step, the first row the state before (n+1, nq), and the forearm's
+        rotations (n+1, 9).  ``timestep`` overrides the step (a frame's exact share); ``quats``
+        are the targets ``R`` as unit quaternions (w >= 0) when the caller has them."""
+        sim = self.sim
+        m, d = sim.model, sim.data
+        if timestep is not None:
+            m.opt.timestep = timestep
+        n = len(pos) - 1
+        c_lp, c_lv, c_ap, c_av = self.c_lp, self.c_lv, self.c_ap, self.c_av
+        # Everything of the drive that does not depend on the state, per step, folded once;
+        # the loop itself runs n (thousands of) times and is Python.
+        lin_ref = self.mass * acc + c_lp * pos + c_lv * vel
+        ang_ref = self.inertia * alpha + c_av * omega
+        q_target = matrix_to_quat(R) if quats is None else quats
+        qpos, qvel = d.qpos, d.qvel
+        p_now, v_now, w_now, quat_now = qpos[0:3], qvel[0:3], qvel[3:6], qpos[3:7]  # views
+        f_lin, f_ang = d.xfrc_applied[self.body, 0:3], d.xfrc_applied[self.body, 3:6]
+        Rc = d.xmat[self.body].reshape(3, 3)
+        err = np.zeros(3)
+        qpos_hist = np.empty((n + 1, m.nq))
+        R_flat = np.empty((n + 1, 9))
+        qpos_hist[0] = qpos
+        xmat_body = d.xmat[self.body]
+        R_flat[0] = xmat_body
+        penalty = sim._k_lim is not None
+        for k in range(n):
+            # Orientation error as a rotation vector: mju_subQuat gives it in the body
+            # frame; the drive's torque is applied in world coordinates.
+            mujoco.mju_subQuat(err, q_target[k], quat_now)
+            np.subtract(lin_ref[k], c_lp * p_now + c_lv * v_now, out=f_lin)
+            np.add(ang_ref[k], Rc @ (c_ap * err - c_av * w_now), out=f_ang)
+            if penalty:
+                sim.apply_penalty()
+            mujoco.mj_step(m, d)
+            qpos_hist[k + 1] = qpos
+            R_flat[k + 1] = xmat_body
+            if k % 500 == 0 and not np.all(np.isfinite(qpos_hist[k + 1])):
+                break
+        return qpos_hist, R_flat
+
+
 def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps):
     from .statics import equilibrium
     from ..forearm import orientation, gravity_vector
@@ -210,58 +298,16 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
     step_times = t0 + dt * np.arange(n + 1)
     pos, vel, acc, R, omega, alpha = drive_targets(t, p, qt, step_times)
 
-    sim = HandSim(hand, forearm="free")
-    m, d = sim.model, sim.data
-    if substeps > 1:
-        m.opt.timestep = dt
-        m.jnt_solref[:, 0] = np.minimum(m.jnt_solref[:, 0], 2 * dt)
-    body = m.body("forearm").id
+    drive = ForearmDrive(hand, substeps)
+    sim, m, d = drive.sim, drive.sim.model, drive.sim.data
     if initial_q is None:
         inc, rot = orientation(R[0])
         G = gravity_vector(inc, rot) * abs(m.opt.gravity[2])
         args, kwargs = hand.statics_args()
         initial_q = equilibrium(hand.tree, G, *args, **kwargs)[0][0]
-    d.qpos[0:3] = pos[0]
-    d.qpos[3:7] = matrix_to_quat(R[0])
-    d.qvel[0:3] = vel[0]
-    d.qvel[3:6] = R[0].T @ omega[0]  # free-joint angular velocity is in the body frame
-    d.qpos[sim.qadr] = initial_q
-    mujoco.mj_forward(m, d)
-
-    mass = mjcf.DRIVE_MASS
-    inertia = mjcf.DRIVE_INERTIA
-    kp = DRIVE_BANDWIDTH**2
-    kv = 2.0 * DRIVE_BANDWIDTH
-    # Everything of the drive that does not depend on the state, per step, folded once;
-    # the loop itself runs n (thousands of) times and is Python.
-    c_lp, c_lv, c_ap, c_av = mass * kp, mass * kv, inertia * kp, inertia * kv
-    lin_ref = mass * acc + c_lp * pos + c_lv * vel
-    ang_ref = inertia * alpha + c_av * omega
-    q_target = matrix_to_quat(R)
-    qpos, qvel = d.qpos, d.qvel
-    p_now, v_now, w_now, quat_now = qpos[0:3], qvel[0:3], qvel[3:6], qpos[3:7]  # views
-    f_lin, f_ang = d.xfrc_applied[body, 0:3], d.xfrc_applied[body, 3:6]
-    Rc = d.xmat[body].reshape(3, 3)
-    err = np.zeros(3)
-    qpos_hist = np.empty((n + 1, m.nq))
-    R_flat = np.empty((n + 1, 9))
-    qpos_hist[0] = qpos
-    xmat_body = d.xmat[body]
-    R_flat[0] = xmat_body
-    penalty = sim._k_lim is not None
-    for k in range(n):
-        # Orientation error as a rotation vector: mju_subQuat gives it in the body
-        # frame; the drive's torque is applied in world coordinates.
-        mujoco.mju_subQuat(err, q_target[k], quat_now)
-        np.subtract(lin_ref[k], c_lp * p_now + c_lv * v_now, out=f_lin)
-        np.add(ang_ref[k], Rc @ (c_ap * err - c_av * w_now), out=f_ang)
-        if penalty:
-            sim.apply_penalty()
-        mujoco.mj_step(m, d)
-        qpos_hist[k + 1] = qpos
-        R_flat[k + 1] = xmat_body
-        if k % 500 == 0 and not np.all(np.isfinite(qpos_hist[k + 1])):
-            break
+    drive.place(pos[0], R[0], vel[0], omega[0], initial_q)
+    qpos_hist, R_flat = drive.run(pos, vel, acc, R, omega, alpha)
+    n = len(qpos_hist) - 1
     q_hist = qpos_hist[:, sim.qadr]
     R_hist = R_flat.reshape(n + 1, 3, 3)
     check_warnings(d)

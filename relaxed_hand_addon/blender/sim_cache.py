@@ -1,0 +1,188 @@
+"""The live dynamic mode's simulation caches: per hand, the simulated state at every frame.
+
+Like Blender's own point caches held in memory: a frame already simulated shows at once, the
+cache is never saved in the .blend (a module dict, emptied on file load), and it is
+invalidated from the first frame that can differ when what drives the simulation changes (the
+armature's animation, its constraints and drivers, the hand's model).  Per frame it keeps the
+simulation's state, the forearm pose it was simulated with (a cached frame whose forearm now
+reads otherwise is stale, whatever changed it) and the frame its run started at (a run starts
+at the scene's first frame, or restarts after a jump too far ahead to resimulate).
+"""
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.physics.stepping import LiveSim
+
+# A jump forward to a frame at most this far past the last simulated one resimulates the frames
+# in between (reading the scene at each: about 1.5 ms a frame for the reading, 2-8 ms for the
+# simulation on this project's test machine); farther, the hand restarts from the static
+# equilibrium there.  After NEAR_FRAMES frames at 24 fps (2 s) a run has forgotten its start:
+# the paper's relaxation times are under 0.5 s, so two seconds settle any swing.
+NEAR_FRAMES = 48
+# A cached frame whose forearm reads farther than this from what it was simulated with is stale.
+POSE_TOLERANCE_M = 1e-5
+POSE_TOLERANCE_RAD = 1e-5
+
+
+@dataclass
+class HandCache:
+    """The simulated frames of one hand (one model, one frame rate)."""
+
+    model_id: str
+    fps: float
+    sim: LiveSim
+    states: dict = field(default_factory=dict)  # frame -> LiveState
+    poses: dict = field(default_factory=dict)  # frame -> (position (3,), rotation (3,3)) simulated with
+    run_start: dict = field(default_factory=dict)  # frame -> the frame its run started at
+    note: str = ""  # the last thing worth saying (a restart, a resimulation, an invalidation)
+    animation: dict = None  # the armature's animation fingerprint the frames were simulated with
+
+    def time(self, frame):
+        return frame / self.fps
+
+    def invalidate_from(self, frame):
+        """Forget every frame from ``frame`` on."""
+        for f in [f for f in self.states if f >= frame]:
+            del self.states[f]
+            self.poses.pop(f, None)
+            self.run_start.pop(f, None)
+
+    def last_before(self, frame):
+        """The latest simulated frame before ``frame`` (None if none)."""
+        earlier = [f for f in self.states if f < frame]
+        return max(earlier) if earlier else None
+
+    def ranges(self):
+        """The simulated frames as (first, last) runs of consecutive frames."""
+        out = []
+        for f in sorted(self.states):
+            if out and f == out[-1][1] + 1 and self.run_start[f] == self.run_start[out[-1][1]]:
+                out[-1][1] = f
+            else:
+                out.append([f, f])
+        return [tuple(r) for r in out]
+
+    def complete(self, start, end):
+        """Every frame start..end simulated, in one run that began at ``start``."""
+        return all(self.run_start.get(f) == start for f in range(start, end + 1))
+
+    def matches(self, frame, position, rotation):
+        old = self.poses.get(frame)
+        if old is None:
+            return False
+        return (float(np.max(np.abs(old[0] - position))) <= POSE_TOLERANCE_M
+                and float(np.max(np.abs(old[1] - rotation))) <= POSE_TOLERANCE_RAD)
+
+    def store(self, frame, state, position, rotation, run_start):
+        self.states[frame] = state
+        self.poses[frame] = (np.array(position, dtype=float), np.array(rotation, dtype=float))
+        self.run_start[frame] = run_start
+
+
+_CACHES = {}  # (armature object name, side) -> HandCache
+
+
+def cache_for(obj, hand, km, fps):
+    """The hand's cache (a new, empty one when the model or the frame rate changed)."""
+    key = (obj.name, hand.side)
+    cache = _CACHES.get(key)
+    if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
+        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand))
+        if key in _CACHES:
+            cache.note = "The model or the frame rate changed: simulating again."
+        _CACHES[key] = cache
+    return cache
+
+
+def existing(obj, hand):
+    """The hand's cache if there is one (never creates: for drawing and baking)."""
+    cache = _CACHES.get((obj.name, hand.side))
+    return cache if cache is not None and cache.model_id == hand.model_id else None
+
+
+def clear(obj_name=None, side=None):
+    """Forget the caches of one hand, one armature, or all."""
+    for key in [k for k in _CACHES if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
+        del _CACHES[key]
+
+
+def caches_of(obj_name):
+    return {side: c for (name, side), c in _CACHES.items() if name == obj_name}
+
+
+# --- what the simulation depends on, and the first frame a change can reach -----------------
+
+
+def _curve_keys(fc):
+    """(keyframes, 6) co and handles of an F-curve, and its mute and modifier count (a change
+    of interpolation alone is caught when a cached frame's forearm reads otherwise)."""
+    n = len(fc.keyframe_points)
+    data = np.empty(n * 6, dtype=np.float64)
+    if n:
+        co = np.empty(n * 2)
+        left = np.empty(n * 2)
+        right = np.empty(n * 2)
+        fc.keyframe_points.foreach_get("co", co)
+        fc.keyframe_points.foreach_get("handle_left", left)
+        fc.keyframe_points.foreach_get("handle_right", right)
+        data = np.concatenate([co.reshape(n, 2), left.reshape(n, 2), right.reshape(n, 2)], axis=1)
+    else:
+        data = data.reshape(0, 6)
+    return data, (bool(fc.mute), len(fc.modifiers))
+
+
+def animation_fingerprint(obj, hand_bones):
+    """What drives the forearm: per F-curve of the active action (the hand bones' own channels
+    left out: the simulation does not read them) its keys, and one hash of the rest (NLA
+    strips, drivers, constraints, the object's parent)."""
+    from .anim_compat import action_fcurves
+
+    ad = obj.animation_data
+    curves = {}
+    if ad is not None and ad.action is not None:
+        for fc in action_fcurves(ad.action):
+            bone = fc.data_path.split('"')[1] if fc.data_path.startswith("pose.bones[") else None
+            if bone in hand_bones:
+                continue
+            curves[(fc.data_path, fc.array_index)] = _curve_keys(fc)
+    rest = []
+    if ad is not None:
+        rest.append(("action", ad.action.name if ad.action else ""))
+        for track in ad.nla_tracks:
+            for strip in track.strips:
+                rest.append((track.name, strip.name, strip.frame_start, strip.frame_end, strip.mute, strip.influence,
+                             strip.action.name if strip.action else ""))
+        for d in ad.drivers:
+            rest.append(("driver", d.data_path, d.array_index, d.driver.expression, d.mute))
+    for pb in obj.pose.bones:
+        for c in pb.constraints:
+            rest.append((pb.name, c.name, c.type, c.mute, round(c.influence, 6),
+                         getattr(getattr(c, "target", None), "name", ""), getattr(c, "subtarget", "")))
+    rest.append(("parent", obj.parent.name if obj.parent else "", obj.parent_bone))
+    other = hashlib.sha1(repr(rest).encode()).hexdigest()
+    return {"curves": curves, "other": other}
+
+
+def first_changed_frame(old, new):
+    """The first frame whose forearm motion can differ between two fingerprints (None: none;
+    -inf: all)."""
+    if old is None or old["other"] != new["other"] or set(old["curves"]) != set(new["curves"]):
+        return -math.inf
+    first = math.inf
+    for key, (keys, extra) in new["curves"].items():
+        old_keys, old_extra = old["curves"][key]
+        if old_extra != extra or old_keys.shape != keys.shape:
+            return -math.inf
+        changed = np.nonzero(np.any(old_keys != keys, axis=1))[0]
+        if len(changed):
+            i = int(changed[0])
+            # Moving key i reshapes the curve from key i-1 on, and automatic handles of its
+            # neighbours reach one key further.
+            j = i - 2
+            frame = -math.inf if j < 0 else min(old_keys[j, 0], keys[j, 0])
+            first = min(first, frame)
+    return None if first == math.inf else first
