@@ -83,6 +83,22 @@ def read_subframes(scene, obj, states, wanted, start):
     return out
 
 
+def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
+    """The live dynamic preview's cached DOF angles for the bake's frames, when the cache is
+    complete (every frame, one run from ``start``) and valid (each frame simulated with the
+    forearm pose read now; no pre-roll or cut asked, which the preview does not make); else
+    None.  Then the keys are exactly what the preview showed, without simulating again."""
+    from . import sim_cache
+
+    cache = sim_cache.existing(obj, hand)
+    if cache is None or preroll > 0 or cut_frames or not cache.complete(start, end):
+        return None
+    P, R = track.positions, track.rotations
+    if not all(cache.matches(int(f), P[k], R[k]) for k, f in enumerate(track.key_frames)):
+        return None
+    return np.array([cache.states[int(f)].q for f in track.key_frames])
+
+
 def subframes_wanted(track, fps, cut_frames=()):
     """{k: [sub-frames inside the step to whole frame k]} where the motion changes fast there
     (:func:`core.physics.stepping.needs_subframes`), cuts left out (a cut restarts)."""
@@ -236,7 +252,10 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 tracks, states = done.value
                 break
         cut_at = [cuts(track) if mode == "dynamic" else [] for track in tracks]
-        wanted = {i: subframes_wanted(track, fps, cut_at[i]) for i, track in enumerate(tracks)} if mode == "dynamic" else {}
+        cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, cut_at[i]))
+                                    for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
+        wanted = {i: subframes_wanted(track, fps, cut_at[i]) for i, track in enumerate(tracks)
+                  if i not in cached} if mode == "dynamic" else {}
         between = read_subframes(scene, obj, states, wanted, start) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
         yield 0.7
@@ -248,7 +267,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])
-            q = solve(track, km, mode, preroll, cut_at[i], between.get(i))
+            q = cached[i] if i in cached else solve(track, km, mode, preroll, cut_at[i], between.get(i))
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
@@ -271,6 +290,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "cuts": restarts,
         # per hand, how many frames' motion changed fast enough to be read at sub-frames (dynamic)
         "subframe_frames": subframes,
+        # the hands whose keys are the live dynamic preview's cached frames (complete and valid)
+        "from_live_cache": [states[i][0].side for i in sorted(cached)],
     }
 
 

@@ -18,6 +18,7 @@ from mathutils import Quaternion
 
 from . import armature, hand_cache, sim_cache
 from .hand_cache import hand_state
+from .hand_props import mapping_from_props
 from ..core.errors import GeometryError
 from .anim_compat import (
     action_fcurves,
@@ -150,6 +151,8 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
     the static equilibrium there, which the panel says."""
     fps = scene.render.fps / scene.render.fps_base
     cache = sim_cache.cache_for(obj, hand, km, fps)
+    if cache.animation is None:
+        cache.animation = sim_cache.animation_fingerprint(obj, _hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
     position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
     state = cache.states.get(F)
@@ -321,11 +324,62 @@ def apply_scene(scene, depsgraph):
                     hand.last_error = msg
 
 
+_AFTER_FRAME_CHANGE = []  # the next depsgraph update is the frame change's own (our pose writes)
+
+
 @persistent
 def frame_change_post(scene, depsgraph):
     if _READING:
         return  # the live mode is reading frames itself
     apply_scene(scene, depsgraph)
+    _AFTER_FRAME_CHANGE[:] = [True]
+
+
+def _hand_bones(obj):
+    return {name for hand in obj.relaxed_hand.hands for name in mapping_from_props(hand).bones()[1:]}
+
+
+def check_caches(scene, objects, full):
+    """Invalidate the dynamic hands' caches of ``objects`` (armatures) from the first frame an
+    edit can reach (see :func:`.sim_cache.first_changed_frame`).  ``full``: the action's keys
+    may have changed (compare every F-curve); otherwise only the NLA, drivers, constraints and
+    parent (cheap: the live hands' own pose writes update the armature every frame)."""
+    for obj in objects:
+        caches = sim_cache.caches_of(obj.name)
+        if not caches:
+            continue
+        fingerprint = sim_cache.animation_fingerprint(obj, _hand_bones(obj), curves=full)
+        for side, cache in caches.items():
+            if cache.animation is None:
+                continue
+            if not full:
+                fingerprint["curves"] = cache.animation["curves"]
+            first = sim_cache.first_changed_frame(cache.animation, fingerprint)
+            cache.animation = fingerprint
+            if first is None or not cache.states:
+                continue
+            frame = min(cache.states) if first == -math.inf else int(math.floor(first))
+            if any(f >= frame for f in cache.states):
+                cache.invalidate_from(frame)
+                cache.note = f"The animation changed: the cache is cleared from frame {max(frame, scene.frame_start)}."
+
+
+@persistent
+def depsgraph_update_post(scene, depsgraph):
+    if _READING:
+        return
+    cached = [o for o in scene.objects if o.type == "ARMATURE" and sim_cache.caches_of(o.name)]
+    if not cached:
+        return
+    ids = [u.id.original for u in depsgraph.updates]
+    actions = {i for i in ids if isinstance(i, bpy.types.Action)}
+    objects = {i for i in ids if isinstance(i, bpy.types.Object)}
+    keys = [o for o in cached if o.animation_data is not None and o.animation_data.action in actions]
+    if keys:
+        check_caches(scene, keys, full=True)
+    rest = [o for o in cached if o in objects and o not in keys]
+    if rest:
+        check_caches(scene, rest, full=False)
 
 
 def _animators_pose(scene):
@@ -390,7 +444,8 @@ def _ours(handler, fn):
 
 def _handlers():
     h = bpy.app.handlers
-    return ((h.frame_change_post, frame_change_post), (h.load_post, load_post), (h.save_pre, save_pre),
+    return ((h.frame_change_post, frame_change_post), (h.depsgraph_update_post, depsgraph_update_post),
+            (h.load_post, load_post), (h.save_pre, save_pre),
             (h.save_post, save_post), (h.render_complete, render_done), (h.render_cancel, render_done))
 
 

@@ -268,8 +268,24 @@ class RELAXEDHAND_OT_remove_hand(_OneHandOperator, bpy.types.Operator):
         hand_cache.clear()
 
 
+class RELAXEDHAND_OT_clear_cache(_OneHandOperator, bpy.types.Operator):
+    """Forget the live dynamic hand's simulated frames (they are simulated again as frames are shown)"""
+
+    bl_idname = "relaxed_hand.clear_cache"
+    bl_label = "Clear Cache"
+    bl_options = {"REGISTER"}  # the cache is not file data: nothing to undo
+
+    def apply(self, hand):
+        from . import sim_cache
+
+        sim_cache.clear(hand.id_data.name, hand.side)
+        scene = bpy.context.scene
+        if scene is not None and hand.enabled:
+            scene.frame_set(scene.frame_current)
+
+
 CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear,
-           RELAXEDHAND_OT_remove_hand)
+           RELAXEDHAND_OT_remove_hand, RELAXEDHAND_OT_clear_cache)
 
 
 

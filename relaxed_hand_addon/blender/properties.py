@@ -40,7 +40,9 @@ def _default_set_points_deg():
 class RelaxedHandHand(bpy.types.PropertyGroup):
     """One hand of an armature."""
 
-    side: EnumProperty(name="Side", items=[("left", "Left", ""), ("right", "Right", "")], default="right")
+    side: EnumProperty(name="Side", description="Which hand this is",
+                       items=[("left", "Left", "The character's left hand"), ("right", "Right", "The character's right hand")],
+                       default="right")
     enabled: BoolProperty(
         name="Passive hand",
         description="Drive this hand's wrist and fingers from the forearm's orientation (kinematic model)",
@@ -74,8 +76,10 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
     )
     stiffness_wrist: FloatProperty(name="Wrist", default=1.0, min=0.05, max=100.0, soft_max=5.0,
                                    description="Stiffness scale of the wrist (the paper found the fully relaxed wrist too loose for fast raises)")
-    stiffness_thumb: FloatProperty(name="Thumb", default=1.0, min=0.05, max=100.0, soft_max=5.0)
-    stiffness_fingers: FloatProperty(name="Fingers", default=1.0, min=0.05, max=100.0, soft_max=5.0)
+    stiffness_thumb: FloatProperty(name="Thumb", default=1.0, min=0.05, max=100.0, soft_max=5.0,
+                                   description="Stiffness scale of the thumb's joints (applies at the next build)")
+    stiffness_fingers: FloatProperty(name="Fingers", default=1.0, min=0.05, max=100.0, soft_max=5.0,
+                                     description="Stiffness scale of the fingers' joints (applies at the next build)")
     set_points_deg: FloatVectorProperty(
         name="Rest pose",
         description="Set points (rest pose without gravity), degrees, in DOF order",
@@ -105,8 +109,6 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
                ("5", "5\u00b0", ""), ("6", "6\u00b0", "The paper's coarsest spacing"), ("10", "10\u00b0", "Preview")],
         default="2",
     )
-    show_rest: BoolProperty(name="Rest pose", default=False)
-    show_mapping: BoolProperty(name="Bones", default=False)
     # Bone mapping: filled by detection, editable (a manual mapping overrides detection).
     manual_mapping: BoolProperty(name="Manual mapping", default=False,
                                  description="Use the bones below instead of detecting them")
@@ -116,8 +118,8 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
     model_fingerprint: StringProperty(options={"HIDDEN"})
     model_id: StringProperty(options={"HIDDEN"}, description="SHA-1 of the stored model: its key and cache key")
     snapshot: StringProperty(options={"HIDDEN"})
-    status: StringProperty(name="Status", default="Not built")
-    last_error: StringProperty(name="Last error", default="")
+    status: StringProperty(name="Status", default="Not built", description="What the stored model is and how it was built")
+    last_error: StringProperty(name="Last error", default="", description="The last thing that went wrong, in one sentence")
 
     @property
     def model_data(self):
@@ -134,12 +136,14 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
 
 
 for _field in MAPPING_FIELDS:
-    RelaxedHandHand.__annotations__[f"bone_{_field}"] = StringProperty(name=_field.replace("_", " ").title())
+    RelaxedHandHand.__annotations__[f"bone_{_field}"] = StringProperty(
+        name=_field.replace("_", " ").title(),
+        description=f"The bone mapped as the {_field.replace('_', ' ')} (filled by Detect Hands; edit with Manual mapping)")
 
 
 class RelaxedHandSettings(bpy.types.PropertyGroup):
-    hands: CollectionProperty(type=RelaxedHandHand)
-    active: IntProperty(default=0)
+    hands: CollectionProperty(type=RelaxedHandHand, name="Hands", description="The armature's hands")
+    active: IntProperty(default=0, name="Active hand", description="The hand the panel shows")
 
 
 CLASSES = (RelaxedHandHand, RelaxedHandSettings)

@@ -135,20 +135,20 @@ def _curve_keys(fc):
     return data, (bool(fc.mute), len(fc.modifiers))
 
 
-def animation_fingerprint(obj, hand_bones):
+def animation_fingerprint(obj, hand_bones, curves=True):
     """What drives the forearm: per F-curve of the active action (the hand bones' own channels
-    left out: the simulation does not read them) its keys, and one hash of the rest (NLA
-    strips, drivers, constraints, the object's parent)."""
+    left out: the simulation does not read them) its keys (``curves``: else none), and one hash
+    of the rest (NLA strips, drivers, constraints, the object's parent)."""
     from .anim_compat import action_fcurves
 
     ad = obj.animation_data
-    curves = {}
-    if ad is not None and ad.action is not None:
+    keys = {}
+    if curves and ad is not None and ad.action is not None:
         for fc in action_fcurves(ad.action):
             bone = fc.data_path.split('"')[1] if fc.data_path.startswith("pose.bones[") else None
             if bone in hand_bones:
                 continue
-            curves[(fc.data_path, fc.array_index)] = _curve_keys(fc)
+            keys[(fc.data_path, fc.array_index)] = _curve_keys(fc)
     rest = []
     if ad is not None:
         rest.append(("action", ad.action.name if ad.action else ""))
@@ -164,7 +164,7 @@ def animation_fingerprint(obj, hand_bones):
                          getattr(getattr(c, "target", None), "name", ""), getattr(c, "subtarget", "")))
     rest.append(("parent", obj.parent.name if obj.parent else "", obj.parent_bone))
     other = hashlib.sha1(repr(rest).encode()).hexdigest()
-    return {"curves": curves, "other": other}
+    return {"curves": keys, "other": other}
 
 
 def first_changed_frame(old, new):
