@@ -157,10 +157,13 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
     position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
     state = cache.states.get(F)
     if state is not None:
-        if cache.matches(F, position, rotation):
+        if not cache.matches(F, position, rotation):
+            cache.invalidate_from(F)
+            cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
+        elif cache.run_start[F] == F and F - 1 in cache.states:
+            cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
+        else:
             return state.q
-        cache.invalidate_from(F)
-        cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
 
     def read(frames):
         return _read_frames(scene, obj, rig_hand, plan, frames, F) if can_read else None

@@ -1,0 +1,257 @@
+"""The live dynamic preview: the real frame handler through playback, jumps, edits, file loads
+and renders, against the dynamic bake of the same frames."""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import reopen  # noqa: E402
+
+from relaxed_hand_addon import api  # noqa: E402
+from relaxed_hand_addon.blender import baking, live, sim_cache  # noqa: E402
+from relaxed_hand_addon.blender.anim_compat import action_fcurves  # noqa: E402
+from relaxed_hand_addon.blender.hand_props import mapping_from_props  # noqa: E402
+
+pytestmark = pytest.mark.blender
+END = 200  # the sample's flick (frames 135-150) and its settling included
+
+
+def right_hand(obj):
+    return next(h for h in obj.relaxed_hand.hands if h.side == "right")
+
+
+def dynamic_scene(built_file):
+    obj = reopen(built_file)
+    scene = bpy.context.scene
+    scene.frame_end = END
+    hand = right_hand(obj)
+    hand.live_mode = "DYNAMIC"
+    scene.frame_set(scene.frame_start)
+    api.live(obj, "right", True)
+    return obj, scene, hand
+
+
+def hand_pose(obj, hand):
+    """The mapped bones' local rotations as shown now."""
+    names = mapping_from_props(hand).bones()[1:]
+    return {n: obj.pose.bones[n].rotation_quaternion.copy() for n in names}
+
+
+def angle_deg(a, b):
+    return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in a)
+
+
+def baked_pose(obj, action, names, frame):
+    from mathutils import Quaternion
+
+    curves = {}
+    for fc in action_fcurves(action):
+        if fc.data_path.endswith("rotation_quaternion"):
+            curves.setdefault(fc.data_path.split('"')[1], {})[fc.array_index] = fc
+    return {n: Quaternion([curves[n][i].evaluate(frame) for i in range(4)]) for n in names}
+
+
+def test_played_from_the_first_frame_it_is_the_dynamic_bake(built_file):
+    obj, scene, hand = dynamic_scene(built_file)
+    shown = {}
+    for f in range(scene.frame_start, END + 1):
+        scene.frame_set(f)
+        shown[f] = hand_pose(obj, hand)
+    cache = sim_cache.existing(obj, hand)
+    assert cache.ranges() == [(1, END)] and cache.complete(1, END)
+    # An independent dynamic bake (the cache forgotten first, so it simulates on its own).
+    api.live(obj, "right", False)
+    sim_cache.clear()
+    report = api.bake(obj, "right", "dynamic").bake
+    assert report["from_live_cache"] == [] and report["subframe_frames"]["right"] > 0
+    action = obj.animation_data.action
+    worst = {f: angle_deg(shown[f], baked_pose(obj, action, shown[f], f)) for f in shown}
+    assert max(worst.values()) < 2.0, max(worst.items(), key=lambda kv: kv[1])
+    assert max(worst[f] for f in range(180, END + 1)) < 0.5  # the arm holds still at the end
+    # With the preview played through, the bake writes the cache as it is.
+    api.restore(obj)
+    api.live(obj, "right", True)
+    for f in range(scene.frame_start, END + 1):
+        scene.frame_set(f)
+    api.live(obj, "right", False)
+    report = api.bake(obj, "right", "dynamic").bake
+    assert report["from_live_cache"] == ["right"]
+    action = obj.animation_data.action
+    assert max(angle_deg(shown[f], baked_pose(obj, action, shown[f], f)) for f in (60, 140, 150)) < 0.01
+
+
+def test_jumps_show_cached_frames_resimulate_near_ones_and_restart_far_ones(built_file):
+    obj, scene, hand = dynamic_scene(built_file)
+    shown = {}
+    for f in range(1, 41):
+        scene.frame_set(f)
+        shown[f] = hand_pose(obj, hand)
+    cache = sim_cache.existing(obj, hand)
+    played = {f: cache.states[f].q.copy() for f in (20, 40)}
+    # Back to a cached frame: shown at once, nothing simulated again.
+    before = dict(cache.states)
+    scene.frame_set(20)
+    assert cache.states.keys() == before.keys() and cache.states[20] is before[20]
+    assert angle_deg(hand_pose(obj, hand), shown[20]) < 1e-4
+    # A jump a little ahead resimulates the frames between: the same as playing them.
+    scene.frame_set(70)
+    assert set(range(41, 71)) <= set(cache.states) and "Simulated frames 41-69" in cache.note
+    reference = cache.states[70].q.copy()
+    sim_cache.clear()
+    for f in range(1, 71):
+        scene.frame_set(f)
+    assert np.allclose(sim_cache.existing(obj, hand).states[70].q, reference, atol=1e-9)
+    np.testing.assert_allclose(sim_cache.existing(obj, hand).states[40].q, played[40], atol=1e-9)
+    # A jump far ahead restarts from the relaxed pose there, and says so.
+    cache = sim_cache.existing(obj, hand)
+    scene.frame_set(70 + sim_cache.NEAR_FRAMES + 30)
+    far = 70 + sim_cache.NEAR_FRAMES + 30
+    assert cache.run_start[far] == far and "Started at frame" in cache.note
+    assert not cache.complete(1, far)
+
+
+def test_edits_invalidate_from_the_first_frame_they_reach_and_loading_clears(built_file, tmp_path):
+    obj, scene, hand = dynamic_scene(built_file)
+    for f in range(1, 61):
+        scene.frame_set(f)
+    cache = sim_cache.existing(obj, hand)
+    fc = next(f for f in action_fcurves(obj.animation_data.action) if 'forearm.R"].rotation' in f.data_path)
+    frames = [k.co[0] for k in fc.keyframe_points]
+    i = next(j for j, fr in enumerate(frames) if fr > 60)  # a key after the cached range
+    far = fc.keyframe_points[min(i + 3, len(frames) - 1)]
+    far.co[1] += 0.1
+    far.handle_left[1] += 0.1
+    far.handle_right[1] += 0.1
+    fc.update()
+    bpy.context.view_layer.update()
+    assert cache.ranges() == [(1, 60)]  # it cannot reach the cached frames
+    kp = fc.keyframe_points[3]
+    kp.co[1] += 0.1
+    kp.handle_left[1] += 0.1
+    kp.handle_right[1] += 0.1
+    fc.update()
+    bpy.context.view_layer.update()
+    first = int(frames[1])
+    assert cache.ranges() == [(1, first - 1)] and f"cleared from frame {first}" in cache.note
+    # A constraint on the arm can change every frame.
+    con = obj.pose.bones["forearm.R"].constraints.new("COPY_ROTATION")
+    con.influence = 0.0
+    bpy.context.view_layer.update()
+    assert cache.states == {}
+    obj.pose.bones["forearm.R"].constraints.remove(con)
+    # A frame whose forearm reads otherwise than it was simulated with is simulated again.
+    scene.frame_set(1)
+    scene.frame_set(2)
+    cache = sim_cache.existing(obj, hand)
+    cache.poses[2] = (cache.poses[2][0] + 0.01, cache.poses[2][1])
+    scene.frame_set(2)
+    assert "moves otherwise at frame 2" in cache.note
+    # Saved files hold no cache, and opening a file empties it.
+    for f in range(3, 31):
+        scene.frame_set(f)
+    old = sim_cache.existing(obj, hand)
+    path = tmp_path / "with_cache.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    obj = reopen(path)
+    new = sim_cache.existing(obj, right_hand(obj))
+    assert new is not old and (new is None or max(new.states) <= bpy.context.scene.frame_current)
+
+
+def test_clear_cache_operator_and_mode_switch(built_file):
+    obj, scene, hand = dynamic_scene(built_file)
+    for f in range(1, 11):
+        scene.frame_set(f)
+    index = list(obj.relaxed_hand.hands).index(hand)
+    assert bpy.ops.relaxed_hand.clear_cache(hand_index=index) == {"FINISHED"}
+    cache = sim_cache.existing(obj, hand)
+    assert cache.states and max(cache.states) == 10 and "from the scene's start" in cache.note  # shown again
+    hand.live_mode = "KINEMATIC"
+    assert sim_cache.existing(obj, hand) is None
+    scene.frame_set(12)
+    km = live.hand_state(obj, hand)[0]
+    assert km is not None and sim_cache.existing(obj, hand) is None  # the lookup, no simulation
+
+
+def test_a_render_of_one_frame_simulates_its_lead_in_and_renders_the_bake(built_file, tmp_path):
+    obj, scene, hand = dynamic_scene(built_file)
+    r = scene.render
+    r.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    r.resolution_x, r.resolution_y, r.resolution_percentage = 96, 54, 100
+    r.image_settings.file_format = "PNG"
+    sim_cache.clear()
+    scene.frame_current = 144  # no frame change in the viewport: the render alone poses the hand
+    r.filepath = str(tmp_path / "live.png")
+    assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+    cache = sim_cache.existing(obj, hand)
+    assert cache.complete(1, 144) and "from the scene's start" in cache.note
+    live_image = _pixels(tmp_path / "live.png")
+    # In order, as an animation render goes: frames 143-144 from that same lead-in.
+    scene.frame_start, scene.frame_end = 1, END
+    api.live(obj, "right", False)
+    sim_cache.clear()
+    api.bake(obj, "right", "dynamic")
+    scene.frame_set(144)
+    r.filepath = str(tmp_path / "baked.png")
+    bpy.ops.render.render(write_still=True)
+    baked_image = _pixels(tmp_path / "baked.png")
+    assert np.abs(live_image - baked_image).max() < 0.02
+
+
+def _pixels(path):
+    img = bpy.data.images.load(str(path))
+    try:
+        return np.array(img.pixels[:]).reshape(img.size[1], img.size[0], -1)[..., :3]
+    finally:
+        bpy.data.images.remove(img)
+
+
+def test_panel_draws_with_property_split_and_every_property_has_a_tooltip(built_file):
+    from relaxed_hand_addon.blender import panel, properties
+
+    obj, scene, hand = dynamic_scene(built_file)
+    obj.relaxed_hand.active = list(obj.relaxed_hand.hands).index(hand)  # the panel shows the active hand
+    scene.frame_set(2)
+
+    class Layout:
+        def __init__(self, log, split=False):
+            self.log, self.use_property_split, self.use_property_decorate = log, split, True
+            self.active = self.enabled = True
+
+        def __getattr__(self, name):
+            def call(*args, **kwargs):
+                self.log.append((name, args, kwargs, self.use_property_split))
+                # A sub-layout starts with its parent's property split, as in Blender.
+                return Layout(self.log, self.use_property_split) if name in ("row", "column", "box", "split") else Op()
+            return call
+
+    class Op:
+        hand_index = 0
+
+    class Context:
+        active_object = obj
+
+    Context.scene = scene
+    for cls in (panel.VIEW3D_PT_relaxed_hand, panel.VIEW3D_PT_relaxed_hand_live, panel.VIEW3D_PT_relaxed_hand_rest,
+                panel.VIEW3D_PT_relaxed_hand_bones, panel.VIEW3D_PT_relaxed_hand_bake):
+        log = []
+        fake = type("P", (), {"layout": Layout(log)})()
+        assert cls.poll(Context) if hasattr(cls, "poll") else True
+        cls.draw(fake, Context)
+        props = [entry for entry in log if entry[0] == "prop"]
+        if props and cls is not panel.VIEW3D_PT_relaxed_hand_bake:
+            assert all(entry[3] for entry in props if entry[1][1] not in ("enabled",)), cls.__name__
+        if cls is panel.VIEW3D_PT_relaxed_hand_live:
+            labels = [entry[2].get("text", "") for entry in log if entry[0] == "label"]
+            assert any(t.startswith("Cached frames 1-2") for t in labels), labels
+            assert ("operator", ("relaxed_hand.clear_cache",)) in [(e[0], e[1]) for e in log]
+    for cls in (properties.RelaxedHandHand, properties.RelaxedHandSettings):
+        for prop in cls.bl_rna.properties:
+            if prop.identifier in ("rna_type", "name") or prop.is_hidden:
+                continue
+            assert prop.description, f"{cls.__name__}.{prop.identifier} has no tooltip"
