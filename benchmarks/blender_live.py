@@ -90,9 +90,38 @@ def live_benchmarks(frames=250, repeats=3):
             "frames": frames,
         }
     )
+    out.update(dynamic_live_benchmarks(obj, scene, playback, frames, repeats))
     out.update(bake_benchmarks())
     shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def dynamic_live_benchmarks(obj, scene, playback, frames, repeats):
+    """Live dynamic playback from the first frame, the cache emptied before every run (so
+    each frame is simulated), alternating with handler-off runs as above."""
+    from relaxed_hand_addon.blender import sim_cache
+
+    for h in obj.relaxed_hand.hands:
+        h.live_mode = "DYNAMIC"
+
+    def dynamic(enabled):
+        sim_cache.clear()
+        return playback(enabled, 1)
+
+    offs, ons = [dynamic(False)], []
+    for _ in range(repeats):
+        ons.append(dynamic(True))
+        offs.append(dynamic(False))
+    shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
+    share = shares[len(shares) // 2]
+    caches = sim_cache.caches_of(obj.name)
+    for h in obj.relaxed_hand.hands:
+        h.enabled = False
+        h.live_mode = "KINEMATIC"
+    hands = len(obj.relaxed_hand.hands)
+    return {"dynamic_live_ms_per_hand_per_frame": share / hands,
+            "dynamic_live_playback_ms_per_frame_handler_off": sorted(offs)[len(offs) // 2],
+            "dynamic_live_cached_frames": {side: len(c.states) for side, c in caches.items()}}
 
 
 def _conventional_bake(scene, obj, hand, start, end):
@@ -129,6 +158,50 @@ def _conventional_bake(scene, obj, hand, start, end):
     return seconds
 
 
+def dynamic_bake_one_hand(scene, obj, frames=240):
+    """A dynamic bake of the right hand over 240 frames at 24 fps, with its shares, beside the
+    same frames read at 120 Hz and simulated along one spline (how the bake worked before)."""
+    import numpy as np
+
+    from relaxed_hand_addon import core
+    from relaxed_hand_addon.blender import baking, hand_cache, sim_cache
+    from relaxed_hand_addon.core.rotations import matrix_to_quat
+
+    hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
+    sim_cache.clear()
+    best = None
+    for _ in range(3):
+        rep = baking.bake(scene, obj, hands=hand, mode="dynamic", frames=(1, frames))
+        baking.restore_original(obj)
+        best = rep if best is None or rep["seconds"] < best["seconds"] else best
+    t = time.perf_counter()
+    reader = baking.read_tracks_steps(scene, obj, hand, 1, frames, 5)
+    while True:
+        try:
+            next(reader)
+        except StopIteration as done:
+            tracks, _ = done.value
+            break
+    read_120 = time.perf_counter() - t
+    km = hand_cache.hand_state(obj, hand[0])[0]
+    tr = tracks[0]
+    t = time.perf_counter()
+    old = core.simulate(km.hand, tr.times, tr.positions, matrix_to_quat(tr.rotations))
+    sim_120 = time.perf_counter() - t
+    return {
+        "dynamic_bake_one_hand_240_frames_ms_per_frame": best["seconds"] / frames * 1e3,
+        "dynamic_bake_one_hand_shares": {
+            "scene_evaluation": best["scene_evaluation_seconds"] / best["seconds"],
+            "simulation": best["simulation_seconds"] / best["seconds"],
+            "key_writing": best["key_writing_seconds"] / best["seconds"],
+        },
+        "dynamic_bake_one_hand_subframe_frames": best["subframe_frames"].get("right", 0),
+        "dynamic_bake_120hz_spline_ms_per_frame": (read_120 + sim_120) / frames * 1e3,
+        "dynamic_bake_120hz_spline_reading_ms_per_frame": read_120 / frames * 1e3,
+        "frames_read_120hz": len(tr.frames),
+    }
+
+
 def bake_benchmarks():
     """Bakes on the sample scene (after live_benchmarks built its hands in this session)."""
     import bpy
@@ -146,6 +219,7 @@ def bake_benchmarks():
     out["dynamic_bake_realtime_factor"] = shot / rep["seconds"]
     out["dynamic_bake_scene_evaluation_share"] = rep["scene_evaluation_seconds"] / rep["seconds"]
     baking.restore_original(obj)
+    out.update(dynamic_bake_one_hand(scene, obj))
     rep = baking.bake(scene, obj, mode="kinematic")
     out["kinematic_bake_sample_seconds"] = rep["seconds"]
     out["kinematic_bake_scene_evaluation_share"] = rep["scene_evaluation_seconds"] / rep["seconds"]

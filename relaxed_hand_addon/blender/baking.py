@@ -262,6 +262,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         per_hand = []
         restarts = {}
         subframes = {}
+        t_sim = time.perf_counter()
         for i, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
             if cut_at[i]:
                 restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
@@ -272,6 +273,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
             yield 0.7 + 0.2 * len(per_hand) / len(tracks)
+        t_sim = time.perf_counter() - t_sim
         t_write = time.perf_counter()
         keys, action = _write(obj, per_hand, mode)
         t_write = time.perf_counter() - t_write
@@ -286,6 +288,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "seconds": time.perf_counter() - t0,
         "scene_evaluation_seconds": t_eval,
         "key_writing_seconds": t_write,
+        "simulation_seconds": t_sim,  # or the lookup, for a kinematic bake
         # per hand, the frames where a cut in the animation restarted the simulation
         "cuts": restarts,
         # per hand, how many frames' motion changed fast enough to be read at sub-frames (dynamic)
