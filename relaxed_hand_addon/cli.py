@@ -240,6 +240,7 @@ def _lower_first(text):
 
 
 def _print_failed(failed, what):
+    """One stderr line per hand that was not built or baked."""
     for armature_name, side, why in failed:
         print(f"relaxed_hand: error: the {side} hand of {armature_name!r} was not {what}: {why}", file=sys.stderr)
 
@@ -274,18 +275,7 @@ def run_bake(args, log=print):
     for result in results:
         report["hands"] += list(result.hands.values())
         report["bakes"].append(result.bake)
-    report["failed"] = [{"armature": a, "side": side, "error": why} for a, side, why in failed]
-    if not report["bakes"]:
-        if failed:
-            raise CliError(f"no hand could be baked: the {failed[0][1]} hand of {failed[0][0]!r}: {failed[0][2]}")
-        raise CliError("no armature in the file has a hand")
-    save_atomically(args.output)
-    log(f"wrote {os.path.abspath(args.output)}")
-    if args.report:
-        _write_json(args.report, report)
-        log(f"report -> {os.path.abspath(args.report)}")
-    _print_failed(failed, "baked")
-    return 1 if failed else 0
+    return _finish(args, report, failed, "baked", bool(report["bakes"]), log)
 
 
 def run_build(args, log=print):
@@ -308,17 +298,23 @@ def run_build(args, log=print):
         results, failed = _for_each_armature(args, sides, build_one, progress)
     for result in results:
         report["hands"] += list(result.hands.values())
+    return _finish(args, report, failed, "built", bool(report["hands"]), log)
+
+
+def _finish(args, report, failed, verb, done, log):
+    """Write OUT (and the report) when something was ``done``; one stderr line per failed
+    hand; the exit status (1 when a hand failed)."""
     report["failed"] = [{"armature": a, "side": side, "error": why} for a, side, why in failed]
-    if not report["hands"]:
+    if not done:
         if failed:
-            raise CliError(f"no hand could be built: the {failed[0][1]} hand of {failed[0][0]!r}: {failed[0][2]}")
+            raise CliError(f"no hand could be {verb}: the {failed[0][1]} hand of {failed[0][0]!r}: {failed[0][2]}")
         raise CliError("no armature in the file has a hand")
     save_atomically(args.output)
     log(f"wrote {os.path.abspath(args.output)}")
     if args.report:
         _write_json(args.report, report)
         log(f"report -> {os.path.abspath(args.report)}")
-    _print_failed(failed, "built")
+    _print_failed(failed, verb)
     return 1 if failed else 0
 
 

@@ -168,3 +168,15 @@ def file_state():
 
 __all__ = ["file_state", "reopen", "ROOT", "SAMPLE", "activate", "measured_angles", "mixamo_name", "open_sample", "pose_forearm",
            "register_addon", "variant_rig", "os"]
+
+
+def tiny_cycles(scene, width=128, height=72):
+    """Cycles on the CPU, one sample, no denoising, a tiny PNG: renders in a second or two."""
+    r = scene.render
+    r.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
+    r.image_settings.file_format = "PNG"
+    return r

@@ -12,7 +12,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import ROOT, activate, pose_forearm, register_addon, reopen  # noqa: E402
+from blender_helpers import ROOT, activate, pose_forearm, register_addon, reopen, tiny_cycles  # noqa: E402
 
 from relaxed_hand_addon.blender import armature, baking, hand_cache
 from relaxed_hand_addon import cli, core
@@ -366,13 +366,7 @@ def test_animation_render_poses_the_hands_in_its_own_depsgraph(built_file, tmp_p
     # hands on, and not the one with them off.
     obj = reopen(built_file)
     sc = bpy.context.scene
-    r = sc.render
-    r.engine = "CYCLES"
-    sc.cycles.device = "CPU"
-    sc.cycles.samples = 1
-    sc.cycles.use_denoising = False
-    r.resolution_x, r.resolution_y, r.resolution_percentage = 128, 72, 100
-    r.image_settings.file_format = "PNG"
+    r = tiny_cycles(sc)
     sc.frame_start = sc.frame_end = 144
     for h in obj.relaxed_hand.hands:
         h.enabled = True

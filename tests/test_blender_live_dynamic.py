@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import reopen  # noqa: E402
+from blender_helpers import reopen, tiny_cycles  # noqa: E402
 
 from relaxed_hand_addon import api  # noqa: E402
 from relaxed_hand_addon.blender import baking, live, sim_cache  # noqa: E402
@@ -177,13 +177,7 @@ def test_clear_cache_operator_and_mode_switch(built_file):
 
 def test_a_render_of_one_frame_simulates_its_lead_in_and_renders_the_bake(built_file, tmp_path):
     obj, scene, hand = dynamic_scene(built_file)
-    r = scene.render
-    r.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = 1
-    scene.cycles.use_denoising = False
-    r.resolution_x, r.resolution_y, r.resolution_percentage = 96, 54, 100
-    r.image_settings.file_format = "PNG"
+    r = tiny_cycles(scene, 96, 54)
     sim_cache.clear()
     scene.frame_current = 144  # no frame change in the viewport: the render alone poses the hand
     r.filepath = str(tmp_path / "live.png")
