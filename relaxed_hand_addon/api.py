@@ -329,19 +329,24 @@ def restore(armature):
     return baking.restore_original(armature_object(armature))
 
 
-def live(armature, hands="both", on=True):
-    """Turn the live (kinematic) mode of the hands on or off; hands without a usable model are
-    built first.  Returns the sides switched."""
+def live(armature, hands="both", on=True, mode=None):
+    """Turn the live mode of the hands on or off; hands without a usable model are built first.
+    ``mode``: "kinematic" (the lookup) or "dynamic" (simulated, cached frame by frame); None
+    keeps each hand's.  Returns the sides switched."""
     import bpy
 
     obj = armature_object(armature)
     sides = parse_sides(hands)
+    if mode is not None and mode not in ("kinematic", "dynamic"):
+        raise RelaxedHandError(f"The live mode {mode!r} is unknown: use 'kinematic' or 'dynamic'.")
     if on:
         build(obj, sides)
     from .blender import hand_cache
 
     switched = []
     for hand in obj.relaxed_hand.hands:
+        if hand.side in sides and mode is not None and hand.live_mode != mode.upper():
+            hand.live_mode = mode.upper()
         if hand.side in sides and bool(hand.enabled) != bool(on):
             if on:
                 hand_cache.hand_state(obj, hand)  # a model that cannot be used says why here

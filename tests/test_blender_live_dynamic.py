@@ -28,9 +28,8 @@ def dynamic_scene(built_file):
     scene = bpy.context.scene
     scene.frame_end = END
     hand = right_hand(obj)
-    hand.live_mode = "DYNAMIC"
     scene.frame_set(scene.frame_start)
-    api.live(obj, "right", True)
+    assert api.live(obj, "right", True, mode="dynamic") == ["right"] and hand.live_mode == "DYNAMIC"
     return obj, scene, hand
 
 

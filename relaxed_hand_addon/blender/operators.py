@@ -335,8 +335,10 @@ class RELAXEDHAND_OT_bake(_ModalProgress, bpy.types.Operator):
         return baking.bake_steps(context.scene, obj, hands, self.mode, frames, self.preroll)
 
     def _report_done(self, report):
+        cached = report.get("from_live_cache") or []
         self.report({"INFO"}, f"Baked {report['mode']} {', '.join(report['hands'])}: {report['keys_written']} keys "
-                              f"into {report['action']!r} in {report['seconds']:.2f} s.")
+                              f"into {report['action']!r} in {report['seconds']:.2f} s"
+                              + (f" ({', '.join(cached)} from the live cache)." if cached else "."))
 
     def execute(self, context):
         wm = context.window_manager

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
 from ..hand import mjcf
-from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
+from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, turn_between
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings
 
 # Where the forearm's motion changes faster than this from one frame to the next, its path
@@ -49,8 +49,7 @@ def needs_subframes(before, previous, current):
     if before is None or previous is None:
         return False
     (p0, R0), (p1, R1), (p2, R2) = before, previous, current
-    w1 = rotation_log((np.asarray(R2) @ np.asarray(R1).T)[None])[0]
-    w0 = rotation_log((np.asarray(R1) @ np.asarray(R0).T)[None])[0]
+    w1, w0 = turn_between(R1, R2), turn_between(R0, R1)
     if math.degrees(float(np.linalg.norm(w1 - w0))) > SUBFRAME_TURN_DEG:
         return True
     return float(np.linalg.norm(np.asarray(p2) - 2 * np.asarray(p1) + np.asarray(p0))) > SUBFRAME_MOVE_M
@@ -148,7 +147,7 @@ class LiveSim:
         t0, t1 = state.time, float(time)
         if not t1 > t0:
             raise TrajectoryError(f"A live step must go forward in time ({t0:.4f} s -> {t1:.4f} s).")
-        q1 = matrix_to_quat(rotation)
+        q1 = quat_of(rotation)
         if np.dot(q1, state.quat) < 0:
             q1 = -q1
         prev_p = prev_q = None
