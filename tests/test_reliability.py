@@ -451,6 +451,9 @@ def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_f
     from relaxed_hand_addon.blender import operators
 
     for cls in operators.CLASSES:  # every operator that changes data registers an undo step
+        if cls is operators.RELAXEDHAND_OT_clear_cache:
+            assert "UNDO" not in cls.bl_options  # the live cache is not file data: nothing to undo
+            continue
         assert {"REGISTER", "UNDO"} <= cls.bl_options, cls.__name__
     obj = reopen(built_file)
     with _undo_context():

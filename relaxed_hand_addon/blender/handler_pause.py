@@ -1,4 +1,4 @@
-"""Pausing the add-on's frame handlers while a bake evaluates frames itself.
+"""Pausing the add-on's frame (and depsgraph update) handlers while a bake evaluates frames itself.
 
 A bake steps through frames with ``frame_set``; the live mode's handler would
 pose the hands at each of them.  The add-on's handlers are recognised by
@@ -18,15 +18,18 @@ def _ours(handler):
 
 @contextlib.contextmanager
 def frame_handlers_paused():
-    """Inside the block the add-on's ``frame_change_post`` handlers are out; they are
+    """Inside the block the add-on's ``frame_change_post`` and ``depsgraph_update_post``
+    handlers are out (the bake's own frame changes are no edits for the live caches); they are
     put back afterwards, in their place, also after an error."""
-    handlers = bpy.app.handlers.frame_change_post
-    taken = [(i, h) for i, h in enumerate(handlers) if _ours(h)]
-    for _, h in reversed(taken):
-        handlers.remove(h)
+    lists = (bpy.app.handlers.frame_change_post, bpy.app.handlers.depsgraph_update_post)
+    taken = [[(i, h) for i, h in enumerate(handlers) if _ours(h)] for handlers in lists]
+    for handlers, ours in zip(lists, taken):
+        for _, h in reversed(ours):
+            handlers.remove(h)
     try:
         yield
     finally:
-        for i, h in taken:
-            if not any(x is h for x in handlers):
-                handlers.insert(min(i, len(handlers)), h)
+        for handlers, ours in zip(lists, taken):
+            for i, h in ours:
+                if not any(x is h for x in handlers):
+                    handlers.insert(min(i, len(handlers)), h)
