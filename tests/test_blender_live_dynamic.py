@@ -248,3 +248,23 @@ def test_panel_draws_with_property_split_and_every_property_has_a_tooltip(built_
             if prop.identifier in ("rna_type", "name") or prop.is_hidden:
                 continue
             assert prop.description, f"{cls.__name__}.{prop.identifier} has no tooltip"
+
+
+def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
+    # A UI render's thread may not move the scene: a fast frame is then simulated without
+    # sub-frames (interpolated), never an error.
+    from relaxed_hand_addon import core
+
+    obj, scene, hand = dynamic_scene(built_file)
+    km = live.hand_state(obj, hand)[0]
+    cache = sim_cache.cache_for(obj, hand, km, 24.0)
+    cache.invalidate_from(-10**9)
+    p = np.zeros(3)
+    R = [core.forearm_rotation(math.radians(a), 0.0, 0.0) for a in (-80.0, -78.0, -40.0)]
+    cache.store(1, cache.sim.start(cache.time(1), p, R[0]), p, R[0], 1)
+    cache.store(2, cache.sim.advance(cache.states[1], cache.time(2), p, R[1]), p, R[1], 1)
+    from relaxed_hand_addon.core.physics.stepping import needs_subframes
+
+    assert needs_subframes((p, R[0]), (p, R[1]), (p, R[2]))
+    state = live._step(cache, 3, p, R[2], None)
+    assert np.all(np.isfinite(state.q)) and cache.run_start[3] == 1

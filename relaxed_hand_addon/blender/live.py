@@ -125,8 +125,8 @@ def _read_frames(scene, obj, rig_hand, plan, frames, back_to):
 
 def _step(cache, F, position, rotation, read):
     """Simulate frame F from the cached frame before it, through sub-frame readings where the
-    arm's motion changes fast (as the bake does; ``read(frames)`` gives poses, or None when the
-    scene cannot be moved)."""
+    arm's motion changes fast, as the bake does (``read(frames)`` gives their poses; ``read``
+    is None when the scene cannot be moved: the frame is then interpolated)."""
     from ..core.physics.stepping import needs_subframes, subframes_per_frame
 
     prev = cache.states[F - 1]
@@ -165,8 +165,10 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         else:
             return state.q
 
-    def read(frames):
-        return _read_frames(scene, obj, rig_hand, plan, frames, F) if can_read else None
+    def read_scene(frames):
+        return _read_frames(scene, obj, rig_hand, plan, frames, F)
+
+    read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
     start = scene.frame_start
     if F - 1 not in cache.states and can_read and F > start:
