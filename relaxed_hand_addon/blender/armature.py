@@ -190,6 +190,16 @@ class PosePlan:
             forearm_world_frame(obj_eval, self.rig_hand)  # raises the error that names the culprit
         return world.normalized() @ posed.normalized() @ self.rest_T[self.forearm] @ self.F
 
+    def forearm_pose(self, obj_eval, unit=1.0):
+        """(wrist position (3,) in metres, forearm rotation (3,3)), world, as numpy, from evaluated
+        data: what the dynamic simulation follows (``unit``: the scene's metres per unit).  The
+        live preview and the bakes' sub-frames read it here, so both read the same numbers."""
+        R = np.array(self.forearm_frame(obj_eval), dtype=float)
+        p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[self.hand].head, dtype=float) * unit
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+            raise GeometryError(f"The forearm bone {self.forearm!r} has a non-finite pose.")
+        return p, R
+
     def orientation(self, obj_eval):
         """(inclination, rotation) of the forearm from evaluated data: core.orientation of
         :func:`forearm_world_frame`, in mathutils and plain math (a test checks they agree)."""

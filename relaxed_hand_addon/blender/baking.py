@@ -71,13 +71,10 @@ def read_subframes(scene, obj, states, wanted, start):
             scene.frame_set(i_frame, subframe=float(f - i_frame))
             obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
             for i, per_hand in wanted.items():
-                hand, km, rig_hand, plan = states[i]
+                plan = states[i][3]
                 for k, subs in per_hand.items():
                     if f in subs:
-                        R = np.array(plan.forearm_frame(obj_eval), dtype=float)
-                        p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head,
-                                     dtype=float) * unit
-                        out[i][k].append(((f - start) / fps, p, R))
+                        out[i][k].append(((f - start) / fps, *plan.forearm_pose(obj_eval, unit)))
     finally:
         scene.frame_set(original)
     return out

@@ -12,14 +12,12 @@ import json
 import math
 
 import bpy
-import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import armature, hand_cache, sim_cache
 from .hand_cache import hand_state
 from .hand_props import mapping_from_props
-from ..core.errors import GeometryError
 from .anim_compat import (
     action_fcurves,
     bone_rotation_fcurves,
@@ -93,20 +91,15 @@ def on_mode_change(hand, context):
         apply_scene(context.scene, context.evaluated_depsgraph_get())
 
 
-def forearm_pose(scene, obj_eval, rig_hand, plan):
-    """(wrist position in metres, forearm rotation (3,3)), world, from evaluated data."""
-    unit = scene.unit_settings.scale_length or 1.0
-    R = np.array(plan.forearm_frame(obj_eval), dtype=float)
-    p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head, dtype=float) * unit
-    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
-        raise GeometryError(f"The forearm bone {rig_hand.mapping.forearm!r} has a non-finite pose.")
-    return p, R
+def forearm_pose(scene, obj_eval, plan):
+    """:meth:`.armature.PosePlan.forearm_pose` in the scene's units."""
+    return plan.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
 
 
 _READING = []  # set while the live mode itself moves the scene to read frames (handlers skip)
 
 
-def _read_frames(scene, obj, rig_hand, plan, frames, back_to):
+def _read_frames(scene, obj, plan, frames, back_to):
     """Forearm poses at ``frames`` (sub-frames allowed) read from the evaluated scene (the view
     layer's depsgraph), then the scene put back at ``back_to``."""
     out = []
@@ -116,7 +109,7 @@ def _read_frames(scene, obj, rig_hand, plan, frames, back_to):
             whole = int(math.floor(f + 1e-9))
             scene.frame_set(whole, subframe=float(f - whole))
             depsgraph = bpy.context.evaluated_depsgraph_get()
-            out.append(forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan))
+            out.append(forearm_pose(scene, obj.evaluated_get(depsgraph), plan))
     finally:
         scene.frame_set(back_to)
         _READING.pop()
@@ -154,7 +147,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
     if cache.animation is None:
         cache.animation = sim_cache.animation_fingerprint(obj, _hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
-    position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
+    position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     state = cache.states.get(F)
     if state is not None:
         if not cache.matches(F, position, rotation):
@@ -166,7 +159,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
             return state.q
 
     def read_scene(frames):
-        return _read_frames(scene, obj, rig_hand, plan, frames, F)
+        return _read_frames(scene, obj, plan, frames, F)
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
@@ -183,7 +176,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
                     cache.store(f, cache.sim.start(cache.time(f), p, R), p, R, f)
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
-            position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), rig_hand, plan)
+            position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     if F - 1 in cache.states:
         state = _step(cache, F, position, rotation, read)
     else:
@@ -357,10 +350,10 @@ def check_caches(scene, objects, full):
         for side, cache in caches.items():
             if cache.animation is None:
                 continue
-            if not full:
-                fingerprint["curves"] = cache.animation["curves"]
-            first = sim_cache.first_changed_frame(cache.animation, fingerprint)
-            cache.animation = fingerprint
+            # Without the curves read, each cache keeps its own (a copy: caches never share one).
+            new = fingerprint if full else {**fingerprint, "curves": cache.animation["curves"]}
+            first = sim_cache.first_changed_frame(cache.animation, new)
+            cache.animation = new
             if first is None or not cache.states:
                 continue
             frame = min(cache.states) if first == -math.inf else int(math.floor(first))

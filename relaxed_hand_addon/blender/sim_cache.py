@@ -121,18 +121,12 @@ def _curve_keys(fc):
     """(keyframes, 6) co and handles of an F-curve, and its mute and modifier count (a change
     of interpolation alone is caught when a cached frame's forearm reads otherwise)."""
     n = len(fc.keyframe_points)
-    data = np.empty(n * 6, dtype=np.float64)
-    if n:
-        co = np.empty(n * 2)
-        left = np.empty(n * 2)
-        right = np.empty(n * 2)
-        fc.keyframe_points.foreach_get("co", co)
-        fc.keyframe_points.foreach_get("handle_left", left)
-        fc.keyframe_points.foreach_get("handle_right", right)
-        data = np.concatenate([co.reshape(n, 2), left.reshape(n, 2), right.reshape(n, 2)], axis=1)
-    else:
-        data = data.reshape(0, 6)
-    return data, (bool(fc.mute), len(fc.modifiers))
+    columns = []
+    for name in ("co", "handle_left", "handle_right"):
+        values = np.empty(n * 2)
+        fc.keyframe_points.foreach_get(name, values)
+        columns.append(values.reshape(n, 2))
+    return np.concatenate(columns, axis=1), (bool(fc.mute), len(fc.modifiers))
 
 
 def animation_fingerprint(obj, hand_bones, curves=True):
