@@ -33,6 +33,12 @@ LIMIT_SOLIMP = (0.99, 0.999, 0.0001, 0.5, 2.0)
 # spherical so its own gyroscopic terms vanish.
 DRIVE_MASS = 1.0e4
 DRIVE_INERTIA = 1.0e2
+# Tracking bandwidth of the drive (rad/s): critically damped, well inside the
+# 1 ms step's stability (omega * dt = 0.3) and far above arm motion.
+DRIVE_BANDWIDTH = 300.0
+# The drive's six servos, in the order of their controls: translation then rotation, each
+# along the target frame's axes.
+DRIVE_ACTUATORS = ("drive_x", "drive_y", "drive_z", "drive_rx", "drive_ry", "drive_rz")
 
 # Body of each DOF, in the order MuJoCo applies joints within a body.
 BODY_JOINTS = {
@@ -169,8 +175,11 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             '<body name="forearm" pos="0 0 0" gravcomp="1">',
             '<freejoint name="forearm_drive"/>',
             f'<inertial pos="0 0 0" mass="{DRIVE_MASS:.9g}" diaginertia="{_fmt([DRIVE_INERTIA] * 3)}"/>',
+            '<site name="drive" pos="0 0 0"/>',
             *palm,
             "</body>",
+            # Where the forearm should be, moved every step: the servos pull the drive to it.
+            '<body name="drive_target" mocap="true"><site name="drive_target"/></body>',
         ]
     else:
         raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
@@ -192,9 +201,30 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             *world,
             "</worldbody>",
             *(["<tendon>", *springs.mjcf_tendons(DOF_NAMES), "</tendon>"] if springs is not None else []),
+            *(_drive_actuators() if forearm == "free" else []),
             "</mujoco>",
         ]
     )
+
+
+def _drive_actuators():
+    """The drive as six PD servos of the forearm's site on the target's (a Cartesian site
+    transmission with a reference site): force = control - kp e - kv e', per axis of the target
+    frame, e the forearm's offset (translation, rotation vector) from the target.  The control
+    carries the feed-forward (mass x acceleration + kv x target velocity, in the target frame),
+    so the whole drive runs inside MuJoCo's step, and implicitfast takes its damping implicitly."""
+    kp, kv = DRIVE_BANDWIDTH**2, 2.0 * DRIVE_BANDWIDTH
+    lines = ["<actuator>"]
+    for i, name in enumerate(DRIVE_ACTUATORS):
+        gear = [0.0] * 6
+        gear[i] = 1.0
+        scale = DRIVE_MASS if i < 3 else DRIVE_INERTIA
+        lines.append(
+            f'<general name="{name}" site="drive" refsite="drive_target" gear="{_fmt(gear)}" gainprm="1" '
+            f'biastype="affine" biasprm="0 {-scale * kp:.9g} {-scale * kv:.9g}"/>'
+        )
+    lines.append("</actuator>")
+    return lines
 
 
 def compile_model(xml):

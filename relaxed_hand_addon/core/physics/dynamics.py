@@ -1,7 +1,7 @@
 """Forward dynamics of the tuned hand in MuJoCo: releases, sweeps and forearm-driven runs.
 
-The forearm is a heavy free "drive" body (see mjcf.DRIVE_MASS) pushed by a
-computed force that makes it follow the prescribed trajectory (feed-forward
+The forearm is a heavy free "drive" body (see mjcf.DRIVE_MASS) pushed by
+servos that make it follow the prescribed trajectory (feed-forward
 acceleration plus a stiff PD correction).  Unlike a mocap body, it transmits
 its accelerations to the hand, so a sudden stop swings the fingers.  The
 internal timestep is fixed (mjcf.TIMESTEP) whatever the frame rate of the
@@ -19,9 +19,7 @@ from ..errors import SimulationError, TrajectoryError
 from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
 from .spline import CubicSpline
 
-# Tracking bandwidth of the drive (rad/s): critically damped, well inside the
-# 1 ms step's stability (omega * dt = 0.3) and far above arm motion.
-DRIVE_BANDWIDTH = 300.0
+DRIVE_BANDWIDTH = mjcf.DRIVE_BANDWIDTH
 
 _WARNING_NAMES = {
     int(mujoco.mjtWarning.mjWARN_INERTIA): "bad inertia",
@@ -36,8 +34,11 @@ _WARNING_NAMES = {
 
 def check_warnings(data, what="The simulation"):
     """Raise SimulationError if MuJoCo raised any warning (it resets diverged runs silently)."""
+    counts = data.warning.number  # one read: the list of warning structs is slow to walk
+    if not counts.any():
+        return
     for i, name in _WARNING_NAMES.items():
-        n = int(data.warning[i].number)
+        n = int(counts[i])
         if n:
             raise SimulationError(
                 f"{what} became unstable: MuJoCo reported {name} {n} time(s); "
@@ -200,10 +201,19 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
 
 
 class ForearmDrive:
-    """The hand on its free, driven forearm: one MuJoCo model and the drive's constants,
-    placed at a state and run along dense forearm targets.  The bake runs it over a whole
-    trajectory; the live preview (:mod:`.stepping`) one frame at a time from a saved state,
-    so both are the same physics."""
+    """The hand on its free, driven forearm: one MuJoCo model, placed at a state and run along
+    dense forearm targets.  The bake runs it over a whole trajectory; the live preview
+    (:mod:`.stepping`) one frame at a time from a saved state, so both are the same physics.
+
+    The drive is six servos in the model (see ``mjcf._drive_actuators``) pulling the forearm to
+    a mocap target, so a run is one call of MuJoCo's rollout over precomputed per-step controls
+    (the targets and their feed-forward): no Python per step, where a drive computed in Python
+    (forces written before every step) cost about as much as the step itself."""
+
+    # What a run sets before each step: the servos' feed-forward, the target's pose.
+    CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+                       | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
     def __init__(self, hand, substeps=1):
         self.sim = sim = HandSim(hand, forearm="free")
@@ -214,11 +224,12 @@ class ForearmDrive:
             m.opt.timestep = self.dt
             m.jnt_solref[:, 0] = np.minimum(m.jnt_solref[:, 0], 2 * self.dt)
         self.body = m.body("forearm").id
-        kp = DRIVE_BANDWIDTH**2
-        kv = 2.0 * DRIVE_BANDWIDTH
-        mass, inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
-        self.mass, self.inertia = mass, inertia
-        self.c_lp, self.c_lv, self.c_ap, self.c_av = mass * kp, mass * kv, inertia * kp, inertia * kv
+        self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
+        self.kv = 2.0 * DRIVE_BANDWIDTH
+        self._nstate = mujoco.mj_stateSize(m, self.STATE_SPEC)
+        if mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13 or m.nu != 6:
+            raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
+        self._rollout = None  # MuJoCo's rollout runner, made on the first run (no threads)
 
     def place(self, pos, R, vel, omega, q):
         """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
@@ -244,47 +255,70 @@ class ForearmDrive:
         d.qvel[:] = qvel
         mujoco.mj_forward(m, d)
 
+    def controls(self, pos, vel, acc, R, omega, alpha, quats=None):
+        """Per-step controls (n, 13) for targets at the start of each of n steps: the servos'
+        feed-forward in the target frame (mass x acceleration + kv x velocity; likewise in
+        rotation), then the target's position and orientation.  ``R`` may be None when
+        ``quats`` (unit, w >= 0) are given."""
+        n = len(pos) - 1
+        if quats is None:
+            quats = matrix_to_quat(np.asarray(R)[:n])
+        if R is None:
+            R = quat_to_matrix(quats[:n])
+        out = np.empty((n, 13))
+        world = np.empty((n, 2, 3))
+        world[:, 0] = self.mass * (acc[:n] + self.kv * vel[:n])
+        world[:, 1] = self.inertia * (alpha[:n] + self.kv * omega[:n])
+        # Into the target frame: R^T v, both vectors of each step at once.
+        out[:, 0:6] = np.matmul(world, np.asarray(R)[:n]).reshape(n, 6)
+        out[:, 6:9] = pos[:n]
+        out[:, 9:13] = quats[:n]
+        return out
+
     def run(self, pos, vel, acc, R, omega, alpha, timestep=None, quats=None):
         """Step once per target after the first (targets at the start of each step); returns
-        the qpos after each step, the first row the state before (n+1, nq), and the forearm's
-        rotations (n+1, 9).  ``timestep`` overrides the step (a frame's exact share); ``quats``
-        are the targets ``R`` as unit quaternions (w >= 0) when the caller has them."""
+        the qpos after each step, the first row the state before (n+1, nq).  ``timestep`` overrides the step (a frame's exact share); ``quats``
+        are the targets ``R`` as unit quaternions (w >= 0) when the caller has them.  The data
+        holds the last step's state afterwards."""
         sim = self.sim
         m, d = sim.model, sim.data
         if timestep is not None:
             m.opt.timestep = timestep
         n = len(pos) - 1
-        c_lp, c_lv, c_ap, c_av = self.c_lp, self.c_lv, self.c_ap, self.c_av
-        # Everything of the drive that does not depend on the state, per step, folded once;
-        # the loop itself runs n (thousands of) times and is Python.
-        lin_ref = self.mass * acc + c_lp * pos + c_lv * vel
-        ang_ref = self.inertia * alpha + c_av * omega
-        q_target = matrix_to_quat(R) if quats is None else quats
-        qpos, qvel = d.qpos, d.qvel
-        p_now, v_now, w_now, quat_now = qpos[0:3], qvel[0:3], qvel[3:6], qpos[3:7]  # views
-        f_lin, f_ang = d.xfrc_applied[self.body, 0:3], d.xfrc_applied[self.body, 3:6]
-        Rc = d.xmat[self.body].reshape(3, 3)
-        err = np.zeros(3)
+        controls = self.controls(pos, vel, acc, R, omega, alpha, quats)
         qpos_hist = np.empty((n + 1, m.nq))
-        R_flat = np.empty((n + 1, 9))
-        qpos_hist[0] = qpos
-        xmat_body = d.xmat[self.body]
-        R_flat[0] = xmat_body
-        penalty = sim._k_lim is not None
-        for k in range(n):
-            # Orientation error as a rotation vector: mju_subQuat gives it in the body
-            # frame; the drive's torque is applied in world coordinates.
-            mujoco.mju_subQuat(err, q_target[k], quat_now)
-            np.subtract(lin_ref[k], c_lp * p_now + c_lv * v_now, out=f_lin)
-            np.add(ang_ref[k], Rc @ (c_ap * err - c_av * w_now), out=f_ang)
-            if penalty:
+        qpos_hist[0] = d.qpos
+        if sim._k_lim is None:
+            qpos_hist[1:] = self._rollout_qpos(controls)
+        else:
+            # The paper's penalty limits are torques read from the state: one step at a time.
+            for k in range(n):
+                d.ctrl[:] = controls[k, 0:6]
+                d.mocap_pos[0] = controls[k, 6:9]
+                d.mocap_quat[0] = controls[k, 9:13]
                 sim.apply_penalty()
-            mujoco.mj_step(m, d)
-            qpos_hist[k + 1] = qpos
-            R_flat[k + 1] = xmat_body
-            if k % 500 == 0 and not np.all(np.isfinite(qpos_hist[k + 1])):
-                break
-        return qpos_hist, R_flat
+                mujoco.mj_step(m, d)
+                qpos_hist[k + 1] = d.qpos
+                if k % 500 == 0 and not np.all(np.isfinite(d.qpos)):
+                    qpos_hist[k + 1:] = d.qpos
+                    break
+        return qpos_hist
+
+    def _rollout_qpos(self, controls):
+        from mujoco import rollout
+
+        m, d = self.sim.model, self.sim.data
+        n = len(controls)
+        if self._rollout is None:
+            self._rollout = rollout.Rollout(nthread=0)
+        initial = np.empty((1, self._nstate))
+        mujoco.mj_getState(m, d, initial[0], self.STATE_SPEC)
+        warm = d.qacc_warmstart.reshape(1, -1).copy()
+        states = np.empty((1, n, self._nstate))
+        self._rollout.rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
+                              skip_checks=True, nstep=n, initial_warmstart=warm, state=states,
+                              sensordata=np.empty((1, n, 0)), chunk_size=1)
+        return states[0, :, 1:1 + m.nq]
 
 
 def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps):
@@ -306,10 +340,10 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
         args, kwargs = hand.statics_args()
         initial_q = equilibrium(hand.tree, G, *args, **kwargs)[0][0]
     drive.place(pos[0], R[0], vel[0], omega[0], initial_q)
-    qpos_hist, R_flat = drive.run(pos, vel, acc, R, omega, alpha)
+    qpos_hist = drive.run(pos, vel, acc, R, omega, alpha)
     n = len(qpos_hist) - 1
     q_hist = qpos_hist[:, sim.qadr]
-    R_hist = R_flat.reshape(n + 1, 3, 3)
+    R_hist = quat_to_matrix(qpos_hist[:, 3:7])
     check_warnings(d)
     if not np.all(np.isfinite(q_hist)):
         raise SimulationError("The simulation produced non-finite joint angles.")

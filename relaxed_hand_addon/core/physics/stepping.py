@@ -22,6 +22,7 @@ below that.
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -72,16 +73,27 @@ class LiveState:
     restarted: bool = False  # a (re)start from the static equilibrium, not a continuation
 
 
-def _hermite(t0, t1, y0, y1, d0, d1, ts):
-    """Value, first and second derivative of the cubic Hermite segment at ``ts``."""
-    h = t1 - t0
-    s = ((ts - t0) / h)[:, None]
+@lru_cache(maxsize=64)
+def _hermite_basis(n):
+    """The cubic Hermite basis at s = k/n, k = 0..n, and its first and second derivatives in
+    s: three (n+1, 4) matrices for the coefficients (y0, h d0, y1, h d1).  A frame's n steps
+    are evenly spaced, so the basis depends on n only (and a shot has a few n)."""
+    s = (np.arange(n + 1) / n)[:, None]
     s2, s3 = s * s, s * s * s
-    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-    y = h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
-    dy = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * h * d0 + (-6 * s2 + 6 * s) * y1 + (3 * s2 - 2 * s) * h * d1) / h
-    ddy = ((12 * s - 6) * y0 + (6 * s - 4) * h * d0 + (-12 * s + 6) * y1 + (6 * s - 2) * h * d1) / (h * h)
-    return y, dy, ddy
+    value = np.hstack([2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2])
+    slope = np.hstack([6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s])
+    curve = np.hstack([12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2])
+    for m in (value, slope, curve):
+        m.flags.writeable = False
+    return value, slope, curve
+
+
+def _hermite(n, h, y0, y1, d0, d1):
+    """Value, first and second derivative (each (n+1, dim)) of the cubic Hermite segment of
+    duration h at its n+1 evenly spaced step times."""
+    value, slope, curve = _hermite_basis(n)
+    Y = np.vstack([y0, h * d0, y1, h * d1])
+    return value @ Y, (slope @ Y) / h, (curve @ Y) / (h * h)
 
 
 def _end_slope(previous, t0, y0, t1, y1):
@@ -180,19 +192,26 @@ class LiveSim:
     def _run(self, state, t1, p1, q1, v1, r1, substeps):
         drive = self._drive(substeps)
         t0 = state.time
-        n = max(1, int(math.ceil((t1 - t0) / drive.dt - 1e-9)))
-        ts = t0 + (t1 - t0) * np.arange(n + 1) / n
-        pos, vel, acc = _hermite(t0, t1, state.position, p1, state.velocity, v1, ts)
-        quat, rate, _ = _hermite(t0, t1, state.quat, q1, state.quat_rate, r1, ts)
+        h = t1 - t0
+        n = max(1, int(math.ceil(h / drive.dt - 1e-9)))
+        # Position and quaternion in one Hermite evaluation (columns 0-2 and 3-6).
+        y, dy, ddy = _hermite(n, h, np.concatenate([state.position, state.quat]), np.concatenate([p1, q1]),
+                              np.concatenate([state.velocity, state.quat_rate]), np.concatenate([v1, r1]))
+        pos, vel, acc = y[:, :3], dy[:, :3], ddy[:, :3]
+        quat, rate = y[:, 3:], dy[:, 3:]
         unit = quat / np.linalg.norm(quat, axis=1, keepdims=True)
         unit *= np.where(unit[:, :1] < 0, -1.0, 1.0)  # w >= 0, as matrix_to_quat gives
-        R = quat_to_matrix(unit)
         omega = _omega(quat, rate)
-        alpha = np.gradient(omega, ts, axis=0)
+        alpha = np.empty_like(omega)  # d omega / dt: central differences, one-sided at the ends
+        step = h / n
+        if n > 1:
+            alpha[1:-1] = (omega[2:] - omega[:-2]) / (2.0 * step)
+        alpha[0] = (omega[1] - omega[0]) / step
+        alpha[-1] = (omega[-1] - omega[-2]) / step
         if self._last is None or self._last[0] is not drive or self._last[1] is not state:
             drive.restore(state.qpos, state.qvel)
         self._last = None
-        qpos_hist, _ = drive.run(pos, vel, acc, R, omega, alpha, timestep=(t1 - t0) / n, quats=unit)
+        qpos_hist = drive.run(pos, vel, acc, None, omega, alpha, timestep=step, quats=unit)
         check_warnings(drive.sim.data)
         q_hist = qpos_hist[:, drive.sim.qadr]
         if not np.all(np.isfinite(q_hist)):
