@@ -3,6 +3,7 @@
 Run by benchmarks/run.py in the same process (the pip bpy module).
 """
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -158,6 +159,22 @@ def _conventional_bake(scene, obj, hand, start, end):
     return seconds
 
 
+@contextlib.contextmanager
+def scene_evaluated():
+    """Inside, bakes evaluate the scene at every frame: a frame handler that is not the
+    add-on's makes reading the bones straight from the F-curves inapplicable."""
+    import bpy
+
+    def other_script(scene, depsgraph=None):
+        pass
+
+    bpy.app.handlers.frame_change_post.append(other_script)
+    try:
+        yield
+    finally:
+        bpy.app.handlers.frame_change_post.remove(other_script)
+
+
 def dynamic_bake_one_hand(scene, obj, frames=240):
     """A dynamic bake of the right hand over 240 frames at 24 fps, with its shares, beside the
     same frames read at 120 Hz and simulated along one spline (how the bake worked before)."""
@@ -169,11 +186,18 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
 
     hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
     sim_cache.clear()
-    best = None
-    for _ in range(3):
-        rep = baking.bake(scene, obj, hands=hand, mode="dynamic", frames=(1, frames))
-        baking.restore_original(obj)
-        best = rep if best is None or rep["seconds"] < best["seconds"] else best
+
+    def best_of(runs=3):
+        best = None
+        for _ in range(runs):
+            rep = baking.bake(scene, obj, hands=hand, mode="dynamic", frames=(1, frames))
+            baking.restore_original(obj)
+            best = rep if best is None or rep["seconds"] < best["seconds"] else best
+        return best
+
+    best = best_of()
+    with scene_evaluated():
+        evaluated = best_of()
     t = time.perf_counter()
     reader = baking.read_tracks_steps(scene, obj, hand, 1, frames, 5)
     while True:
@@ -196,6 +220,11 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
             "key_writing": best["key_writing_seconds"] / best["seconds"],
         },
         "dynamic_bake_one_hand_subframe_frames": best["subframe_frames"].get("right", 0),
+        "dynamic_bake_one_hand_scene_reading": best["scene_reading"],
+        # the same bake with the scene evaluated at every frame (a frame handler of "another
+        # script" present, as on rigs with constraints)
+        "dynamic_bake_one_hand_evaluated_ms_per_frame": evaluated["seconds"] / frames * 1e3,
+        "dynamic_bake_one_hand_evaluated_scene_share": evaluated["scene_evaluation_seconds"] / evaluated["seconds"],
         "dynamic_bake_120hz_spline_ms_per_frame": (read_120 + sim_120) / frames * 1e3,
         "dynamic_bake_120hz_spline_reading_ms_per_frame": read_120 / frames * 1e3,
         "frames_read_120hz": len(tr.frames),

@@ -5,6 +5,7 @@ and two jobs, with and without its model cache, side by side in one run.
 Run by benchmarks/run.py (the pip bpy module); bake-many runs as the real command line.
 """
 
+import contextlib
 import json
 import os
 import shutil
@@ -29,29 +30,41 @@ def _cli(*args):
 
 def fresh_kinematic_bake(built, frames=240, repeats=3):
     """ms per frame of a one-hand kinematic bake of ``frames`` frames: right after opening the
-    file (its model decoded, its rig measured on the way) and again in the same session."""
+    file (its model decoded, its rig measured on the way) and again in the same session; with
+    the bones read from the F-curves and, beside it, with the scene evaluated every frame."""
     import bpy
 
     from relaxed_hand_addon import api
     from relaxed_hand_addon.blender import baking
 
-    fresh, again, shares = [], [], []
-    for _ in range(repeats):
-        bpy.ops.wm.open_mainfile(filepath=built)  # empties the decoded-model caches (load handler)
-        obj = bpy.data.objects["metarig"]
-        api.ensure_registered()
-        hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
-        t = time.perf_counter()
-        baking.bake(bpy.context.scene, obj, hands=hand, mode="kinematic", frames=(1, frames))
-        fresh.append((time.perf_counter() - t) / frames * 1e3)
-        baking.restore_original(obj)
-        t = time.perf_counter()
-        rep = baking.bake(bpy.context.scene, obj, hands=hand, mode="kinematic", frames=(1, frames))
-        again.append((time.perf_counter() - t) / frames * 1e3)
-        shares.append((rep["scene_evaluation_seconds"] / rep["seconds"], rep["key_writing_seconds"] / rep["seconds"]))
-    best = min(range(repeats), key=lambda k: fresh[k])
-    return {"fresh_ms_per_frame": min(fresh), "repeated_ms_per_frame": min(again), "frames": frames,
-            "repeated_scene_evaluation_share": shares[best][0], "repeated_key_writing_share": shares[best][1]}
+    from blender_live import scene_evaluated
+
+    def runs(evaluated):
+        fresh, again, shares, reading = [], [], [], ""
+        for _ in range(repeats):
+            bpy.ops.wm.open_mainfile(filepath=built)  # empties the decoded-model caches (load handler)
+            obj = bpy.data.objects["metarig"]
+            api.ensure_registered()
+            hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
+            with scene_evaluated() if evaluated else contextlib.nullcontext():
+                t = time.perf_counter()
+                baking.bake(bpy.context.scene, obj, hands=hand, mode="kinematic", frames=(1, frames))
+                fresh.append((time.perf_counter() - t) / frames * 1e3)
+                baking.restore_original(obj)
+                t = time.perf_counter()
+                rep = baking.bake(bpy.context.scene, obj, hands=hand, mode="kinematic", frames=(1, frames))
+                again.append((time.perf_counter() - t) / frames * 1e3)
+            reading = rep["scene_reading"]
+            shares.append((rep["scene_evaluation_seconds"] / rep["seconds"],
+                           rep["key_writing_seconds"] / rep["seconds"]))
+        best = min(range(repeats), key=lambda k: fresh[k])
+        return {"fresh_ms_per_frame": min(fresh), "repeated_ms_per_frame": min(again), "frames": frames,
+                "scene_reading": reading, "repeated_scene_evaluation_share": shares[best][0],
+                "repeated_key_writing_share": shares[best][1]}
+
+    # Side by side: the bones read from the F-curves (the sample's arm has no constraints) and
+    # the scene evaluated at every frame (as on rigs where the direct reading does not apply).
+    return {**runs(False), "scene_evaluated": runs(True)}
 
 
 def bake_many(copies=8):

@@ -6,6 +6,7 @@ and their outputs back to pose bones.  No physics here.
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -118,6 +119,19 @@ def forearm_orientation(obj_eval, rig_hand):
     return core.orientation(F)
 
 
+@dataclass(frozen=True)
+class StackedCapture:
+    """What :meth:`PosePlan.capture` gives, for T frames at once as numpy: {bone: (T,3,3)}
+    evaluated rotations and bases (a bake that read the bones straight from the F-curves)."""
+
+    ev: dict
+    ba: dict
+    frames: int
+
+    def __len__(self):
+        return self.frames
+
+
 class PosePlan:
     """What posing one hand needs, read once from the rig's rest data.
 
@@ -209,6 +223,25 @@ class PosePlan:
             raise GeometryError(f"The forearm bone {self.forearm!r} has a non-finite pose.")
         return math.asin(max(-1.0, min(1.0, up[0] / n))), math.atan2(up[1] / n + 0.0, up[2] / n + 0.0)
 
+    def direct_bones(self):
+        """(bones whose pose matrices a frame's reading needs, bones whose bases it needs): what
+        :meth:`from_poses` is given when the bake reads the rig without evaluating the scene."""
+        return sorted(self.need_eval | {self.forearm, self.hand}), sorted(self.need_basis)
+
+    def from_poses(self, world, poses, basis):
+        """(forearm frames (T,3,3) world, wrist heads (T,3) world, :class:`StackedCapture`): what
+        :meth:`forearm_frame`, the hand bone's head and :meth:`capture` give at T frames, from
+        numpy pose matrices {bone: (T,4,4)}, bases likewise and the object's world matrix."""
+        from ..rig.posing import column_normalized
+
+        W = column_normalized(world[:3, :3])
+        rest_F = _np3(self.rest_T[self.forearm]) @ _np3(self.F)
+        R = W @ column_normalized(poses[self.forearm][:, :3, :3]) @ rest_F
+        heads = poses[self.hand][:, :3, 3] @ world[:3, :3].T + world[:3, 3]
+        ev = {n: column_normalized(poses[n][:, :3, :3]) for n in self.need_eval}
+        ba = {n: column_normalized(basis[n][:, :3, :3]) for n in self.need_basis}
+        return R, heads, StackedCapture(ev, ba, len(R))
+
     def capture(self, obj, obj_eval):
         """The evaluated data a pose needs at the current frame: (eval rotations, bases)."""
         ev = {n: _rot3(obj_eval.pose.bones[n].matrix) for n in self.need_eval}
@@ -272,7 +305,8 @@ class PosePlan:
     def bases_many(self, captured, Q):
         """:meth:`bases_from` for many frames at once: {bone: (T, 4) quaternions (w, x, y, z)}.
 
-        ``captured``: what :meth:`capture` returned at each of T frames; ``Q``:
+        ``captured``: what :meth:`capture` returned at each of T frames (or a
+        :class:`StackedCapture` of them); ``Q``:
         (T, 23) angles.  The same products as :meth:`bases_from`, stacked in
         numpy (a bake of a thousand frames costs about as much as a few frames
         done one by one); the quaternions have w >= 0.
@@ -280,8 +314,11 @@ class PosePlan:
         T = len(captured)
         if T == 0:
             return {name: np.zeros((0, 4)) for name, _ in self.mapped}
-        ev = {n: matrices_to_array([c[0][n] for c in captured]) for n in self.need_eval}
-        ba = {n: matrices_to_array([c[1][n] for c in captured]) for n in self.need_basis}
+        if isinstance(captured, StackedCapture):
+            ev, ba = captured.ev, captured.ba
+        else:
+            ev = {n: matrices_to_array([c[0][n] for c in captured]) for n in self.need_eval}
+            ba = {n: matrices_to_array([c[1][n] for c in captured]) for n in self.need_basis}
         rest = {n: _np3(self.rest[n]) for n in self.parent}
         F = _np3(self.F)
         seg = self.tree.body_frames(Q)[0]

@@ -45,8 +45,10 @@ class Track:
     times: np.ndarray
     positions: np.ndarray  # (T,3) wrist, metres, world
     rotations: np.ndarray  # (T,3,3) forearm frames, world
-    captured: list = field(default_factory=list)  # at whole frames only
+    captured: list = field(default_factory=list)  # at whole frames only (or a StackedCapture)
     key_frames: np.ndarray = None  # the whole frames keys are written at
+    reading: str = ""  # how the scene was read: "direct" or "evaluated (the reason)"
+    direct: object = None  # the checked direct reader (direct_pose.DirectPose) when "direct"
 
 
 def frame_range(scene, frames=None):
@@ -56,14 +58,24 @@ def frame_range(scene, frames=None):
     return start, end
 
 
-def read_subframes(scene, obj, states, wanted, start):
+def read_subframes(scene, obj, states, wanted, start, direct=None):
     """Forearm poses at sub-frames: ``wanted`` maps a hand's index to {frame index k of its
     track: [sub-frame numbers inside the step ending at k]}; returns the same shape with
-    [(time, position, rotation)].  Each sub-frame is evaluated once for all hands."""
+    [(time, position, rotation)].  Each sub-frame is evaluated once for all hands, or read
+    straight from the F-curves with ``direct`` (a checked :class:`.direct_pose.DirectPose`)."""
     fps = scene.render.fps / scene.render.fps_base
     unit = scene.unit_settings.scale_length or 1.0
     at = sorted({f for per_hand in wanted.values() for subs in per_hand.values() for f in subs})
     out = {i: {k: [] for k in per_hand} for i, per_hand in wanted.items()}
+    if direct is not None:
+        poses, basis = direct.read(at)
+        read = {i: states[i][3].from_poses(direct.world, poses, basis)[:2] for i in wanted}
+        row = {f: j for j, f in enumerate(at)}
+        for i, per_hand in wanted.items():
+            R, heads = read[i]
+            for k, subs in per_hand.items():
+                out[i][k] = [((f - start) / fps, heads[row[f]] * unit, R[row[f]]) for f in subs]
+        return out
     original = scene.frame_current
     try:
         for f in at:
@@ -78,6 +90,51 @@ def read_subframes(scene, obj, states, wanted, start):
     finally:
         scene.frame_set(original)
     return out
+
+
+def _direct_reading(scene, obj, states, frames, whole):
+    """(DirectPose, per hand (rotations, heads, StackedCapture at the whole frames)) read
+    straight from the F-curves, or (None, reason) where that does not apply or disagrees with
+    the evaluated scene at the first, middle or last frame (see :mod:`.direct_pose`)."""
+    from . import direct_pose
+
+    reason = direct_pose.why_not(scene, obj)
+    if reason is not None:
+        return None, reason
+    pose_bones, basis_bones = set(), set()
+    for _, _, _, plan in states:
+        p, b = plan.direct_bones()
+        pose_bones |= set(p)
+        basis_bones |= set(b)
+    reader = direct_pose.DirectPose(obj, sorted(pose_bones), sorted(basis_bones))
+    if reader.reason is not None:
+        return None, reader.reason
+    poses, basis = reader.read(frames)
+    at_keys = _at_whole_frames(frames)
+    per_hand = []
+    for _, _, _, plan in states:
+        R, heads, stacked = plan.from_poses(reader.world, poses, basis)
+        keys = np.nonzero(at_keys)[0]
+        stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.ev.items()},
+                                          {n: a[keys] for n, a in stacked.ba.items()}, len(keys))
+        per_hand.append((R, heads, stacked))
+    checks = sorted({0, len(whole) // 2, len(whole) - 1})
+    for j in checks:
+        f = int(whole[j])
+        scene.frame_set(f)
+        obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        row = int(np.nonzero(np.abs(frames - f) < 1e-9)[0][0])
+        for (_, _, _, plan), (R, heads, stacked) in zip(states, per_hand):
+            ev, ba = plan.capture(obj, obj_eval)
+            head = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head)
+            size = max(1.0, float(np.max(np.abs(head))))
+            errors = [np.max(np.abs(np.array(plan.forearm_frame(obj_eval)) - R[row])),
+                      np.max(np.abs(head - heads[row])) / size]
+            errors += [np.max(np.abs(np.array(ev[n]) - stacked.ev[n][j])) for n in ev]
+            errors += [np.max(np.abs(np.array(ba[n]) - stacked.ba[n][j])) for n in ba]
+            if not max(errors) <= direct_pose.CHECK_TOLERANCE:
+                return None, f"reading the F-curves disagreed with the scene at frame {f}"
+    return reader, per_hand
 
 
 def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
@@ -130,6 +187,20 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     original_frame = scene.frame_current
     for t in tracks:
         t.key_frames = whole
+    try:
+        reader, direct = _direct_reading(scene, obj, states, frames, whole)
+    finally:
+        scene.frame_set(original_frame)
+    if reader is not None:
+        for t, (R, heads, stacked) in zip(tracks, direct):
+            t.rotations[:] = R
+            t.positions[:] = heads * unit
+            t.captured = stacked
+            t.reading, t.direct = "direct", reader
+        yield 1.0
+        return _checked_tracks(tracks), states
+    for t in tracks:
+        t.reading = f"evaluated ({direct})"
     # Per frame only mathutils copies are kept; numpy takes them all at the end.
     frames_read = [[] for _ in tracks]
     heads_read = [[] for _ in tracks]
@@ -151,10 +222,14 @@ def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     for k, t in enumerate(tracks):
         t.rotations[:] = armature.matrices_to_array(frames_read[k])
         t.positions[:] = armature.vectors_to_array(heads_read[k]) * unit
+    return _checked_tracks(tracks), states
+
+
+def _checked_tracks(tracks):
     for t in tracks:
         if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
             raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")
-    return tracks, states
+    return tracks
 
 
 # A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
@@ -253,7 +328,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                                     for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
         wanted = {i: subframes_wanted(track, fps, cut_at[i]) for i, track in enumerate(tracks)
                   if i not in cached} if mode == "dynamic" else {}
-        between = read_subframes(scene, obj, states, wanted, start) if any(wanted.values()) else {}
+        direct = tracks[0].direct if tracks else None
+        between = read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
         yield 0.7
         per_hand = []
@@ -292,6 +368,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "subframe_frames": subframes,
         # the hands whose keys are the live dynamic preview's cached frames (complete and valid)
         "from_live_cache": [states[i][0].side for i in sorted(cached)],
+        # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
+        "scene_reading": tracks[0].reading if tracks else "",
     }
 
 

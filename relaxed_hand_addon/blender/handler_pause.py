@@ -12,7 +12,8 @@ import bpy
 _TOP = __name__.split(".blender.")[0]  # "relaxed_hand_addon", or the extension's package
 
 
-def _ours(handler):
+def ours(handler):
+    """Whether a handler function is one of the add-on's."""
     return getattr(handler, "__module__", "").startswith(_TOP + ".")
 
 
@@ -22,14 +23,14 @@ def frame_handlers_paused():
     handlers are out (the bake's own frame changes are no edits for the live caches); they are
     put back afterwards, in their place, also after an error."""
     lists = (bpy.app.handlers.frame_change_post, bpy.app.handlers.depsgraph_update_post)
-    taken = [[(i, h) for i, h in enumerate(handlers) if _ours(h)] for handlers in lists]
-    for handlers, ours in zip(lists, taken):
-        for _, h in reversed(ours):
+    taken = [[(i, h) for i, h in enumerate(handlers) if ours(h)] for handlers in lists]
+    for handlers, mine in zip(lists, taken):
+        for _, h in reversed(mine):
             handlers.remove(h)
     try:
         yield
     finally:
-        for handlers, ours in zip(lists, taken):
-            for i, h in ours:
+        for handlers, mine in zip(lists, taken):
+            for i, h in mine:
                 if not any(x is h for x in handlers):
                     handlers.insert(min(i, len(handlers)), h)

@@ -1,0 +1,121 @@
+"""Reading an arm straight from its F-curves, for bakes of armatures nothing else moves.
+
+A bake needs the forearm's pose and a few bones' rotations at every frame.  Evaluating the
+scene for that (``frame_set``) re-evaluates everything in it, the character's deformed mesh
+included: about 0.5-0.7 ms a frame on the sample scene, most of a kinematic bake.  When the
+armature's bones are moved by its action alone (no constraints, drivers, NLA, parent or object
+animation, no other add-on's frame handler, default bone inheritance), the same poses follow
+from the F-curves and the rest bones by Blender's own rule (:mod:`..rig.posing`).  Whether
+that holds is decided here, and every direct reading is checked against the scene itself at
+the first, middle and last frame before it is used: where they differ the bake evaluates the
+scene as before, so an unforeseen rig costs time, never a wrong pose.
+"""
+
+import bpy
+import numpy as np
+
+from ..rig import posing
+from .anim_compat import object_fcurves
+from .handler_pause import ours
+
+# Object channels whose animation moves the armature as a whole.
+OBJECT_TRANSFORMS = ("location", "rotation_euler", "rotation_quaternion", "rotation_axis_angle", "scale",
+                     "delta_location", "delta_rotation_euler", "delta_rotation_quaternion", "delta_scale")
+# A direct reading agrees with the scene's to single precision (mathutils works in floats).
+CHECK_TOLERANCE = 1e-4
+
+
+def why_not(scene, obj):
+    """None where the armature's bones follow from its action alone; else the reason, one
+    phrase (the bake's report gives it)."""
+    if obj.parent is not None:
+        return "the armature has a parent"
+    if len(obj.constraints):
+        return "the armature has object constraints"
+    if obj.data.pose_position != "POSE":
+        return "the armature is in its rest position"
+    if any(len(pb.constraints) for pb in obj.pose.bones):
+        return "bones have constraints"
+    handlers = bpy.app.handlers
+    if any(not ours(h) for h in (*handlers.frame_change_pre, *handlers.frame_change_post)):
+        return "another add-on or script has a frame handler"
+    if scene.render.frame_map_old != scene.render.frame_map_new:
+        return "the scene remaps time"
+    ad = obj.animation_data
+    if ad is None:
+        return None
+    if len(ad.drivers):
+        return "the armature has drivers"
+    if len(ad.nla_tracks):
+        return "the armature has NLA tracks"
+    if getattr(ad, "action_influence", 1.0) != 1.0 or getattr(ad, "action_blend_type", "REPLACE") != "REPLACE":
+        return "the action is blended"
+    if any(fc.data_path in OBJECT_TRANSFORMS for fc in object_fcurves(obj)):
+        return "the armature object itself is animated"
+    return None
+
+
+def _path(name, prop):
+    return f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
+
+
+def _rotation_prop(mode):
+    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+
+
+class DirectPose:
+    """The pose matrices of ``pose_bones`` and the bases of ``basis_bones`` at any frames, from
+    the active action's F-curves; ``reason`` is set (and nothing can be read) when a bone on the
+    chains does not inherit the default way."""
+
+    def __init__(self, obj, pose_bones, basis_bones):
+        bones = obj.data.bones
+        self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
+        self.order = posing.chain(self.parent, [*pose_bones, *basis_bones])
+        self.pose_bones, self.basis_bones = list(pose_bones), list(basis_bones)
+        self.reason = None
+        for name in self.order:
+            b = bones[name]
+            if not b.use_inherit_rotation or b.inherit_scale != "FULL" or not b.use_local_location:
+                self.reason = f"the bone {name!r} does not inherit its parent's rotation and scale the default way"
+                return
+        self.rest = {n: np.array(bones[n].matrix_local, dtype=float) for n in self.order}
+        self.world = np.array(obj.matrix_world, dtype=float)
+        curves = {}
+        for fc in object_fcurves(obj):
+            muted = fc.mute or (fc.group is not None and fc.group.mute)
+            if not muted:
+                curves[(fc.data_path, fc.array_index)] = fc
+        self.channels = {}
+        for name in self.order:
+            pb = obj.pose.bones[name]
+            rot = _rotation_prop(pb.rotation_mode)
+            self.channels[name] = [
+                (prop, [(curves.get((_path(name, prop), i)), float(getattr(pb, prop)[i])) for i in range(size)])
+                for prop, size in (("location", 3), (rot, 4 if rot != "rotation_euler" else 3), ("scale", 3))
+            ]
+            self.channels[name].append(pb.rotation_mode)
+
+    def _values(self, channel, frames):
+        out = np.empty((len(frames), len(channel)))
+        for i, (fc, static) in enumerate(channel):
+            if fc is None:
+                out[:, i] = static
+            else:
+                evaluate = fc.evaluate
+                out[:, i] = [evaluate(f) for f in frames]
+        return out
+
+    def read(self, frames):
+        """({bone: (T,4,4) pose matrix, armature space}, {bone: (T,4,4) basis}) at ``frames``."""
+        frames = [float(f) for f in frames]
+        basis = {}
+        for name in self.order:
+            (_, loc), (_, rot), (_, scale), mode = self.channels[name]
+            R = posing.rotation_matrices(mode, self._values(rot, frames))
+            basis[name] = posing.basis_matrices(self._values(loc, frames), R, self._values(scale, frames))
+        poses = posing.pose_matrices(self.parent, self.rest, basis, self.pose_bones)
+        return poses, {n: basis[n] for n in self.basis_bones}
+
+
+__all__ = ["CHECK_TOLERANCE", "DirectPose", "why_not"]

@@ -1,0 +1,128 @@
+"""Pose matrices of an armature's bones from their local channels, for many frames at once.
+
+Blender's own rule for a bone whose inheritance is the default (rotation and full scale
+inherited, local location): ``pose = parent_pose @ offset @ basis``, ``offset`` the bone's rest
+matrix relative to its parent's (``inv(parent.matrix_local) @ bone.matrix_local``; a root bone's
+is its ``matrix_local``), ``basis`` = translation @ rotation @ scale of the channels.  The bakes
+use it to read a constraint-free arm straight from its F-curves instead of evaluating the whole
+scene at every frame (see ``blender/direct_pose.py``, which decides when it applies and checks it
+against the depsgraph).  Plain numpy: stacked (T, ...) arrays in, stacked matrices out.
+"""
+
+import numpy as np
+
+from ..core.rotations import quat_to_matrix
+
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+
+
+def _axis_rotations(angle, axis):
+    """(T,3,3) rotations by ``angle`` (T,) about the coordinate axis 0, 1 or 2."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.zeros(angle.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    out[:, axis, axis] = 1.0
+    out[:, i, i] = c
+    out[:, j, j] = c
+    out[:, i, j] = -s
+    out[:, j, i] = s
+    return out
+
+
+def euler_matrices(angles, order="XYZ"):
+    """(T,3,3) rotation matrices of Blender Euler angles (T,3) in radians; ``order`` is the axis
+    applied first to last ('XYZ': X first, so R = Rz Ry Rx)."""
+    if order not in EULER_ORDERS:
+        raise ValueError(f"Unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}.")
+    angles = np.asarray(angles, dtype=float)
+    out = None
+    for letter in order:
+        axis = "XYZ".index(letter)
+        R = _axis_rotations(angles[:, axis], axis)
+        out = R if out is None else R @ out
+    return out
+
+
+def quaternion_matrices(quats):
+    """(T,3,3) rotations of quaternions (T,4) (w, x, y, z), normalised first as Blender does; a
+    zero quaternion is the identity."""
+    q = np.array(quats, dtype=float).reshape(-1, 4)
+    q[np.linalg.norm(q, axis=1) <= 1e-12] = (1.0, 0.0, 0.0, 0.0)
+    return quat_to_matrix(q)
+
+
+def axis_angle_matrices(axis_angles):
+    """(T,3,3) rotations of Blender axis-angle channels (T,4) (angle, x, y, z); a zero axis is
+    the identity."""
+    a = np.asarray(axis_angles, dtype=float)
+    angle, axis = a[:, 0], a[:, 1:]
+    n = np.linalg.norm(axis, axis=1)
+    ok = n > 1e-12
+    u = np.where(ok[:, None], axis / np.where(ok, n, 1.0)[:, None], 0.0)
+    half = np.where(ok, angle, 0.0) / 2.0
+    return quaternion_matrices(np.column_stack([np.cos(half), u * np.sin(half)[:, None]]))
+
+
+def rotation_matrices(mode, values):
+    """(T,3,3) rotations of a bone's rotation channels in its rotation ``mode`` ('QUATERNION',
+    'AXIS_ANGLE' or an Euler order)."""
+    if mode == "QUATERNION":
+        return quaternion_matrices(values)
+    if mode == "AXIS_ANGLE":
+        return axis_angle_matrices(values)
+    return euler_matrices(values, mode)
+
+
+def basis_matrices(location, rotation, scale):
+    """(T,4,4) local (basis) matrices: translation @ rotation @ scale."""
+    location = np.asarray(location, dtype=float)
+    out = np.zeros((len(location), 4, 4))
+    out[:, :3, :3] = np.asarray(rotation) * np.asarray(scale, dtype=float)[:, None, :]
+    out[:, :3, 3] = location
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def pose_matrices(parent, rest, basis, wanted):
+    """{bone: (T,4,4) pose matrix in armature space} for the ``wanted`` bones and their
+    ancestors.  ``parent``: {bone: parent name or None}; ``rest``: {bone: (4,4) matrix_local};
+    ``basis``: {bone: (T,4,4)} (every bone on the chains)."""
+    out = {}
+
+    def pose(name):
+        if name not in out:
+            p = parent[name]
+            if p is None:
+                out[name] = np.asarray(rest[name]) @ basis[name]
+            else:
+                offset = np.linalg.inv(np.asarray(rest[p])) @ np.asarray(rest[name])
+                out[name] = pose(p) @ (offset @ basis[name])
+        return out[name]
+
+    for name in wanted:
+        pose(name)
+    return out
+
+
+def chain(parent, names):
+    """The bones in ``names`` and all their ancestors, each once, roots first."""
+    seen, order = set(), []
+    for name in names:
+        path = []
+        n = name
+        while n is not None and n not in seen:
+            path.append(n)
+            seen.add(n)
+            n = parent[n]
+        order += reversed(path)
+    return order
+
+
+def column_normalized(m):
+    """(..., 3, 3) with unit columns (the scale taken off a rotation-and-scale block)."""
+    m = np.asarray(m, dtype=float)
+    return m / np.linalg.norm(m, axis=-2, keepdims=True)
+
+
+__all__ = ["axis_angle_matrices", "basis_matrices", "chain", "column_normalized", "euler_matrices",
+           "pose_matrices", "quaternion_matrices", "rotation_matrices"]
