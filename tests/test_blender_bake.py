@@ -132,10 +132,25 @@ def test_bake_refuses_cleanly(built_file):
     with pytest.raises(RuntimeError, match="empty or reversed"):
         bpy.ops.relaxed_hand.bake(use_scene_range=False, frame_start=20, frame_end=10)
     assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
-    # Cancelling in the middle of reading the scene leaves it as before.
-    steps = baking.bake_steps(bpy.context.scene, obj, mode="kinematic")
-    for _ in range(30):
-        next(steps)
+    # Cancelling in the middle of evaluating the scene frame by frame (another script's frame
+    # handler makes the bake evaluate it) leaves it as before ...
+    def other_script(scene, depsgraph=None):
+        pass
+
+    bpy.app.handlers.frame_change_post.append(other_script)
+    try:
+        steps = baking.bake_steps(bpy.context.scene, obj, mode="kinematic")
+        for _ in range(30):
+            assert next(steps) < 0.6
+        steps.close()
+    finally:
+        bpy.app.handlers.frame_change_post.remove(other_script)
+    assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
+    # ... and so does cancelling a dynamic bake in the middle of its simulation, which tells its
+    # progress every few frames.
+    steps = baking.bake_steps(bpy.context.scene, obj, mode="dynamic")
+    seen = [next(steps) for _ in range(12)]
+    assert seen == sorted(seen) and 0.7 < seen[-1] < 0.9
     steps.close()
     assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
 

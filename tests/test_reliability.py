@@ -416,20 +416,34 @@ def test_interrupted_build_leaves_everything_as_before(tmp_path, monkeypatch, ex
     assert file_state() == before and not hand.model_data
 
 
-@pytest.mark.parametrize("where", ["reading the scene", "writing keys"])
+def _other_script(scene, depsgraph=None):
+    """A frame handler not the add-on's: bakes evaluate the scene at every frame then."""
+
+
+@pytest.mark.parametrize("where", ["evaluating the scene", "reading the F-curves", "writing keys"])
 def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, where):
+    from relaxed_hand_addon.blender import direct_pose
+
     obj = reopen(built_file)
     scene = bpy.context.scene
     scene.frame_set(33)
     actions = set(bpy.data.actions.keys())
     before = file_state()
-    if where == "reading the scene":
+    if where == "evaluating the scene":
         interrupt = _Interrupt(armature.PosePlan.forearm_frame, 50, KeyboardInterrupt())
         monkeypatch.setattr(armature.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
+        bpy.app.handlers.frame_change_post.append(_other_script)
+    elif where == "reading the F-curves":
+        monkeypatch.setattr(direct_pose.DirectPose, "read",
+                            _Interrupt(direct_pose.DirectPose.read, 1, KeyboardInterrupt()))
     else:
         monkeypatch.setattr(baking, "write_keys", _Interrupt(anim_compat.write_keys, 20, KeyboardInterrupt()))
-    with pytest.raises(RuntimeError, match="KeyboardInterrupt"):
-        bpy.ops.relaxed_hand.bake(mode="kinematic")
+    try:
+        with pytest.raises(RuntimeError, match="KeyboardInterrupt"):
+            bpy.ops.relaxed_hand.bake(mode="kinematic")
+    finally:
+        if _other_script in bpy.app.handlers.frame_change_post:
+            bpy.app.handlers.frame_change_post.remove(_other_script)
     monkeypatch.undo()
     assert set(bpy.data.actions.keys()) == actions
     assert file_state() == before

@@ -266,17 +266,29 @@ def solve(track, km, mode, preroll=0.0, cut_frames=(), between=None):
     preview's frame-to-frame simulation (:func:`core.physics.stepping.simulate_frames`) through
     the sub-frame readings ``between``, restarting from the relaxed pose at each index of
     ``cut_frames`` (see :func:`cuts`)."""
+    steps = solve_steps(track, km, mode, preroll, cut_frames, between)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def solve_steps(track, km, mode, preroll=0.0, cut_frames=(), between=None):
+    """:func:`solve` as a generator: yields the fraction done (a dynamic solve every few
+    frames), returns the angles."""
     at_keys = _at_whole_frames(track.frames)
     if mode == "kinematic":
         inc, rot = core.orientation(track.rotations[at_keys])
         return km.lookup_many(inc, rot)
     if mode == "dynamic":
-        from ..core.physics.stepping import simulate_frames
+        from ..core.physics.stepping import simulate_frames_steps
 
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
-        return simulate_frames(km.hand, track.times[at_keys], track.positions[at_keys], track.rotations[at_keys],
-                               between, preroll=preroll, restarts=set(cut_frames))
+        return (yield from simulate_frames_steps(km.hand, track.times[at_keys], track.positions[at_keys],
+                                                 track.rotations[at_keys], between, preroll=preroll,
+                                                 restarts=set(cut_frames)))
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
 
@@ -341,7 +353,17 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
                 restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])
-            q = cached[i] if i in cached else solve(track, km, mode, preroll, cut_at[i], between.get(i))
+            if i in cached:
+                q = cached[i]
+            else:
+                solving = solve_steps(track, km, mode, preroll, cut_at[i], between.get(i))
+                while True:
+                    try:
+                        done = next(solving)
+                    except StopIteration as finished:
+                        q = finished.value
+                        break
+                    yield 0.7 + 0.2 * (len(per_hand) + done) / len(tracks)
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))

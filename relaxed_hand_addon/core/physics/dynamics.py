@@ -256,36 +256,54 @@ class ForearmDrive:
         mujoco.mj_forward(m, d)
 
     def controls(self, pos, vel, acc, R, omega, alpha, quats=None):
-        """Per-step controls (n, 13) for targets at the start of each of n steps: the servos'
-        feed-forward in the target frame (mass x acceleration + kv x velocity; likewise in
-        rotation), then the target's position and orientation.  ``R`` may be None when
-        ``quats`` (unit, w >= 0) are given."""
+        """Per-step controls (n, 13) for targets at the start of each of n steps (n+1 targets,
+        the last the run's end): the servos' feed-forward in the target frame (mass x
+        acceleration + kv x velocity; likewise in rotation), then the target's position and
+        orientation.  ``R`` may be None when ``quats`` (unit, w >= 0) are given."""
         n = len(pos) - 1
         if quats is None:
             quats = matrix_to_quat(np.asarray(R)[:n])
+        return self._control_rows(pos[:n], vel[:n], acc[:n], quats[:n], omega[:n], alpha[:n],
+                                  None if R is None else np.asarray(R)[:n])
+
+    def controls_many(self, pos, vel, acc, quats, omega, alpha):
+        """:meth:`controls` of K runs at once: targets (K, n+1, .) -> controls (K, n, 13)."""
+        K, n = pos.shape[0], pos.shape[1] - 1
+
+        def rows(a):
+            return a[:, :n].reshape(K * n, a.shape[-1])
+
+        return self._control_rows(rows(pos), rows(vel), rows(acc), rows(quats), rows(omega),
+                                  rows(alpha)).reshape(K, n, 13)
+
+    def _control_rows(self, pos, vel, acc, quats, omega, alpha, R=None):
         if R is None:
-            R = quat_to_matrix(quats[:n])
+            R = quat_to_matrix(quats)
+        n = len(pos)
         out = np.empty((n, 13))
         world = np.empty((n, 2, 3))
-        world[:, 0] = self.mass * (acc[:n] + self.kv * vel[:n])
-        world[:, 1] = self.inertia * (alpha[:n] + self.kv * omega[:n])
+        world[:, 0] = self.mass * (acc + self.kv * vel)
+        world[:, 1] = self.inertia * (alpha + self.kv * omega)
         # Into the target frame: R^T v, both vectors of each step at once.
-        out[:, 0:6] = np.matmul(world, np.asarray(R)[:n]).reshape(n, 6)
-        out[:, 6:9] = pos[:n]
-        out[:, 9:13] = quats[:n]
+        out[:, 0:6] = np.matmul(world, R).reshape(n, 6)
+        out[:, 6:9] = pos
+        out[:, 9:13] = quats
         return out
 
     def run(self, pos, vel, acc, R, omega, alpha, timestep=None, quats=None):
         """Step once per target after the first (targets at the start of each step); returns
-        the qpos after each step, the first row the state before (n+1, nq).  ``timestep`` overrides the step (a frame's exact share); ``quats``
-        are the targets ``R`` as unit quaternions (w >= 0) when the caller has them.  The data
-        holds the last step's state afterwards."""
+        the qpos after each step, the first row the state before (n+1, nq).  ``timestep``
+        overrides the step; ``quats`` are the targets ``R`` as unit quaternions (w >= 0) when
+        the caller has them.  The data holds the last step's state afterwards."""
+        return self.run_controls(self.controls(pos, vel, acc, R, omega, alpha, quats), timestep)
+
+    def run_controls(self, controls, timestep=None):
+        """:meth:`run` from the per-step controls (n, 13) of :meth:`controls`."""
         sim = self.sim
         m, d = sim.model, sim.data
         if timestep is not None:
             m.opt.timestep = timestep
-        n = len(pos) - 1
-        controls = self.controls(pos, vel, acc, R, omega, alpha, quats)
+        n = len(controls)
         qpos_hist = np.empty((n + 1, m.nq))
         qpos_hist[0] = d.qpos
         if sim._k_lim is None:

@@ -36,6 +36,8 @@ from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_war
 SUBFRAME_TURN_DEG = 2.0
 SUBFRAME_MOVE_M = 0.01
 SUBFRAME_RATE_HZ = 120.0
+# A long simulation tells its progress (and may be stopped) every this many frames.
+PROGRESS_EVERY = 10
 
 
 def subframes_per_frame(fps):
@@ -88,12 +90,30 @@ def _hermite_basis(n):
     return value, slope, curve
 
 
-def _hermite(n, h, y0, y1, d0, d1):
-    """Value, first and second derivative (each (n+1, dim)) of the cubic Hermite segment of
-    duration h at its n+1 evenly spaced step times."""
+def _segment_targets(n, h, y0, y1, d0, d1):
+    """The drive's targets along K segments of n steps each (durations ``h`` (K,), ends ``y0``,
+    ``y1`` and end slopes ``d0``, ``d1`` (K,7): position then quaternion): position, velocity,
+    acceleration, unit quaternion (w >= 0), angular velocity and acceleration, each (K, n+1, .)
+    at the steps' starts and the end.  One evaluation for all K (a bake's frames of one length
+    at once: numpy's per-call cost, not the arithmetic, is what a frame's set-up costs)."""
     value, slope, curve = _hermite_basis(n)
-    Y = np.vstack([y0, h * d0, y1, h * d1])
-    return value @ Y, (slope @ Y) / h, (curve @ Y) / (h * h)
+    h = np.asarray(h, dtype=float)
+    Y = np.stack([y0, h[:, None] * d0, y1, h[:, None] * d1], axis=1)  # (K,4,7)
+    y = value @ Y
+    dy = (slope @ Y) / h[:, None, None]
+    ddy = (curve @ Y) / (h * h)[:, None, None]
+    K = len(h)
+    quat, rate = y[..., 3:], dy[..., 3:]
+    unit = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    unit *= np.where(unit[..., :1] < 0, -1.0, 1.0)  # w >= 0, as matrix_to_quat gives
+    omega = _omega(quat.reshape(-1, 4), rate.reshape(-1, 4)).reshape(K, n + 1, 3)
+    step = (h / n)[:, None]
+    alpha = np.empty_like(omega)  # d omega / dt: central differences, one-sided at the ends
+    if n > 1:
+        alpha[:, 1:-1] = (omega[:, 2:] - omega[:, :-2]) / (2.0 * step[:, :, None])
+    alpha[:, 0] = (omega[:, 1] - omega[:, 0]) / step
+    alpha[:, -1] = (omega[:, -1] - omega[:, -2]) / step
+    return y[..., :3], dy[..., :3], ddy[..., :3], unit, omega, alpha
 
 
 def _end_slope(previous, t0, y0, t1, y1):
@@ -155,63 +175,88 @@ class LiveSim:
 
     def advance(self, state, time, position, rotation):
         """The state at ``time`` (after ``state.time``), the forearm at this pose then."""
-        position, rotation = _checked(position, rotation)
-        t0, t1 = state.time, float(time)
-        if not t1 > t0:
-            raise TrajectoryError(f"A live step must go forward in time ({t0:.4f} s -> {t1:.4f} s).")
-        q1 = quat_of(rotation)
-        if np.dot(q1, state.quat) < 0:
-            q1 = -q1
-        prev_p = prev_q = None
-        if state.previous is not None:
-            tp, pp, qp = state.previous
-            prev_p, prev_q = (tp, pp), (tp, qp)
-        v1 = _end_slope(prev_p, t0, state.position, t1, position)
-        r1 = _end_slope(prev_q, t0, state.quat, t1, q1)
-
-        substeps = 1
-        while True:
-            qpos, qvel, q_hist = self._run(state, t1, position, q1, v1, r1, substeps)
-            lo, hi = self.ranges.T
-            overshoot = float(np.max(np.maximum(lo - q_hist, q_hist - hi)))
-            if overshoot <= LIMIT_OVERSHOOT_RAD or substeps >= MAX_SUBSTEPS:
-                break
-            substeps *= 2
-        new = LiveState(t1, q_hist[-1].copy(), qpos, qvel, position, q1, v1, r1,
-                        (t0, state.position, state.quat), False)
-        self._last = (self._drive(substeps), new)
-        return new
+        return self.advance_points(state, [(time, position, rotation)])[-1]
 
     def advance_frame(self, state, time, position, rotation, between=()):
         """:meth:`advance` to a frame through the sub-frame readings ``between`` ((time,
         position, rotation), in order) when the motion inside it was read."""
-        for t, p, R in between:
-            state = self.advance(state, t, p, R)
-        return self.advance(state, time, position, rotation)
+        return self.advance_points(state, [*between, (time, position, rotation)])[-1]
 
-    def _run(self, state, t1, p1, q1, v1, r1, substeps):
-        drive = self._drive(substeps)
-        t0 = state.time
-        h = t1 - t0
-        n = max(1, int(math.ceil(h / drive.dt - 1e-9)))
-        # Position and quaternion in one Hermite evaluation (columns 0-2 and 3-6).
-        y, dy, ddy = _hermite(n, h, np.concatenate([state.position, state.quat]), np.concatenate([p1, q1]),
-                              np.concatenate([state.velocity, state.quat_rate]), np.concatenate([v1, r1]))
-        pos, vel, acc = y[:, :3], dy[:, :3], ddy[:, :3]
-        quat, rate = y[:, 3:], dy[:, 3:]
-        unit = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        unit *= np.where(unit[:, :1] < 0, -1.0, 1.0)  # w >= 0, as matrix_to_quat gives
-        omega = _omega(quat, rate)
-        alpha = np.empty_like(omega)  # d omega / dt: central differences, one-sided at the ends
-        step = h / n
-        if n > 1:
-            alpha[1:-1] = (omega[2:] - omega[:-2]) / (2.0 * step)
-        alpha[0] = (omega[1] - omega[0]) / step
-        alpha[-1] = (omega[-1] - omega[-2]) / step
+    def advance_points(self, state, points):
+        """The states at each of ``points`` ((time, position, rotation), in order), each
+        advanced from the one before as :meth:`advance` does; the drive's targets for all of
+        them are computed up front (they depend on the forearm's path only), grouped by step
+        count, so a bake's frames cost their simulation and little else."""
+        steps = self.advance_points_steps(state, points)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as done:
+                return done.value
+
+    def advance_points_steps(self, state, points):
+        """:meth:`advance_points` as a generator: yields the number of points done after each
+        one, returns the states (a bake shows its progress and can stop between frames)."""
+        segments = []  # (t0, t1, p0, p1, q0, q1, d0, d1): ends and end slopes of each segment
+        t0, p0, c0 = state.time, state.position, state.quat
+        d0 = np.concatenate([state.velocity, state.quat_rate])
+        previous = state.previous
+        for time, position, rotation in points:
+            p1, R1 = _checked(position, rotation)
+            t1 = float(time)
+            if not t1 > t0:
+                raise TrajectoryError(f"A live step must go forward in time ({t0:.4f} s -> {t1:.4f} s).")
+            c1 = quat_of(R1)
+            if np.dot(c1, c0) < 0:
+                c1 = -c1
+            prev_p = prev_q = None
+            if previous is not None:
+                tp, pp, qp = previous
+                prev_p, prev_q = (tp, pp), (tp, qp)
+            d1 = np.concatenate([_end_slope(prev_p, t0, p0, t1, p1), _end_slope(prev_q, t0, c0, t1, c1)])
+            segments.append((t0, t1, p0, p1, c0, c1, d0, d1))
+            previous = (t0, p0, c0)
+            t0, p0, c0, d0 = t1, p1, c1, d1
+
+        drive = self._drive(1)
+        steps = [max(1, int(math.ceil((b - a) / drive.dt - 1e-9))) for a, b, *_ in segments]
+        controls = [None] * len(segments)
+        for n in set(steps):
+            ks = [k for k, m in enumerate(steps) if m == n]
+            seg = [segments[k] for k in ks]
+            targets = _segment_targets(
+                n, np.array([b - a for a, b, *_ in seg]),
+                np.array([np.concatenate([g[2], g[4]]) for g in seg]), np.array([np.concatenate([g[3], g[5]]) for g in seg]),
+                np.array([g[6] for g in seg]), np.array([g[7] for g in seg]))
+            batch = drive.controls_many(*targets)
+            for j, k in enumerate(ks):
+                controls[k] = batch[j]
+
+        out = []
+        lo, hi = self.ranges.T
+        for k, (t0, t1, p0, p1, c0, c1, d0, d1) in enumerate(segments):
+            substeps = 1
+            qpos, qvel, q_hist = self._simulate(drive, state, controls[k], (t1 - t0) / steps[k])
+            while float(np.max(np.maximum(lo - q_hist, q_hist - hi))) > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
+                # A joint flung past its limit: this segment again at a finer step (see dynamics).
+                substeps *= 2
+                finer = self._drive(substeps)
+                n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
+                targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
+                                           np.concatenate([p1, c1])[None], d0[None], d1[None])
+                qpos, qvel, q_hist = self._simulate(finer, state, finer.controls_many(*targets)[0], (t1 - t0) / n)
+            state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False)
+            self._last = (self._drive(substeps), state)
+            out.append(state)
+            yield len(out)
+        return out
+
+    def _simulate(self, drive, state, controls, step):
+        """(qpos, qvel, DOF angles after each step) of one segment's run from ``state``."""
         if self._last is None or self._last[0] is not drive or self._last[1] is not state:
             drive.restore(state.qpos, state.qvel)
         self._last = None
-        qpos_hist = drive.run(pos, vel, acc, None, omega, alpha, timestep=step, quats=unit)
+        qpos_hist = drive.run_controls(controls, timestep=step)
         check_warnings(drive.sim.data)
         q_hist = qpos_hist[:, drive.sim.qadr]
         if not np.all(np.isfinite(q_hist)):
@@ -234,21 +279,49 @@ def simulate_frames(hand, times, positions, rotations, between=None, preroll=0.0
     through the sub-frame readings ``between`` (frame index -> [(time, position, rotation)]
     inside the step that ends at it), restarting from the equilibrium at each index of
     ``restarts`` (cuts in the animation)."""
+    steps = simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def simulate_frames_steps(hand, times, positions, rotations, between=None, preroll=0.0, restarts=()):
+    """:func:`simulate_frames` as a generator: yields the fraction of frames done every
+    PROGRESS_EVERY frames, returns the angles."""
     between = between or {}
     sim = LiveSim(hand)
     out = np.empty((len(times), len(hand.ranges)))
-    state = None
-    for k in range(len(times)):
-        if state is None or k in restarts:
-            if k == 0 and preroll > 0:
-                state = sim.start(times[0] - preroll, positions[0], rotations[0])
-                state = sim.advance(state, times[0], positions[0], rotations[0])
-            else:
-                state = sim.start(times[k], positions[k], rotations[k])
+    starts = sorted({0, *(int(k) for k in restarts if 0 < int(k) < len(times))})
+    for a, b in zip(starts, [*starts[1:], len(times)]):
+        if a == 0 and preroll > 0:
+            state = sim.start(times[0] - preroll, positions[0], rotations[0])
+            state = sim.advance(state, times[0], positions[0], rotations[0])
         else:
-            state = sim.advance_frame(state, times[k], positions[k], rotations[k], between.get(k, ()))
-        out[k] = state.q
+            state = sim.start(times[a], positions[a], rotations[a])
+        out[a] = state.q
+        points, ends = [], []
+        for k in range(a + 1, b):
+            points += between.get(k, ())
+            points.append((times[k], positions[k], rotations[k]))
+            ends.append(len(points) - 1)
+        if not points:
+            continue
+        run = sim.advance_points_steps(state, points)
+        frame_of = {j: a + 1 + i for i, j in enumerate(ends)}
+        while True:
+            try:
+                done = next(run)
+            except StopIteration as finished:
+                states = finished.value
+                break
+            k = frame_of.get(done - 1)
+            if k is not None and k % PROGRESS_EVERY == 0:
+                yield k / len(times)
+        out[a + 1:b] = [states[j].q for j in ends]
     return out
 
 
-__all__ = ["LiveSim", "LiveState", "needs_subframes", "simulate_frames", "subframes_per_frame"]
+__all__ = ["LiveSim", "LiveState", "needs_subframes", "simulate_frames", "simulate_frames_steps",
+           "subframes_per_frame"]
