@@ -268,3 +268,31 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     assert needs_subframes((p, R[0]), (p, R[1]), (p, R[2]))
     state = live._step(cache, 3, p, R[2], None)
     assert np.all(np.isfinite(state.q)) and cache.run_start[3] == 1
+
+
+def test_sub_frames_are_read_from_the_f_curves_where_nothing_else_moves_the_arm(built_file, monkeypatch):
+    obj, scene, hand = dynamic_scene(built_file)
+    calls = []
+    real = live._read_frames
+    monkeypatch.setattr(live, "_read_frames", lambda *a: calls.append(a[3]) or real(*a))
+
+    def play():
+        sim_cache.clear()
+        for f in range(1, 160):  # through the flick, whose frames are read at sub-frames
+            scene.frame_set(f)
+        return {f: s.q.copy() for f, s in sim_cache.existing(obj, hand).states.items()}
+
+    direct = play()
+    assert calls == []  # no nested frame changes: the sample's arm is read from its F-curves
+
+    def other_script(scene, depsgraph=None):
+        pass
+
+    bpy.app.handlers.frame_change_post.append(other_script)
+    try:
+        evaluated = play()
+    finally:
+        bpy.app.handlers.frame_change_post.remove(other_script)
+    assert len(calls) > 0 and all(len(frames) == 4 for frames in calls)  # 120 Hz inside a 24 fps frame
+    assert direct.keys() == evaluated.keys()
+    assert max(np.max(np.abs(direct[f] - evaluated[f])) for f in direct) < 1e-5

@@ -234,13 +234,22 @@ class PosePlan:
         numpy pose matrices {bone: (T,4,4)}, bases likewise and the object's world matrix."""
         from ..rig.posing import column_normalized
 
+        R, heads = self.forearm_poses(world, poses)
+        ev = {n: column_normalized(poses[n][:, :3, :3]) for n in self.need_eval}
+        ba = {n: column_normalized(basis[n][:, :3, :3]) for n in self.need_basis}
+        return R, heads, StackedCapture(ev, ba, len(R))
+
+    def forearm_poses(self, world, poses):
+        """(forearm frames (T,3,3), wrist heads (T,3)), world, from numpy pose matrices of the
+        forearm and hand bones {bone: (T,4,4)} and the object's world matrix: what
+        :meth:`forearm_frame` and the hand bone's head give."""
+        from ..rig.posing import column_normalized
+
         W = column_normalized(world[:3, :3])
         rest_F = _np3(self.rest_T[self.forearm]) @ _np3(self.F)
         R = W @ column_normalized(poses[self.forearm][:, :3, :3]) @ rest_F
         heads = poses[self.hand][:, :3, 3] @ world[:3, :3].T + world[:3, 3]
-        ev = {n: column_normalized(poses[n][:, :3, :3]) for n in self.need_eval}
-        ba = {n: column_normalized(basis[n][:, :3, :3]) for n in self.need_basis}
-        return R, heads, StackedCapture(ev, ba, len(R))
+        return R, heads
 
     def capture(self, obj, obj_eval):
         """The evaluated data a pose needs at the current frame: (eval rotations, bases)."""

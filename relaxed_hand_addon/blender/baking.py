@@ -21,6 +21,7 @@ from .handler_pause import frame_handlers_paused
 from .. import core
 from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
 from ..core.errors import RelaxedHandError
+from ..core.steps import rescaled, run_to_end
 
 MODES = ("kinematic", "dynamic")
 ORIGINAL_KEY = "relaxed_hand_original_action"
@@ -266,12 +267,7 @@ def solve(track, km, mode, preroll=0.0, cut_frames=(), between=None):
     preview's frame-to-frame simulation (:func:`core.physics.stepping.simulate_frames`) through
     the sub-frame readings ``between``, restarting from the relaxed pose at each index of
     ``cut_frames`` (see :func:`cuts`)."""
-    steps = solve_steps(track, km, mode, preroll, cut_frames, between)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
+    return run_to_end(solve_steps(track, km, mode, preroll, cut_frames, between))
 
 
 def solve_steps(track, km, mode, preroll=0.0, cut_frames=(), between=None):
@@ -328,13 +324,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
     with frame_handlers_paused():
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
-        reader = read_tracks_steps(scene, obj, hands, start, end)
-        while True:
-            try:
-                yield 0.6 * next(reader)
-            except StopIteration as done:
-                tracks, states = done.value
-                break
+        tracks, states = yield from rescaled(read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
         cut_at = [cuts(track) if mode == "dynamic" else [] for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, cut_at[i]))
                                     for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
@@ -356,14 +346,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             if i in cached:
                 q = cached[i]
             else:
-                solving = solve_steps(track, km, mode, preroll, cut_at[i], between.get(i))
-                while True:
-                    try:
-                        done = next(solving)
-                    except StopIteration as finished:
-                        q = finished.value
-                        break
-                    yield 0.7 + 0.2 * (len(per_hand) + done) / len(tracks)
+                q = yield from rescaled(solve_steps(track, km, mode, preroll, cut_at[i], between.get(i)),
+                                        lambda done: 0.7 + 0.2 * (len(per_hand) + done) / len(tracks))
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))

@@ -12,6 +12,7 @@ import json
 import math
 
 import bpy
+import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
@@ -116,6 +117,28 @@ def _read_frames(scene, obj, plan, frames, back_to):
     return out
 
 
+def _read_direct(scene, obj, plan, frames, at):
+    """Forearm poses at ``frames`` read straight from the F-curves (see :mod:`.direct_pose`),
+    or None where that does not apply or disagrees with ``at`` = (frame, position, rotation),
+    the pose the depsgraph gave at the current frame (a check that costs no evaluation)."""
+    from . import direct_pose
+
+    if direct_pose.why_not(scene, obj) is not None:
+        return None
+    reader = direct_pose.DirectPose(obj, [plan.forearm, plan.hand], [])
+    if reader.reason is not None:
+        return None
+    frame, position, rotation = at
+    poses, _ = reader.read([*frames, frame])
+    R, heads = plan.forearm_poses(reader.world, poses)
+    heads = heads * (scene.unit_settings.scale_length or 1.0)
+    size = max(1.0, float(np.max(np.abs(position))))
+    if not (np.max(np.abs(R[-1] - rotation)) <= direct_pose.CHECK_TOLERANCE
+            and np.max(np.abs(heads[-1] - position)) / size <= direct_pose.CHECK_TOLERANCE):
+        return None
+    return [(heads[i], R[i]) for i in range(len(frames))]
+
+
 def _step(cache, F, position, rotation, read):
     """Simulate frame F from the cached frame before it, through sub-frame readings where the
     arm's motion changes fast, as the bake does (``read(frames)`` gives their poses; ``read``
@@ -159,7 +182,8 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
             return state.q
 
     def read_scene(frames):
-        return _read_frames(scene, obj, plan, frames, F)
+        direct = _read_direct(scene, obj, plan, frames, (frame, position, rotation))
+        return direct if direct is not None else _read_frames(scene, obj, plan, frames, F)
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 

@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
 from ..hand import mjcf
-from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, turn_between
+from ..rotations import matrix_to_quat, quat_of, turn_between
+from ..steps import run_to_end
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings
 
 # Where the forearm's motion changes faster than this from one frame to the next, its path
@@ -187,12 +188,7 @@ class LiveSim:
         advanced from the one before as :meth:`advance` does; the drive's targets for all of
         them are computed up front (they depend on the forearm's path only), grouped by step
         count, so a bake's frames cost their simulation and little else."""
-        steps = self.advance_points_steps(state, points)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as done:
-                return done.value
+        return run_to_end(self.advance_points_steps(state, points))
 
     def advance_points_steps(self, state, points):
         """:meth:`advance_points` as a generator: yields the number of points done after each
@@ -279,12 +275,7 @@ def simulate_frames(hand, times, positions, rotations, between=None, preroll=0.0
     through the sub-frame readings ``between`` (frame index -> [(time, position, rotation)]
     inside the step that ends at it), restarting from the equilibrium at each index of
     ``restarts`` (cuts in the animation)."""
-    steps = simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
+    return run_to_end(simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts))
 
 
 def simulate_frames_steps(hand, times, positions, rotations, between=None, preroll=0.0, restarts=()):
