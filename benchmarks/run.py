@@ -172,6 +172,9 @@ def main():
         from pipelines import pipeline_benchmarks
 
         result["pipelines"] = pipeline_benchmarks()
+        from real_characters import real_character_benchmarks
+
+        result["real_characters"] = real_character_benchmarks()
     except ImportError:
         result["blender"] = "skipped: no bpy module"
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
