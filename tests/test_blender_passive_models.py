@@ -177,6 +177,25 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     q11 = measured_angles(obj, rig_hand)
     inc, rot = armature.forearm_orientation(obj.evaluated_get(bpy.context.evaluated_depsgraph_get()), rig_hand)
     assert np.degrees(np.max(np.abs(q11 - km.lookup(inc, rot)))) < 2.0
+    # The live dynamic preview finds the same cut by the same rule and restarts there too, so
+    # played from the first frame it shows what the bake wrote.
+    from relaxed_hand_addon import api
+    from relaxed_hand_addon.blender import sim_cache
+
+    baked = {f: angles[f - 1] for f in range(1, 41)}
+    api.restore(obj)
+    bpy.context.scene.frame_end = 40
+    bpy.context.scene.frame_set(1)
+    api.live(obj, "left", True, mode="dynamic")
+    shown = {}
+    for f in range(1, 41):
+        bpy.context.scene.frame_set(f)
+        shown[f] = measured_angles(obj, rig_hand)
+    cache = sim_cache.existing(obj, hand)
+    assert cache.run_start[11] == 11 and cache.run_start[10] == 1 and cache.run_start[40] == 11
+    assert "A cut in the animation at frame 11" in cache.note
+    assert max(np.degrees(np.max(np.abs(shown[f] - baked[f]))) for f in baked) < 0.05
+    api.live(obj, "left", False)
     # a brisk but real motion is not a cut: the sample's flick and twist
     obj2 = reopen(built_file)
     report = baking.bake(bpy.context.scene, obj2, None, "dynamic")

@@ -233,17 +233,10 @@ def _checked_tracks(tracks):
     return tracks
 
 
-# A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
-# wrist moves more than CUT_DISTANCE_M, from one frame to the next, and CUT_RATIO times more
-# than in the frame before and the frame after (a fast gesture builds up and slows down; a cut
-# jumps between two calm frames).  The simulation restarts there from the relaxed pose.
-CUT_ANGLE_DEG = 35.0
-CUT_DISTANCE_M = 0.3
-CUT_RATIO = 3.0
-
-
 def cuts(track):
-    """Indices k into the track's whole frames where the step from frame k-1 to k is a cut."""
+    """Indices k into the track's whole frames where the step from frame k-1 to k is a cut
+    (:func:`core.physics.stepping.is_cut`: the live preview uses the same rule)."""
+    from ..core.physics.stepping import is_cut
     from ..core.rotations import rotation_log
 
     at_keys = _at_whole_frames(track.frames)
@@ -252,14 +245,9 @@ def cuts(track):
         return []
     turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=1))
     move = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    out = []
-    for k in range(len(turn)):
-        around = [j for j in (k - 1, k + 1) if 0 <= j < len(turn)]
-        big_turn = turn[k] > CUT_ANGLE_DEG and all(turn[k] > CUT_RATIO * turn[j] for j in around)
-        big_move = move[k] > CUT_DISTANCE_M and all(move[k] > CUT_RATIO * move[j] for j in around)
-        if big_turn or big_move:
-            out.append(k + 1)
-    return out
+    steps = list(zip(turn.tolist(), move.tolist()))
+    return [k + 1 for k in range(len(steps))
+            if is_cut(steps[k], [steps[j] for j in (k - 1, k + 1) if 0 <= j < len(steps)])]
 
 
 def solve(track, km, mode, preroll=0.0, cut_frames=(), between=None):

@@ -139,14 +139,30 @@ def _read_direct(scene, obj, plan, frames, at):
     return [(heads[i], R[i]) for i in range(len(frames))]
 
 
-def _step(cache, F, position, rotation, read):
+def _step(cache, F, position, rotation, read, end, after=None):
     """Simulate frame F from the cached frame before it, through sub-frame readings where the
     arm's motion changes fast, as the bake does (``read(frames)`` gives their poses; ``read``
-    is None when the scene cannot be moved: the frame is then interpolated)."""
-    from ..core.physics.stepping import needs_subframes, subframes_per_frame
+    is None when the scene cannot be moved: the frame is then interpolated).  A cut between
+    F-1 and F (the bake's rule, which also looks at the step after: ``after`` is the pose at
+    F+1 when the caller has it, else it is read; none past the scene's ``end``) restarts the
+    simulation at F from the relaxed pose, as the bake does."""
+    from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, is_cut, needs_subframes,
+                                         subframes_per_frame)
 
     prev = cache.states[F - 1]
     run = cache.run_start[F - 1]
+    step = frame_step(cache.poses[F - 1], (position, rotation))
+    if step[0] > CUT_ANGLE_DEG or step[1] > CUT_DISTANCE_M:
+        around = [frame_step(cache.poses[F - 2], cache.poses[F - 1])] if F - 2 in cache.poses else []
+        if after is None and read is not None and F + 1 <= end:
+            after = read([F + 1])[0]
+        if after is not None:
+            around.append(frame_step((position, rotation), after))
+        if is_cut(step, around):
+            state = cache.sim.start(cache.time(F), position, rotation)
+            cache.store(F, state, position, rotation, F)
+            cache.note = f"A cut in the animation at frame {F}: the hand starts again from the relaxed pose, as the bake does."
+            return state
     between = ()
     if F - 2 >= run and F - 2 in cache.poses and read is not None:
         if needs_subframes(cache.poses[F - 2], cache.poses[F - 1], (position, rotation)):
@@ -193,16 +209,18 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         first = K + 1 if K is not None and K >= start else start
         if F - first <= sim_cache.NEAR_FRAMES or rendering:
             frames = list(range(first, F))
-            for f, (p, R) in zip(frames, read(frames)):
+            poses = read(frames)
+            for j, (f, (p, R)) in enumerate(zip(frames, poses)):
                 if f - 1 in cache.states:
-                    _step(cache, f, p, R, read)
+                    after = poses[j + 1] if j + 1 < len(poses) else (position, rotation)
+                    _step(cache, f, p, R, read, scene.frame_end, after)
                 else:
                     cache.store(f, cache.sim.start(cache.time(f), p, R), p, R, f)
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
             position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     if F - 1 in cache.states:
-        state = _step(cache, F, position, rotation, read)
+        state = _step(cache, F, position, rotation, read, scene.frame_end)
     else:
         state = cache.sim.start(cache.time(F), position, rotation)
         cache.store(F, state, position, rotation, F)

@@ -41,6 +41,32 @@ SUBFRAME_RATE_HZ = 120.0
 PROGRESS_EVERY = 10
 
 
+# A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
+# wrist moves more than CUT_DISTANCE_M, from one frame to the next, and CUT_RATIO times more
+# than in the frame before and the frame after (a fast gesture builds up and slows down; a cut
+# jumps between two calm frames).  The simulation restarts there from the relaxed pose.
+CUT_ANGLE_DEG = 35.0
+CUT_DISTANCE_M = 0.3
+CUT_RATIO = 3.0
+
+
+def is_cut(step, around):
+    """Whether the frame-to-frame ``step`` (turn in degrees, wrist travel in metres) is a cut,
+    given the steps ``around`` it (the one before and the one after, where there are)."""
+    turn, move = step
+    big_turn = turn > CUT_ANGLE_DEG and all(turn > CUT_RATIO * t for t, _ in around)
+    big_move = move > CUT_DISTANCE_M and all(move > CUT_RATIO * m for _, m in around)
+    return big_turn or big_move
+
+
+def frame_step(a, b):
+    """(turn in degrees, wrist travel in metres) from pose ``a`` to pose ``b`` (each (position,
+    rotation))."""
+    (pa, Ra), (pb, Rb) = a, b
+    return (math.degrees(float(np.linalg.norm(turn_between(Ra, Rb)))),
+            float(np.linalg.norm(np.asarray(pb, dtype=float) - np.asarray(pa, dtype=float))))
+
+
 def subframes_per_frame(fps):
     """How many readings a frame gets where its motion changes fast (5 at 24 fps)."""
     return max(1, int(round(SUBFRAME_RATE_HZ / fps)))
@@ -314,5 +340,6 @@ def simulate_frames_steps(hand, times, positions, rotations, between=None, prero
     return out
 
 
-__all__ = ["LiveSim", "LiveState", "needs_subframes", "simulate_frames", "simulate_frames_steps",
+__all__ = ["CUT_ANGLE_DEG", "CUT_DISTANCE_M", "CUT_RATIO", "LiveSim", "LiveState", "frame_step", "is_cut",
+           "needs_subframes", "simulate_frames", "simulate_frames_steps",
            "subframes_per_frame"]
