@@ -38,7 +38,7 @@ def _fast_copy(action, factor):
     return fast
 
 
-def real_character_benchmarks():
+def real_character_benchmarks(rounds=2):
     import bpy
 
     from relaxed_hand_addon import api
@@ -53,14 +53,17 @@ def real_character_benchmarks():
         api.ensure_registered()
         source = bpy.data.objects["metarig"]
         out = {"build_seconds_right_hand": {}}
-        for label, unit, scale in VARIANTS:
-            obj = source if unit == 1.0 and scale == 1.0 else variant_rig(source, label[:20], unit_scale=unit,
-                                                                          object_scale=scale)
-            try:
-                res = api.build(obj, hands="right", force=True)  # a copied object brings its models
-                out["build_seconds_right_hand"][label] = res.seconds
-            except Exception as exc:  # reported, not hidden: a refused size is a finding too
-                out["build_seconds_right_hand"][label] = f"refused: {exc}"
+        rigs = [(label, source if unit == 1.0 and scale == 1.0 else
+                 variant_rig(source, label[:20], unit_scale=unit, object_scale=scale)) for label, unit, scale in VARIANTS]
+        api.build(source, hands="right", force=True)  # the first build of a session pays one-off costs
+        for _ in range(rounds):  # alternating, the best of each: this machine's speed drifts
+            for label, obj in rigs:
+                try:
+                    res = api.build(obj, hands="right", force=True)  # a copied object brings its models
+                    best = out["build_seconds_right_hand"].get(label, float("inf"))
+                    out["build_seconds_right_hand"][label] = min(best, res.seconds)
+                except Exception as exc:  # reported, not hidden: a refused size is a finding too
+                    out["build_seconds_right_hand"][label] = f"refused: {exc}"
         builds = [v for v in out["build_seconds_right_hand"].values() if isinstance(v, float)]
         if builds:
             out["build_spread"] = max(builds) / min(builds) - 1.0

@@ -18,7 +18,7 @@ import numpy as np
 
 from .blas_threads import one_blas_thread
 from .hand.dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
-from .physics.dynamics import simulate
+from .physics.stepping import simulate
 from .errors import GeometryError, ModelFileError, RelaxedHandError, SimulationError, TrajectoryError, TuningError
 from .hand.geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand, mirrored
 from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes

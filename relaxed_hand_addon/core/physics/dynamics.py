@@ -117,7 +117,9 @@ class HandSim:
         return np.arange(k + 1) * mjcf.TIMESTEP * record_every, out[: k + 1]
 
 
-def _validate_trajectory(times, positions, quaternions):
+def validate_trajectory(times, positions, quaternions):
+    """(times, positions, unit quaternions hemisphere-continuous) checked; TrajectoryError with one
+    sentence otherwise."""
     try:
         t = np.asarray(times, dtype=float)
         p = np.asarray(positions, dtype=float)
@@ -148,7 +150,7 @@ def _validate_trajectory(times, positions, quaternions):
 def drive_targets(times, positions, quaternions, step_times):
     """Dense forearm targets at ``step_times``: position, velocity, acceleration,
     rotation matrices, angular velocity and acceleration (world frame)."""
-    t, p, qt = _validate_trajectory(times, positions, quaternions)
+    t, p, qt = validate_trajectory(times, positions, quaternions)
     ts = np.clip(step_times, t[0], t[-1])
     ps = CubicSpline(t, p)
     qs = CubicSpline(t, qt)
@@ -343,7 +345,7 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
     from .statics import equilibrium
     from ..forearm import orientation, gravity_vector
 
-    t, p, qt = _validate_trajectory(times, positions, quaternions)
+    t, p, qt = validate_trajectory(times, positions, quaternions)
     dt = mjcf.TIMESTEP / substeps
     t0 = t[0] - max(float(preroll), 0.0)
     n = int(math.ceil((t[-1] - t0) / dt - 1e-9))
@@ -372,15 +374,3 @@ def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_
         out[:, j] = np.interp(t, step_times, q_hist[:, j])
     idx = np.clip(np.searchsorted(step_times, t - 1e-12), 0, n)
     return out, R_hist[idx]
-
-
-def simulate(model, times, forearm_positions, forearm_quaternions, preroll=0.0):
-    """Dynamic relaxed hand: DOF angles (len(times), 23) in radians.
-
-    times in seconds (strictly increasing); forearm_positions (T,3) in metres,
-    the wrist joint centre; forearm_quaternions (T,4) (w, x, y, z) of the
-    forearm frame whose columns are its distal, lateral = dorsal x distal and
-    dorsal axes in world space, Z up.  Starts from the static equilibrium of
-    the first pose, after ``preroll`` seconds holding it.
-    """
-    return run_driven(model, times, forearm_positions, forearm_quaternions, preroll=preroll)[0]

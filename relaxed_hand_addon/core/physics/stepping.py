@@ -28,9 +28,9 @@ import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
 from ..hand import mjcf
-from ..rotations import matrix_to_quat, quat_of, turn_between
+from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, turn_between
 from ..steps import run_to_end
-from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings
+from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, validate_trajectory
 
 # Where the forearm's motion changes faster than this from one frame to the next, its path
 # inside the frame is read at sub-frames (see the module's doc for the measurement).
@@ -340,6 +340,22 @@ def simulate_frames_steps(hand, times, positions, rotations, between=None, prero
     return out
 
 
+def simulate(model, times, forearm_positions, forearm_quaternions, preroll=0.0):
+    """Dynamic relaxed hand: DOF angles (len(times), 23) in radians.
+
+    times in seconds (strictly increasing); forearm_positions (T,3) in metres,
+    the wrist joint centre; forearm_quaternions (T,4) (w, x, y, z) of the
+    forearm frame whose columns are its distal, lateral = dorsal x distal and
+    dorsal axes in world space, Z up.  Starts from the static equilibrium of
+    the first pose, after ``preroll`` seconds holding it.  The simulation of the
+    live preview and the bakes (:func:`simulate_frames`): from sample to sample,
+    a segment whose motion flings a joint past its range redone at a finer step,
+    not the whole run.
+    """
+    t, p, qt = validate_trajectory(times, forearm_positions, forearm_quaternions)
+    return simulate_frames(model, t, p, quat_to_matrix(qt), preroll=max(float(preroll), 0.0))
+
+
 __all__ = ["CUT_ANGLE_DEG", "CUT_DISTANCE_M", "CUT_RATIO", "LiveSim", "LiveState", "frame_step", "is_cut",
-           "needs_subframes", "simulate_frames", "simulate_frames_steps",
+           "needs_subframes", "simulate", "simulate_frames", "simulate_frames_steps",
            "subframes_per_frame"]
