@@ -18,16 +18,19 @@ SUBFRAME_MOVE_M), the caller reads the scene at sub-frames (120 Hz) inside that 
 state is advanced through them: 16 frames of the sample's 250, and the hand within 0.75 degree
 of the 120 Hz run everywhere.  Where the motion is smooth the interpolation's error is far
 below that.
+
+A jump no arm can make (a cut, :func:`is_cut`) is not simulated as a swing: the bakes and the
+live preview restart there from the relaxed pose, by this one rule.  :func:`simulate` (the core
+API) runs the same stepping over given samples.
 """
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
-from ..hand import mjcf
 from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, turn_between
 from ..steps import run_to_end
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, validate_trajectory
