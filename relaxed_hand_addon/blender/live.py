@@ -364,15 +364,11 @@ def apply_scene(scene, depsgraph):
                     hand.last_error = msg
 
 
-_AFTER_FRAME_CHANGE = []  # the next depsgraph update is the frame change's own (our pose writes)
-
-
 @persistent
 def frame_change_post(scene, depsgraph):
     if _READING:
         return  # the live mode is reading frames itself
     apply_scene(scene, depsgraph)
-    _AFTER_FRAME_CHANGE[:] = [True]
 
 
 def _hand_bones(obj):
