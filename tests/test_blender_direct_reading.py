@@ -52,10 +52,11 @@ def arm_chain(obj, side="right"):
 
 def stress_the_rig(obj):
     """Every channel kind on the arm's chain: Euler orders, axis-angle, an unnormalised
-    quaternion, keyed location and non-uniform scale; the object turned and moved (its scale is
+    quaternion, keyed location (on a connected bone too) and non-uniform scale; the object turned and moved (its scale is
     the model's: a scaled rig needs a new build)."""
     chain = arm_chain(obj)
     pbs = [obj.pose.bones[n] for n in chain]
+    assert obj.data.bones[chain[0]].use_connect  # its keyed location is ignored, as Blender does
     pbs[0].rotation_mode = "AXIS_ANGLE"
     pbs[1].rotation_mode = "ZXY"
     if len(pbs) > 2:
@@ -64,6 +65,8 @@ def stress_the_rig(obj):
         s = math.sin(0.7 * k + 0.3)
         pbs[0].rotation_axis_angle = (0.6 * s + 0.2, 0.3, 1.0, 0.2 * k)
         pbs[0].keyframe_insert("rotation_axis_angle", frame=f)
+        pbs[0].location = (0.05 * s, 0.0, 0.02 * k)
+        pbs[0].keyframe_insert("location", frame=f)
         pbs[1].rotation_euler = (0.4 * s, -0.3 * k / 4, 0.5 * math.cos(k))
         pbs[1].keyframe_insert("rotation_euler", frame=f)
         pbs[1].scale = (1.0 + 0.1 * s, 1.0, 1.0 - 0.05 * k / 4)

@@ -94,6 +94,9 @@ class DirectPose:
                 (prop, [(curves.get((_path(name, prop), i)), float(getattr(pb, prop)[i])) for i in range(size)])
                 for prop, size in (("location", 3), (rot, 4 if rot != "rotation_euler" else 3), ("scale", 3))
             ]
+            if bones[name].use_connect:
+                # A connected bone's head stays on its parent's tail: Blender ignores its location.
+                self.channels[name][0] = ("location", [(None, 0.0)] * 3)
             self.channels[name].append(pb.rotation_mode)
 
     def _values(self, channel, frames):

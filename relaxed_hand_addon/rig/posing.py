@@ -1,7 +1,8 @@
 """Pose matrices of an armature's bones from their local channels, for many frames at once.
 
 Blender's own rule for a bone whose inheritance is the default (rotation and full scale
-inherited, local location): ``pose = parent_pose @ offset @ basis``, ``offset`` the bone's rest
+inherited, local location; a connected bone's location is ignored, its head stays on its parent's
+tail): ``pose = parent_pose @ offset @ basis``, ``offset`` the bone's rest
 matrix relative to its parent's (``inv(parent.matrix_local) @ bone.matrix_local``; a root bone's
 is its ``matrix_local``), ``basis`` = translation @ rotation @ scale of the channels.  The bakes
 use it to read a constraint-free arm straight from its F-curves instead of evaluating the whole
