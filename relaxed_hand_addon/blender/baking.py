@@ -127,13 +127,11 @@ def _direct_reading(scene, obj, states, frames, whole):
         row = int(np.nonzero(np.abs(frames - f) < 1e-9)[0][0])
         for (_, _, _, plan), (R, heads, stacked) in zip(states, per_hand):
             ev, ba = plan.capture(obj, obj_eval)
-            head = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head)
-            size = max(1.0, float(np.max(np.abs(head))))
-            errors = [np.max(np.abs(np.array(plan.forearm_frame(obj_eval)) - R[row])),
-                      np.max(np.abs(head - heads[row])) / size]
-            errors += [np.max(np.abs(np.array(ev[n]) - stacked.ev[n][j])) for n in ev]
+            head = obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head
+            errors = [np.max(np.abs(np.array(ev[n]) - stacked.ev[n][j])) for n in ev]
             errors += [np.max(np.abs(np.array(ba[n]) - stacked.ba[n][j])) for n in ba]
-            if not max(errors) <= direct_pose.CHECK_TOLERANCE:
+            if not (direct_pose.agrees(R[row], heads[row], plan.forearm_frame(obj_eval), head)
+                    and max(errors, default=0.0) <= direct_pose.CHECK_TOLERANCE):
                 return None, f"reading the F-curves disagreed with the scene at frame {f}"
     return reader, per_hand
 

@@ -55,6 +55,16 @@ def why_not(scene, obj):
     return None
 
 
+def agrees(rotation, position, rotation_seen, position_seen):
+    """Whether a forearm pose read from the F-curves (3x3 rotation, wrist position) is the one
+    the evaluated scene gives, to CHECK_TOLERANCE (the position relative to its size, at least
+    one unit)."""
+    position_seen = np.asarray(position_seen, dtype=float)
+    size = max(1.0, float(np.max(np.abs(position_seen))))
+    return bool(np.max(np.abs(np.asarray(rotation) - np.asarray(rotation_seen))) <= CHECK_TOLERANCE
+                and np.max(np.abs(np.asarray(position) - position_seen)) / size <= CHECK_TOLERANCE)
+
+
 def _path(name, prop):
     return f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
 
@@ -121,4 +131,4 @@ class DirectPose:
         return poses, {n: basis[n] for n in self.basis_bones}
 
 
-__all__ = ["CHECK_TOLERANCE", "DirectPose", "why_not"]
+__all__ = ["CHECK_TOLERANCE", "DirectPose", "agrees", "why_not"]

@@ -12,7 +12,6 @@ import json
 import math
 
 import bpy
-import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
@@ -132,9 +131,7 @@ def _read_direct(scene, obj, plan, frames, at):
     poses, _ = reader.read([*frames, frame])
     R, heads = plan.forearm_poses(reader.world, poses)
     heads = heads * (scene.unit_settings.scale_length or 1.0)
-    size = max(1.0, float(np.max(np.abs(position))))
-    if not (np.max(np.abs(R[-1] - rotation)) <= direct_pose.CHECK_TOLERANCE
-            and np.max(np.abs(heads[-1] - position)) / size <= direct_pose.CHECK_TOLERANCE):
+    if not direct_pose.agrees(R[-1], heads[-1], rotation, position):
         return None
     return [(heads[i], R[i]) for i in range(len(frames))]
 
