@@ -232,6 +232,7 @@ class ForearmDrive:
         if mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13 or m.nu != 6:
             raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
         self._rollout = None  # MuJoCo's rollout runner, made on the first run (no threads)
+        self._before = None  # the qpos a run started from
 
     def place(self, pos, R, vel, omega, q):
         """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
@@ -301,30 +302,38 @@ class ForearmDrive:
 
     def run_controls(self, controls, timestep=None):
         """:meth:`run` from the per-step controls (n, 13) of :meth:`controls`."""
+        qpos, _ = self.run_states(controls, timestep)
+        out = np.empty((len(qpos) + 1, qpos.shape[1]))
+        out[0] = self._before
+        out[1:] = qpos
+        return out
+
+    def run_states(self, controls, timestep=None):
+        """(qpos (n, nq), qvel (n, nv)) after each of the n steps of ``controls`` (n, 13) from
+        the data's state; the data holds the last afterwards."""
         sim = self.sim
         m, d = sim.model, sim.data
         if timestep is not None:
             m.opt.timestep = timestep
         n = len(controls)
-        qpos_hist = np.empty((n + 1, m.nq))
-        qpos_hist[0] = d.qpos
+        self._before = d.qpos.copy()
         if sim._k_lim is None:
-            qpos_hist[1:] = self._rollout_qpos(controls)
-        else:
-            # The paper's penalty limits are torques read from the state: one step at a time.
-            for k in range(n):
-                d.ctrl[:] = controls[k, 0:6]
-                d.mocap_pos[0] = controls[k, 6:9]
-                d.mocap_quat[0] = controls[k, 9:13]
-                sim.apply_penalty()
-                mujoco.mj_step(m, d)
-                qpos_hist[k + 1] = d.qpos
-                if k % 500 == 0 and not np.all(np.isfinite(d.qpos)):
-                    qpos_hist[k + 1:] = d.qpos
-                    break
-        return qpos_hist
+            return self._rollout_states(controls)
+        # The paper's penalty limits are torques read from the state: one step at a time.
+        qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
+        for k in range(n):
+            d.ctrl[:] = controls[k, 0:6]
+            d.mocap_pos[0] = controls[k, 6:9]
+            d.mocap_quat[0] = controls[k, 9:13]
+            sim.apply_penalty()
+            mujoco.mj_step(m, d)
+            qpos[k], qvel[k] = d.qpos, d.qvel
+            if k % 500 == 0 and not np.all(np.isfinite(d.qpos)):
+                qpos[k + 1:], qvel[k + 1:] = d.qpos, d.qvel
+                break
+        return qpos, qvel
 
-    def _rollout_qpos(self, controls):
+    def _rollout_states(self, controls):
         from mujoco import rollout
 
         m, d = self.sim.model, self.sim.data
@@ -338,7 +347,8 @@ class ForearmDrive:
         self._rollout.rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
                               skip_checks=True, nstep=n, initial_warmstart=warm, state=states,
                               sensordata=np.empty((1, n, 0)), chunk_size=1)
-        return states[0, :, 1:1 + m.nq]
+        # FULLPHYSICS lays the state out as time, qpos, qvel, ...
+        return states[0, :, 1:1 + m.nq], states[0, :, 1 + m.nq:1 + m.nq + m.nv]
 
 
 def _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps):

@@ -42,6 +42,8 @@ SUBFRAME_MOVE_M = 0.01
 SUBFRAME_RATE_HZ = 120.0
 # A long simulation tells its progress (and may be stopped) every this many frames.
 PROGRESS_EVERY = 10
+# At most this many segments run in one MuJoCo call (their states are kept per step meanwhile).
+RUN_SEGMENTS = 48
 
 
 # A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
@@ -259,35 +261,59 @@ class LiveSim:
 
         out = []
         lo, hi = self.ranges.T
-        for k, (t0, t1, p0, p1, c0, c1, d0, d1) in enumerate(segments):
-            substeps = 1
-            qpos, qvel, q_hist = self._simulate(drive, state, controls[k], (t1 - t0) / steps[k])
-            while float(np.max(np.maximum(lo - q_hist, q_hist - hi))) > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
-                # A joint flung past its limit: this segment again at a finer step (see dynamics).
-                substeps *= 2
-                finer = self._drive(substeps)
-                n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
-                targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
-                                           np.concatenate([p1, c1])[None], d0[None], d1[None])
-                qpos, qvel, q_hist = self._simulate(finer, state, finer.controls_many(*targets)[0], (t1 - t0) / n)
-            state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False)
-            self._last = (self._drive(substeps), state)
-            out.append(state)
+        k = 0
+        while k < len(segments):
+            # Consecutive segments of one step count and length run as one (one rollout call);
+            # a segment that flings a joint past its range is redone alone at a finer step, and
+            # the run goes on from there.
+            j = k + 1
+            length = segments[k][1] - segments[k][0]
+            while (j < len(segments) and j - k < RUN_SEGMENTS and steps[j] == steps[k]
+                   and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12):
+                j += 1
+            ran = self._simulate(drive, state, controls[k:j], length / steps[k])
+            for m, (qpos, qvel, q_hist) in enumerate(ran):
+                t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
+                substeps = 1
+                while float(np.max(np.maximum(lo - q_hist, q_hist - hi))) > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
+                    # A joint flung past its limit: this segment again at a finer step (see dynamics).
+                    substeps *= 2
+                    finer = self._drive(substeps)
+                    n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
+                    targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
+                                               np.concatenate([p1, c1])[None], d0[None], d1[None])
+                    (qpos, qvel, q_hist), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
+                                                           (t1 - t0) / n)
+                state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False)
+                out.append(state)
+                if substeps > 1:
+                    self._last = (self._drive(substeps), state)
+                    k += m + 1  # the rest of the run went on from the coarse segment: run it again
+                    break
+                yield len(out)
+            else:
+                self._last = (drive, state)  # the data holds the run's last state
+                k = j
+                continue
             yield len(out)
         return out
 
     def _simulate(self, drive, state, controls, step):
-        """(qpos, qvel, DOF angles after each step) of one segment's run from ``state``."""
+        """[(qpos, qvel, DOF angles after each step)] of consecutive segments (``controls``: one
+        (n, 13) array each, all at ``step``) run in one go from ``state``."""
         if self._last is None or self._last[0] is not drive or self._last[1] is not state:
             drive.restore(state.qpos, state.qvel)
         self._last = None
-        qpos_hist = drive.run_controls(controls, timestep=step)
+        qpos_all, qvel_all = drive.run_states(np.concatenate(list(controls)), timestep=step)
         check_warnings(drive.sim.data)
-        q_hist = qpos_hist[:, drive.sim.qadr]
-        if not np.all(np.isfinite(q_hist)):
+        q_all = qpos_all[:, drive.sim.qadr]
+        if not np.all(np.isfinite(q_all)):
             raise SimulationError("The live simulation produced non-finite joint angles.")
-        qpos, qvel = drive.state()
-        return qpos, qvel, q_hist
+        out, end = [], 0
+        for c in controls:
+            begin, end = end, end + len(c)
+            out.append((qpos_all[end - 1].copy(), qvel_all[end - 1].copy(), q_all[begin:end]))
+        return out
 
 
 def _checked(position, rotation):
