@@ -93,6 +93,14 @@ class VIEW3D_PT_relaxed_hand(_Panel, bpy.types.Panel):
         row.operator("relaxed_hand.clear", text="", icon="TRASH").hand_index = index
 
 
+def _split(layout, context):
+    """(``layout`` set to Blender's property split, the armature, its active hand, the hand's
+    index): how every hand sub-panel starts drawing."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return (layout, *_active_hand(context))
+
+
 class _HandSubPanel(_Panel):
     bl_parent_id = "VIEW3D_PT_relaxed_hand"
 
@@ -109,10 +117,7 @@ class VIEW3D_PT_relaxed_hand_live(_HandSubPanel, bpy.types.Panel):
         self.layout.prop(hand, "enabled", text="")
 
     def draw(self, context):
-        layout = self.layout
-        obj, hand, index = _active_hand(context)
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout, obj, hand, index = _split(self.layout, context)
         col = layout.column()
         col.prop(hand, "live_mode")
         col.prop(hand, "influence")
@@ -141,10 +146,7 @@ class VIEW3D_PT_relaxed_hand_rest(_HandSubPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        _, hand, index = _active_hand(context)
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout, _, hand, index = _split(self.layout, context)
         col = layout.column(align=True)
         for i, label in enumerate(DOF_LABELS):
             col.prop(hand, "set_points_deg", index=i, text=label)
@@ -156,10 +158,7 @@ class VIEW3D_PT_relaxed_hand_bones(_HandSubPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        obj, hand, _ = _active_hand(context)
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout, obj, hand, _ = _split(self.layout, context)
         layout.prop(hand, "manual_mapping")
         col = layout.column(align=True)
         col.enabled = hand.manual_mapping
