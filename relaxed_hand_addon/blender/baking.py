@@ -99,23 +99,19 @@ def _direct_reading(scene, obj, states, frames, whole):
     the evaluated scene at the first, middle or last frame (see :mod:`.direct_pose`)."""
     from . import direct_pose
 
-    reason = direct_pose.why_not(scene, obj)
-    if reason is not None:
-        return None, reason
     pose_bones, basis_bones = set(), set()
     for _, _, _, plan in states:
         p, b = plan.direct_bones()
         pose_bones |= set(p)
         basis_bones |= set(b)
-    reader = direct_pose.DirectPose(obj, sorted(pose_bones), sorted(basis_bones))
-    if reader.reason is not None:
-        return None, reader.reason
+    reader, reason = direct_pose.reader(scene, obj, sorted(pose_bones), sorted(basis_bones))
+    if reader is None:
+        return None, reason
     poses, basis = reader.read(frames)
-    at_keys = _at_whole_frames(frames)
+    keys = np.nonzero(_at_whole_frames(frames))[0]
     per_hand = []
     for _, _, _, plan in states:
         R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-        keys = np.nonzero(at_keys)[0]
         stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.ev.items()},
                                           {n: a[keys] for n, a in stacked.ba.items()}, len(keys))
         per_hand.append((R, heads, stacked))

@@ -55,6 +55,16 @@ def why_not(scene, obj):
     return None
 
 
+def reader(scene, obj, pose_bones, basis_bones=()):
+    """(:class:`DirectPose` of these bones, None) where the armature's bones can be read from its
+    F-curves; else (None, the reason)."""
+    reason = why_not(scene, obj)
+    if reason is not None:
+        return None, reason
+    direct = DirectPose(obj, pose_bones, basis_bones)
+    return (None, direct.reason) if direct.reason is not None else (direct, None)
+
+
 def agrees(rotation, position, rotation_seen, position_seen):
     """Whether a forearm pose read from the F-curves (3x3 rotation, wrist position) is the one
     the evaluated scene gives, to CHECK_TOLERANCE (the position relative to its size, at least
@@ -96,18 +106,17 @@ class DirectPose:
             muted = fc.mute or (fc.group is not None and fc.group.mute)
             if not muted:
                 curves[(fc.data_path, fc.array_index)] = fc
-        self.channels = {}
+        def channel(name, prop):
+            """[(F-curve or None, the value when unkeyed)] of one property of a pose bone."""
+            values = getattr(obj.pose.bones[name], prop)
+            return [(curves.get((_path(name, prop), i)), float(v)) for i, v in enumerate(values)]
+
+        self.channels = {}  # bone -> (location, rotation, scale channels, rotation mode)
         for name in self.order:
-            pb = obj.pose.bones[name]
-            rot = _rotation_prop(pb.rotation_mode)
-            self.channels[name] = [
-                (prop, [(curves.get((_path(name, prop), i)), float(getattr(pb, prop)[i])) for i in range(size)])
-                for prop, size in (("location", 3), (rot, 4 if rot != "rotation_euler" else 3), ("scale", 3))
-            ]
-            if bones[name].use_connect:
-                # A connected bone's head stays on its parent's tail: Blender ignores its location.
-                self.channels[name][0] = ("location", [(None, 0.0)] * 3)
-            self.channels[name].append(pb.rotation_mode)
+            mode = obj.pose.bones[name].rotation_mode
+            # A connected bone's head stays on its parent's tail: Blender ignores its location.
+            location = [(None, 0.0)] * 3 if bones[name].use_connect else channel(name, "location")
+            self.channels[name] = (location, channel(name, _rotation_prop(mode)), channel(name, "scale"), mode)
 
     def _values(self, channel, frames):
         out = np.empty((len(frames), len(channel)))
@@ -124,11 +133,11 @@ class DirectPose:
         frames = [float(f) for f in frames]
         basis = {}
         for name in self.order:
-            (_, loc), (_, rot), (_, scale), mode = self.channels[name]
+            loc, rot, scale, mode = self.channels[name]
             R = posing.rotation_matrices(mode, self._values(rot, frames))
             basis[name] = posing.basis_matrices(self._values(loc, frames), R, self._values(scale, frames))
         poses = posing.pose_matrices(self.parent, self.rest, basis, self.pose_bones)
         return poses, {n: basis[n] for n in self.basis_bones}
 
 
-__all__ = ["CHECK_TOLERANCE", "DirectPose", "agrees", "why_not"]
+__all__ = ["CHECK_TOLERANCE", "DirectPose", "agrees", "reader", "why_not"]

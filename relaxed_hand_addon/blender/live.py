@@ -122,10 +122,8 @@ def _read_direct(scene, obj, plan, frames, at):
     the pose the depsgraph gave at the current frame (a check that costs no evaluation)."""
     from . import direct_pose
 
-    if direct_pose.why_not(scene, obj) is not None:
-        return None
-    reader = direct_pose.DirectPose(obj, [plan.forearm, plan.hand], [])
-    if reader.reason is not None:
+    reader, _ = direct_pose.reader(scene, obj, [plan.forearm, plan.hand])
+    if reader is None:
         return None
     frame, position, rotation = at
     poses, _ = reader.read([*frames, frame])

@@ -232,7 +232,6 @@ class ForearmDrive:
         if mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13 or m.nu != 6:
             raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
         self._rollout = None  # MuJoCo's rollout runner, made on the first run (no threads)
-        self._before = None  # the qpos a run started from
 
     def place(self, pos, R, vel, omega, q):
         """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
@@ -302,11 +301,9 @@ class ForearmDrive:
 
     def run_controls(self, controls, timestep=None):
         """:meth:`run` from the per-step controls (n, 13) of :meth:`controls`."""
+        before = self.sim.data.qpos.copy()
         qpos, _ = self.run_states(controls, timestep)
-        out = np.empty((len(qpos) + 1, qpos.shape[1]))
-        out[0] = self._before
-        out[1:] = qpos
-        return out
+        return np.concatenate([before[None], qpos])
 
     def run_states(self, controls, timestep=None):
         """(qpos (n, nq), qvel (n, nv)) after each of the n steps of ``controls`` (n, 13) from
@@ -316,7 +313,6 @@ class ForearmDrive:
         if timestep is not None:
             m.opt.timestep = timestep
         n = len(controls)
-        self._before = d.qpos.copy()
         if sim._k_lim is None:
             return self._rollout_states(controls)
         # The paper's penalty limits are torques read from the state: one step at a time.
