@@ -18,6 +18,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from relaxed_hand_addon import core
+from timestep import timestep_benchmarks
 
 
 def timed(fn, repeat=3):
@@ -97,7 +98,7 @@ def realtime_factor(hand, seconds=10.0):
 
 
 def step_costs():
-    """Microseconds per 1 ms MuJoCo step of the driven hand: the paper's joint springs, the
+    """Microseconds per MuJoCo step (mjcf.TIMESTEP) of the driven hand: the paper's joint springs, the
     physiological law as fixed tendons (what the add-on uses), and the same law as a Python
     mjcb_passive callback (the alternative the tendons replace)."""
     import mujoco
@@ -151,6 +152,7 @@ def core_benchmarks(sweep=True):
         "paper": model_benchmarks("paper", sweep=sweep),
         "mujoco_step": step_costs(),
         "hand_sizes": size_benchmarks(),
+        "timestep": timestep_benchmarks(),
     }
 
 

@@ -18,11 +18,19 @@ from ..errors import GeometryError
 from .geometry import validate
 from ..rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
 
-TIMESTEP = 0.001  # s; implicitfast at 1 ms is stable for this hand (measured)
+# s.  The fixed internal step.  Measured on the default hand against the same runs at 0.25 ms
+# (benchmarks/timestep.py): 2 ms keeps every angle within 0.1 degree on a brisk gesture, 0.3 on
+# the same at three times the speed and 0.7 through a 90-degree flick (1 ms: 0.04 / 0.11 / 0.28),
+# relaxation times within 0.003 s of those at 1 ms, and a finger resting on its limit 0.02
+# degree past it; the stiffest mode (a finger at its stiffened range end) has omega * dt = 1.0,
+# half the explicit bound, with implicitfast's damping implicit on top.  Half the steps of 1 ms
+# is half the cost of every dynamic run; the error it adds is of the order of that of interpolating the
+# forearm between frames (see the README's *The two live modes*).
+TIMESTEP = 0.002
 
 LIMIT_MODES = ("mujoco", "penalty")
 
-# MuJoCo joint limits: the stiffest constraint the 1 ms step allows (time
+# MuJoCo joint limits: the stiffest constraint the step allows (time
 # constant 2 dt, critically damped) and near-rigid impedance, so a finger
 # resting on its limit under gravity overshoots it by under 0.1 degree.
 LIMIT_SOLREF = (2 * TIMESTEP, 1.0)
@@ -34,7 +42,7 @@ LIMIT_SOLIMP = (0.99, 0.999, 0.0001, 0.5, 2.0)
 DRIVE_MASS = 1.0e4
 DRIVE_INERTIA = 1.0e2
 # Tracking bandwidth of the drive (rad/s): critically damped, well inside the
-# 1 ms step's stability (omega * dt = 0.3) and far above arm motion.
+# step's stability (omega * dt = 0.6 at 2 ms, its damping implicit) and far above arm motion.
 DRIVE_BANDWIDTH = 300.0
 # The drive's six servos, in the order of their controls: translation then rotation, each
 # along the target frame's axes.
