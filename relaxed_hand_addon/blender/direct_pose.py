@@ -90,7 +90,12 @@ class DirectPose:
 
     def __init__(self, obj, pose_bones, basis_bones):
         bones = obj.data.bones
-        self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
+        self.parent = {}  # of the bones on the chains only (a character has hundreds)
+        for name in (*pose_bones, *basis_bones):
+            b = bones[name]
+            while b is not None and b.name not in self.parent:
+                self.parent[b.name] = b.parent.name if b.parent else None
+                b = b.parent
         self.order = posing.chain(self.parent, [*pose_bones, *basis_bones])
         self.pose_bones, self.basis_bones = list(pose_bones), list(basis_bones)
         self.reason = None
@@ -117,6 +122,19 @@ class DirectPose:
             # A connected bone's head stays on its parent's tail: Blender ignores its location.
             location = [(None, 0.0)] * 3 if bones[name].use_connect else channel(name, "location")
             self.channels[name] = (location, channel(name, _rotation_prop(mode)), channel(name, "scale"), mode)
+        self.offsets = posing.rest_offsets(self.parent, self.rest, self.order)
+        # A bone none of whose channels is keyed has one basis at every frame: computed once,
+        # for all such bones of one rotation mode together.
+        still = {}
+        for name, (loc, rot, scale, mode) in self.channels.items():
+            if all(fc is None for fc, _ in (*loc, *rot, *scale)):
+                still.setdefault(mode, []).append(name)
+        self.still = {}
+        for mode, names in still.items():
+            static = [[[v for _, v in c] for c in self.channels[n][:3]] for n in names]
+            R = posing.rotation_matrices(mode, [rot for _, rot, _ in static])
+            B = posing.basis_matrices([loc for loc, _, _ in static], R, [scale for _, _, scale in static])
+            self.still.update(zip(names, B))
 
     def _values(self, channel, frames):
         out = np.empty((len(frames), len(channel)))
@@ -128,16 +146,19 @@ class DirectPose:
                 out[:, i] = [evaluate(f) for f in frames]
         return out
 
+    def _basis(self, name, frames):
+        loc, rot, scale, mode = self.channels[name]
+        R = posing.rotation_matrices(mode, self._values(rot, frames))
+        return posing.basis_matrices(self._values(loc, frames), R, self._values(scale, frames))
+
     def read(self, frames):
         """({bone: (T,4,4) pose matrix, armature space}, {bone: (T,4,4) basis}) at ``frames``."""
         frames = [float(f) for f in frames]
-        basis = {}
-        for name in self.order:
-            loc, rot, scale, mode = self.channels[name]
-            R = posing.rotation_matrices(mode, self._values(rot, frames))
-            basis[name] = posing.basis_matrices(self._values(loc, frames), R, self._values(scale, frames))
-        poses = posing.pose_matrices(self.parent, self.rest, basis, self.pose_bones)
-        return poses, {n: basis[n] for n in self.basis_bones}
+        shape = (len(frames), 4, 4)
+        basis = {name: self.still[name] if name in self.still else self._basis(name, frames) for name in self.order}
+        poses = posing.pose_matrices(self.parent, self.rest, basis, self.pose_bones, self.offsets)
+        return ({n: np.broadcast_to(poses[n], shape) for n in self.pose_bones},
+                {n: np.broadcast_to(basis[n], shape) for n in self.basis_bones})
 
 
 __all__ = ["CHECK_TOLERANCE", "DirectPose", "agrees", "reader", "why_not"]

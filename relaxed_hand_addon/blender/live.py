@@ -135,43 +135,87 @@ def _read_direct(scene, obj, plan, frames, at):
 
 
 def _step(cache, F, position, rotation, read, end, after=None):
-    """Simulate frame F from the cached frame before it, through sub-frame readings where the
-    arm's motion changes fast, as the bake does (``read(frames)`` gives their poses; ``read``
-    is None when the scene cannot be moved: the frame is then interpolated).  A cut between
-    F-1 and F (the bake's rule, which also looks at the step after: ``after`` is the pose at
-    F+1 when the caller has it, else it is read; none past the scene's ``end``) restarts the
-    simulation at F from the relaxed pose, as the bake does."""
+    """Simulate frame F from the cached frame before it (see :func:`_step_frames`)."""
+    return _step_frames(cache, F, [(position, rotation)], read, end, after)[-1]
+
+
+def _step_frames(cache, first, poses, read, end, after=None):
+    """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
+    frame before ``first``, through sub-frame readings where the arm's motion changes fast, as
+    the bake does (``read(frames)`` gives their poses; ``read`` is None when the scene cannot be
+    moved: the frame is then interpolated).  A cut into a frame (the bake's rule, which also
+    looks at the step after: ``after`` is the pose after the last frame when the caller has it,
+    else it is read; none past the scene's ``end``) restarts the simulation there from the
+    relaxed pose, as the bake does.  The frames between cuts run in one MuJoCo call (what a
+    bake's frames cost), so frames read ahead cost their simulation and little else.  Returns
+    the states."""
     from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, is_cut, needs_subframes,
                                          subframes_per_frame)
 
-    prev = cache.states[F - 1]
-    run = cache.run_start[F - 1]
-    step = frame_step(cache.poses[F - 1], (position, rotation))
-    if step[0] > CUT_ANGLE_DEG or step[1] > CUT_DISTANCE_M:
-        around = [frame_step(cache.poses[F - 2], cache.poses[F - 1])] if F - 2 in cache.poses else []
-        if after is None and read is not None and F + 1 <= end:
-            after = read([F + 1])[0]
-        if after is not None:
-            around.append(frame_step((position, rotation), after))
-        if is_cut(step, around):
-            state = cache.sim.start(cache.time(F), position, rotation)
-            cache.store(F, state, position, rotation, F)
-            cache.note = f"A cut in the animation at frame {F}: the hand starts again from the relaxed pose, as the bake does."
-            return state
-    between = ()
-    if F - 2 >= run and F - 2 in cache.poses and read is not None:
-        if needs_subframes(cache.poses[F - 2], cache.poses[F - 1], (position, rotation)):
-            n = subframes_per_frame(cache.fps)
-            frames = [F - 1 + j / n for j in range(1, n)]
-            between = [(cache.time(f), p, R) for f, (p, R) in zip(frames, read(frames))]
-    state = cache.sim.advance_frame(prev, cache.time(F), position, rotation, between)
-    cache.store(F, state, position, rotation, run)
-    return state
+    last = first + len(poses) - 1
+    pose = {f: cache.poses[f] for f in (first - 2, first - 1) if f in cache.poses}
+    pose.update((first + i, p) for i, p in enumerate(poses))
+    if after is not None:
+        pose[last + 1] = after
+
+    def pose_after(f):
+        if f + 1 not in pose and read is not None and f + 1 <= end:
+            pose[f + 1] = read([f + 1])[0]
+        return pose.get(f + 1)
+
+    # Where each run starts (a cut restarts it), and which frames want their motion read inside.
+    run = cache.run_start[first - 1]
+    runs, cuts, inside = {}, set(), {}
+    n = subframes_per_frame(cache.fps)
+    for f in range(first, last + 1):
+        step = frame_step(pose[f - 1], pose[f])
+        if step[0] > CUT_ANGLE_DEG or step[1] > CUT_DISTANCE_M:
+            around = [frame_step(pose[f - 2], pose[f - 1])] if f - 2 in pose else []
+            following = pose_after(f)
+            if following is not None:
+                around.append(frame_step(pose[f], following))
+            if is_cut(step, around):
+                cuts.add(f)
+                run = f
+        runs[f] = run
+        if (f not in cuts and read is not None and f - 2 >= run and f - 2 in pose
+                and needs_subframes(pose[f - 2], pose[f - 1], pose[f])):
+            inside[f] = [f - 1 + j / n for j in range(1, n)]
+    wanted = [t for f in sorted(inside) for t in inside[f]]
+    readings = iter(read(wanted)) if wanted else iter(())
+    between = {f: [(cache.time(t), *next(readings)) for t in inside[f]] for f in sorted(inside)}
+
+    out = []
+    state = cache.states[first - 1]
+    f = first
+    while f <= last:
+        if f in cuts:
+            state = cache.sim.start(cache.time(f), *pose[f])
+            cache.store(f, state, *pose[f], f)
+            cache.cuts.add(f)
+            cache.note = f"A cut in the animation at frame {f}: the hand starts again from the relaxed pose, as the bake does."
+            out.append(state)
+            f += 1
+            continue
+        stop = min([c for c in cuts if c > f] + [last + 1])
+        points, ends = [], []
+        for g in range(f, stop):
+            points += between.get(g, ())
+            points.append((cache.time(g), *pose[g]))
+            ends.append(len(points) - 1)
+        states = cache.sim.advance_points(state, points)
+        for g, j in zip(range(f, stop), ends):
+            cache.store(g, states[j], *pose[g], runs[g])
+            out.append(states[j])
+        state = out[-1]
+        f = stop
+    return out
 
 
 def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
     """The live dynamic hand's DOF angles at ``frame`` (see :mod:`.sim_cache`): a cached frame
-    as it is; the next frame simulated from the one before; a frame up to NEAR_FRAMES past the
+    as it is; the next frame simulated from the one before (with the frames after it, up to
+    READ_AHEAD_FRAMES, where the F-curves give them); a frame up to NEAR_FRAMES past the
     last simulated one (or past the scene's start) resimulated through the frames between
     (``can_read``: the scene may be moved to read them); a render always simulates its lead-in
     from the scene's start, so that it renders what the bake gives; otherwise a restart from
@@ -187,7 +231,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         if not cache.matches(F, position, rotation):
             cache.invalidate_from(F)
             cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
-        elif cache.run_start[F] == F and F - 1 in cache.states:
+        elif cache.run_start[F] == F and F - 1 in cache.states and F not in cache.cuts:
             cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
         else:
             return state.q
@@ -198,24 +242,33 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
-    start = scene.frame_start
+    start, end = scene.frame_start, scene.frame_end
     if F - 1 not in cache.states and can_read and F > start:
         K = cache.last_before(F)
         first = K + 1 if K is not None and K >= start else start
         if F - first <= sim_cache.NEAR_FRAMES or rendering:
             frames = list(range(first, F))
             poses = read(frames)
-            for j, (f, (p, R)) in enumerate(zip(frames, poses)):
-                if f - 1 in cache.states:
-                    after = poses[j + 1] if j + 1 < len(poses) else (position, rotation)
-                    _step(cache, f, p, R, read, scene.frame_end, after)
-                else:
-                    cache.store(f, cache.sim.start(cache.time(f), p, R), p, R, f)
+            if first - 1 not in cache.states:
+                cache.store(first, cache.sim.start(cache.time(first), *poses[0]), *poses[0], first)
+                frames, poses = frames[1:], poses[1:]
+            if frames:
+                _step_frames(cache, frames[0], poses, read, end, after=(position, rotation))
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
             position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     if F - 1 in cache.states:
-        state = _step(cache, F, position, rotation, read, scene.frame_end)
+        poses, after = [(position, rotation)], None
+        # Played on from the frame before: where the F-curves alone give the arm, the next
+        # frames are read from them now and simulated with this one in one MuJoCo call (each is
+        # checked against the scene when it is reached, as every cached frame is).
+        last = max(F, min(F + sim_cache.READ_AHEAD_FRAMES - 1, end))
+        wanted = list(range(F + 1, min(last + 1, end) + 1)) if can_read else []
+        ahead = _read_direct(scene, obj, plan, wanted, (frame, position, rotation)) if wanted else None
+        if ahead is not None:
+            poses += ahead[: last - F]
+            after = ahead[last - F] if len(ahead) > last - F else None
+        state = _step_frames(cache, F, poses, read, end, after)[0]
     else:
         state = cache.sim.start(cache.time(F), position, rotation)
         cache.store(F, state, position, rotation, F)

@@ -23,6 +23,11 @@ from ..core.physics.stepping import LiveSim
 # equilibrium there.  After NEAR_FRAMES frames at 24 fps (2 s) a run has forgotten its start:
 # the paper's relaxation times are under 0.5 s, so two seconds settle any swing.
 NEAR_FRAMES = 48
+# Played on from a simulated frame, the live mode simulates this many frames at once (the next
+# ones read straight from the F-curves, where they alone move the arm): one MuJoCo call for
+# half a second at 24 fps, so a frame costs its simulation, as in a bake, and the frame that
+# reads ahead about 12 frames of it (about 15 ms a hand on this project's test machine).
+READ_AHEAD_FRAMES = 12
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
@@ -38,6 +43,7 @@ class HandCache:
     states: dict = field(default_factory=dict)  # frame -> LiveState
     poses: dict = field(default_factory=dict)  # frame -> (position (3,), rotation (3,3)) simulated with
     run_start: dict = field(default_factory=dict)  # frame -> the frame its run started at
+    cuts: set = field(default_factory=set)  # frames the run restarted at for a cut in the animation
     note: str = ""  # the last thing worth saying (a restart, a resimulation, an invalidation)
     animation: dict = None  # the armature's animation fingerprint the frames were simulated with
 
@@ -50,6 +56,7 @@ class HandCache:
             del self.states[f]
             self.poses.pop(f, None)
             self.run_start.pop(f, None)
+        self.cuts = {f for f in self.cuts if f < frame}
 
     def last_before(self, frame):
         """The latest simulated frame before ``frame`` (None if none)."""

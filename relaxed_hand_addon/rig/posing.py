@@ -84,20 +84,32 @@ def basis_matrices(location, rotation, scale):
     return out
 
 
-def pose_matrices(parent, rest, basis, wanted):
-    """{bone: (T,4,4) pose matrix in armature space} for the ``wanted`` bones and their
-    ancestors.  ``parent``: {bone: parent name or None}; ``rest``: {bone: (4,4) matrix_local};
-    ``basis``: {bone: (T,4,4)} (every bone on the chains)."""
+def rest_offsets(parent, rest, names):
+    """{bone: (4,4) rest matrix relative to its parent's} (``inv(parent rest) @ rest``; a root
+    bone's is its rest matrix) for the bones ``names``."""
     out = {}
+    for name in names:
+        p = parent[name]
+        r = np.asarray(rest[name], dtype=float)
+        out[name] = r if p is None else np.linalg.inv(np.asarray(rest[p], dtype=float)) @ r
+    return out
+
+
+def pose_matrices(parent, rest, basis, wanted, offsets=None):
+    """{bone: pose matrix in armature space} for the ``wanted`` bones and their ancestors.
+    ``parent``: {bone: parent name or None}; ``rest``: {bone: (4,4) matrix_local};
+    ``basis``: {bone: (T,4,4), or (4,4) for a bone that does not move} (every bone on the
+    chains); ``offsets``: :func:`rest_offsets` of those bones when the caller keeps them.  A
+    bone whose chain does not move gets a (4,4) matrix, the others (T,4,4)."""
+    out = {}
+    if offsets is None:
+        offsets = rest_offsets(parent, rest, chain(parent, wanted))
 
     def pose(name):
         if name not in out:
             p = parent[name]
-            if p is None:
-                out[name] = np.asarray(rest[name]) @ basis[name]
-            else:
-                offset = np.linalg.inv(np.asarray(rest[p])) @ np.asarray(rest[name])
-                out[name] = pose(p) @ (offset @ basis[name])
+            local = offsets[name] @ basis[name]
+            out[name] = local if p is None else pose(p) @ local
         return out[name]
 
     for name in wanted:
@@ -126,4 +138,4 @@ def column_normalized(m):
 
 
 __all__ = ["axis_angle_matrices", "basis_matrices", "chain", "column_normalized", "euler_matrices",
-           "pose_matrices", "quaternion_matrices", "rotation_matrices"]
+           "pose_matrices", "quaternion_matrices", "rest_offsets", "rotation_matrices"]
