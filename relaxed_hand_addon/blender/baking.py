@@ -150,16 +150,17 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
 
 def subframes_wanted(track, fps, cut_frames=()):
     """{k: [sub-frames inside the step to whole frame k]} where the motion changes fast there
-    (:func:`core.physics.stepping.needs_subframes`), cuts left out (a cut restarts)."""
-    from ..core.physics.stepping import needs_subframes, subframes_per_frame
+    (:func:`core.physics.stepping.subframes_needed`), cuts left out (a cut restarts)."""
+    from ..core.physics.stepping import subframes_needed, subframes_per_frame
 
     n = subframes_per_frame(fps)
     P, R, F = track.positions, track.rotations, track.key_frames
+    fast = subframes_needed(P, R)
     out = {}
     for k in range(2, len(F)):
         if k in cut_frames or k - 1 in cut_frames:
             continue
-        if needs_subframes((P[k - 2], R[k - 2]), (P[k - 1], R[k - 1]), (P[k], R[k])) and n > 1:
+        if fast[k - 2] and n > 1:
             out[k] = [float(F[k - 1]) + j / n for j in range(1, n)]
     return out
 
@@ -230,15 +231,13 @@ def _checked_tracks(tracks):
 def cuts(track):
     """Indices k into the track's whole frames where the step from frame k-1 to k is a cut
     (:func:`core.physics.stepping.is_cut`: the live preview uses the same rule)."""
-    from ..core.physics.stepping import is_cut
-    from ..core.rotations import rotation_log
+    from ..core.physics.stepping import frame_steps, is_cut
 
     at_keys = _at_whole_frames(track.frames)
     R, P = track.rotations[at_keys], track.positions[at_keys]
     if len(R) < 2:
         return []
-    turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=1))
-    move = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    turn, move = frame_steps(P, R)
     steps = list(zip(turn.tolist(), move.tolist()))
     return [k + 1 for k in range(len(steps))
             if is_cut(steps[k], [steps[j] for j in (k - 1, k + 1) if 0 <= j < len(steps)])]

@@ -149,37 +149,43 @@ def _step_frames(cache, first, poses, read, end, after=None):
     relaxed pose, as the bake does.  The frames between cuts run in one MuJoCo call (what a
     bake's frames cost), so frames read ahead cost their simulation and little else.  Returns
     the states."""
-    from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, is_cut, needs_subframes,
-                                         subframes_per_frame)
+    from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, frame_steps, is_cut,
+                                         subframes_needed, subframes_per_frame)
 
     last = first + len(poses) - 1
     pose = {f: cache.poses[f] for f in (first - 2, first - 1) if f in cache.poses}
     pose.update((first + i, p) for i, p in enumerate(poses))
     if after is not None:
         pose[last + 1] = after
+    # The steps between the poses and where the motion changes fast, all in one pass.
+    span = sorted(pose)  # consecutive frames
+    P, R = [pose[f][0] for f in span], [pose[f][1] for f in span]
+    turns, moves = frame_steps(P, R)
+    step_into = {g: (float(t), float(m)) for g, t, m in zip(span[1:], turns, moves)}
+    fast = dict(zip(span[2:], subframes_needed(P, R).tolist()))
 
-    def pose_after(f):
+    def step_after(f):
         if f + 1 not in pose and read is not None and f + 1 <= end:
             pose[f + 1] = read([f + 1])[0]
-        return pose.get(f + 1)
+            step_into[f + 1] = frame_step(pose[f], pose[f + 1])
+        return step_into.get(f + 1)
 
     # Where each run starts (a cut restarts it), and which frames want their motion read inside.
     run = cache.run_start[first - 1]
     runs, cuts, inside = {}, set(), {}
     n = subframes_per_frame(cache.fps)
     for f in range(first, last + 1):
-        step = frame_step(pose[f - 1], pose[f])
+        step = step_into[f]
         if step[0] > CUT_ANGLE_DEG or step[1] > CUT_DISTANCE_M:
-            around = [frame_step(pose[f - 2], pose[f - 1])] if f - 2 in pose else []
-            following = pose_after(f)
+            around = [step_into[f - 1]] if f - 1 in step_into else []
+            following = step_after(f)
             if following is not None:
-                around.append(frame_step(pose[f], following))
+                around.append(following)
             if is_cut(step, around):
                 cuts.add(f)
                 run = f
         runs[f] = run
-        if (f not in cuts and read is not None and f - 2 >= run and f - 2 in pose
-                and needs_subframes(pose[f - 2], pose[f - 1], pose[f])):
+        if f not in cuts and read is not None and f - 2 >= run and fast.get(f, False) and n > 1:
             inside[f] = [f - 1 + j / n for j in range(1, n)]
     wanted = [t for f in sorted(inside) for t in inside[f]]
     readings = iter(read(wanted)) if wanted else iter(())

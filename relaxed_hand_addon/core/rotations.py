@@ -104,12 +104,3 @@ def quat_of(R):
     return np.array([sign * c / n for c in q])
 
 
-def turn_between(Ra, Rb):
-    """The rotation vector (3,) of Rb @ Ra.T (from Ra to Rb, world frame), in plain floats."""
-    a = [[float(x) for x in row] for row in Ra]
-    b = [[float(x) for x in row] for row in Rb]
-    rel = [[sum(b[i][k] * a[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
-    w, x, y, z = quat_of(rel)
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0
-    return np.array([x * scale, y * scale, z * scale])

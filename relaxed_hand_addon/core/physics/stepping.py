@@ -31,7 +31,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
-from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, turn_between
+from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, rotation_log
 from ..steps import run_to_end
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, validate_trajectory
 
@@ -64,12 +64,19 @@ def is_cut(step, around):
     return big_turn or big_move
 
 
+def frame_steps(positions, rotations):
+    """(turn in degrees (N-1,), wrist travel in metres (N-1,)) from each of N consecutive poses
+    (positions (N,3), rotations (N,3,3)) to the next, in one pass."""
+    P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
+    turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=-1))
+    return turn, np.linalg.norm(np.diff(P, axis=0), axis=-1)
+
+
 def frame_step(a, b):
     """(turn in degrees, wrist travel in metres) from pose ``a`` to pose ``b`` (each (position,
     rotation))."""
-    (pa, Ra), (pb, Rb) = a, b
-    return (math.degrees(float(np.linalg.norm(turn_between(Ra, Rb)))),
-            float(np.linalg.norm(np.asarray(pb, dtype=float) - np.asarray(pa, dtype=float))))
+    turn, move = frame_steps([a[0], b[0]], [a[1], b[1]])
+    return float(turn[0]), float(move[0])
 
 
 def subframes_per_frame(fps):
@@ -77,17 +84,26 @@ def subframes_per_frame(fps):
     return max(1, int(round(SUBFRAME_RATE_HZ / fps)))
 
 
+def subframes_needed(positions, rotations):
+    """(N-2,) bools for N consecutive poses: whether the motion into pose k (k = 2..N-1) turns or
+    travels otherwise than the motion into pose k-1 by more than the thresholds (the second
+    difference: the arm accelerating or stopping hard within the frame), in one pass."""
+    P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
+    if len(P) < 3:
+        return np.zeros(0, dtype=bool)
+    w = rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2))
+    turn = np.degrees(np.linalg.norm(w[1:] - w[:-1], axis=-1))
+    travel = np.linalg.norm(P[2:] - 2 * P[1:-1] + P[:-2], axis=-1)
+    return (turn > SUBFRAME_TURN_DEG) | (travel > SUBFRAME_MOVE_M)
+
+
 def needs_subframes(before, previous, current):
-    """Whether the motion from ``previous`` to ``current`` (each (position, rotation)) turns or
-    travels otherwise than from ``before`` to ``previous`` by more than the thresholds (the
-    second difference: the arm accelerating or stopping hard within the frame)."""
+    """:func:`subframes_needed` of the step from ``previous`` to ``current`` (each (position,
+    rotation)) after the one from ``before``."""
     if before is None or previous is None:
         return False
-    (p0, R0), (p1, R1), (p2, R2) = before, previous, current
-    w1, w0 = turn_between(R1, R2), turn_between(R0, R1)
-    if math.degrees(float(np.linalg.norm(w1 - w0))) > SUBFRAME_TURN_DEG:
-        return True
-    return float(np.linalg.norm(np.asarray(p2) - 2 * np.asarray(p1) + np.asarray(p0))) > SUBFRAME_MOVE_M
+    poses = (before, previous, current)
+    return bool(subframes_needed([p for p, _ in poses], [R for _, R in poses])[0])
 
 
 @dataclass(frozen=True)
@@ -385,6 +401,6 @@ def simulate(model, times, forearm_positions, forearm_quaternions, preroll=0.0):
     return simulate_frames(model, t, p, quat_to_matrix(qt), preroll=max(float(preroll), 0.0))
 
 
-__all__ = ["CUT_ANGLE_DEG", "CUT_DISTANCE_M", "CUT_RATIO", "LiveSim", "LiveState", "frame_step", "is_cut",
-           "needs_subframes", "simulate", "simulate_frames", "simulate_frames_steps",
+__all__ = ["CUT_ANGLE_DEG", "CUT_DISTANCE_M", "CUT_RATIO", "LiveSim", "LiveState", "frame_step", "frame_steps",
+           "is_cut", "needs_subframes", "subframes_needed", "simulate", "simulate_frames", "simulate_frames_steps",
            "subframes_per_frame"]
