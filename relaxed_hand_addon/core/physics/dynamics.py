@@ -8,6 +8,7 @@ internal timestep is fixed (mjcf.TIMESTEP) whatever the frame rate of the
 input; outputs are interpolated back to the requested times.
 """
 
+import copy
 import math
 
 import mujoco
@@ -49,9 +50,11 @@ def check_warnings(data, what="The simulation"):
 class HandSim:
     """A MuJoCo hand (fixed or driven forearm) with the DOFs addressed in DOF_NAMES order."""
 
-    def __init__(self, hand, forearm="fixed"):
+    def __init__(self, hand, forearm="fixed", model=None):
+        """``model``: this hand's compiled model of the same ``forearm`` kind, copied instead of
+        compiling the MJCF again (a copy costs a fraction of a compile)."""
         self.hand = hand
-        self.model = mjcf.compile_model(hand.mjcf(forearm=forearm))
+        self.model = copy.copy(model) if model is not None else mjcf.compile_model(hand.mjcf(forearm=forearm))
         self.data = mujoco.MjData(self.model)
         self.qadr = mjcf.dof_qpos_addresses(self.model)
         self.vadr = mjcf.dof_qvel_addresses(self.model)
@@ -217,8 +220,8 @@ class ForearmDrive:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, substeps=1):
-        self.sim = sim = HandSim(hand, forearm="free")
+    def __init__(self, hand, substeps=1, model=None):
+        self.sim = sim = HandSim(hand, forearm="free", model=model)
         m = sim.model
         self.substeps = substeps
         self.dt = mjcf.TIMESTEP / substeps

@@ -198,7 +198,9 @@ class LiveSim:
 
     def _drive(self, substeps):
         if substeps not in self._drives:
-            self._drives[substeps] = ForearmDrive(self.hand, substeps)
+            # A finer drive is the same model at a shorter step: copied from the first one.
+            base = self._drives.get(1)
+            self._drives[substeps] = ForearmDrive(self.hand, substeps, base.sim.model if base else None)
         return self._drives[substeps]
 
     def start(self, time, position, rotation, q=None):
@@ -278,13 +280,16 @@ class LiveSim:
         out = []
         lo, hi = self.ranges.T
         k = 0
+        limit = RUN_SEGMENTS
         while k < len(segments):
             # Consecutive segments of one step count and length run as one (one rollout call);
             # a segment that flings a joint past its range is redone alone at a finer step, and
-            # the run goes on from there.
+            # the run goes on from there.  The segments run after it were run from the coarse
+            # state and run again; violent frames come in bursts (a flick spans a few frames),
+            # so after one the runs start short and double back to RUN_SEGMENTS.
             j = k + 1
             length = segments[k][1] - segments[k][0]
-            while (j < len(segments) and j - k < RUN_SEGMENTS and steps[j] == steps[k]
+            while (j < len(segments) and j - k < limit and steps[j] == steps[k]
                    and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12):
                 j += 1
             ran = self._simulate(drive, state, controls[k:j], length / steps[k])
@@ -305,11 +310,13 @@ class LiveSim:
                 if substeps > 1:
                     self._last = (self._drive(substeps), state)
                     k += m + 1  # the rest of the run went on from the coarse segment: run it again
+                    limit = 1
                     break
                 yield len(out)
             else:
                 self._last = (drive, state)  # the data holds the run's last state
                 k = j
+                limit = min(RUN_SEGMENTS, 2 * limit)
                 continue
             yield len(out)
         return out
