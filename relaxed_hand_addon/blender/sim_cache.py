@@ -18,8 +18,9 @@ import numpy as np
 from ..core.physics.stepping import LiveSim
 
 # A jump forward to a frame at most this far past the last simulated one resimulates the frames
-# in between (reading the scene at each: about 1.5 ms a frame for the reading, 2-8 ms for the
-# simulation on this project's test machine); farther, the hand restarts from the static
+# in between (reading the scene at each where it must be evaluated: about 1.5 ms a frame, and
+# 1-2 ms a frame for the simulation on this project's test machine); farther, the hand restarts
+# from the static
 # equilibrium there.  After NEAR_FRAMES frames at 24 fps (2 s) a run has forgotten its start:
 # the paper's relaxation times are under 0.5 s, so two seconds settle any swing.
 NEAR_FRAMES = 48

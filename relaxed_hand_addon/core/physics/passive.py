@@ -24,7 +24,7 @@ joint).  Their stiffnesses add up to a stiffness that steps through the double
 exponential's own values at ``KNOTS_PER_SIDE`` + 1 evenly spaced knots per
 side: K0 from the rest angle, the curve's stiffness at each knot from there
 on, R K0 from the range end on (the moment is piecewise linear, its potential
-piecewise quadratic).  Measured: 150 tendons cost the 1 ms step about 13 us
+piecewise quadratic).  Measured: 150 tendons cost a step about 13 us
 (276, with five knots and no joint springs, 26 us).  The statics use the very same
 springs (:class:`TendonSprings`: energy, gradient, Hessian), so the relaxed
 pose of the lookup and of the simulation is the same pose.
