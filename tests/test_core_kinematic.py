@@ -258,6 +258,22 @@ def test_save_and_load_round_trip(right_model, tmp_path):
     assert np.allclose(back.lookup_many(inc, rot), right_model.lookup_many(inc, rot), atol=1e-5)
 
 
+def test_models_are_stored_uncompressed_and_deflated_ones_still_load(right_model):
+    import io
+
+    data = right_model.to_bytes()
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    # A model written before (its members deflated) reads the same.
+    deflated = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(deflated, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info))
+    assert len(deflated.getvalue()) < len(data)
+    old = kinematic_model.model_from_bytes(deflated.getvalue())
+    assert np.array_equal(old.angles, kinematic_model.model_from_bytes(data).angles)
+
+
 def test_load_refuses_broken_files(right_model, tmp_path):
     good = right_model.to_bytes()
     cases = {

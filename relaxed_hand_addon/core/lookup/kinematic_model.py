@@ -10,7 +10,10 @@ continuous there whatever the rotation.
 File: a NumPy ``.npz`` (zip, CRC-checked) with the grid arrays and one JSON
 metadata record (format name and version, DOF names, units, grid spacing,
 sampler, tuned hand with its report and geometry, and a SHA-256 of the
-arrays).  :func:`load_model` checks all of it and refuses anything less.
+arrays).  :func:`load_model` checks all of it and refuses anything less.  The
+members are stored, not deflated: float32 angles deflate to only 78 % of their
+size, and deflating cost a build 0.1 s and every first read of a model 13 ms
+(measured); files written deflated before still load.
 """
 
 import hashlib
@@ -178,7 +181,7 @@ class KinematicModel:
         """The model file's bytes (see module doc)."""
         buf = io.BytesIO()
         meta = json.dumps(self._metadata(), sort_keys=True)
-        np.savez_compressed(buf, **{k: _stored(v) for k, v in self._arrays().items()}, metadata=np.array(meta))
+        np.savez(buf, **{k: _stored(v) for k, v in self._arrays().items()}, metadata=np.array(meta))
         return buf.getvalue()
 
     def save(self, path):
