@@ -1,7 +1,5 @@
 """Small rotation helpers on numpy arrays (quaternions are (w, x, y, z))."""
 
-import math
-
 import numpy as np
 
 
@@ -86,21 +84,3 @@ def orthonormal_frame(x, z_hint):
     z = z / n
     y = np.cross(z, x)
     return np.column_stack([x, y, z])
-
-
-def quat_of(R):
-    """One 3x3 rotation -> (w, x, y, z) with w >= 0, as :func:`matrix_to_quat`, in plain floats:
-    a frame-by-frame caller (the live preview) pays microseconds, not numpy's per-call cost."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (tuple(map(float, row)) for row in R)
-    cand = (1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22)
-    k = max(range(4), key=cand.__getitem__)
-    s = 2.0 * math.sqrt(max(cand[k], 1e-300))
-    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
-    a01, a02, a12 = m01 + m10, m02 + m20, m12 + m21
-    q = ((0.25 * s, d21 / s, d02 / s, d10 / s), (d21 / s, 0.25 * s, a01 / s, a02 / s),
-         (d02 / s, a01 / s, 0.25 * s, a12 / s), (d10 / s, a02 / s, a12 / s, 0.25 * s))[k]
-    n = math.sqrt(sum(c * c for c in q))
-    sign = -1.0 if q[0] < 0 else 1.0
-    return np.array([sign * c / n for c in q])
-
-

@@ -31,7 +31,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
-from ..rotations import matrix_to_quat, quat_of, quat_to_matrix, rotation_log
+from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
 from ..steps import run_to_end
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, validate_trajectory
 
@@ -164,17 +164,6 @@ def _segment_targets(n, h, y0, y1, d0, d1):
     return y[..., :3], dy[..., :3], ddy[..., :3], unit, omega, alpha
 
 
-def _end_slope(previous, t0, y0, t1, y1):
-    """d y/dt at t1 of the parabola through (previous), (t0, y0), (t1, y1); the chord's slope
-    without a frame before."""
-    if previous is None:
-        return (y1 - y0) / (t1 - t0)
-    tp, yp = previous
-    a, b = t0 - tp, t1 - t0
-    # Three-point backward difference on an uneven grid.
-    return (b / (a * (a + b))) * yp - ((a + b) / (a * b)) * y0 + ((2 * b + a) / (b * (a + b))) * y1
-
-
 def _omega(quat, rate):
     """World angular velocity of the normalised quaternion path (rows of quat, d quat/dt)."""
     norm = np.linalg.norm(quat, axis=1, keepdims=True)
@@ -185,6 +174,55 @@ def _omega(quat, rate):
     # vector part of nd * conj(n)
     vec = dw * v + w * dv + np.cross(dv, v)
     return 2.0 * vec
+
+
+def _segments(state, points):
+    """The segments from ``state`` through ``points`` ((time, position, rotation), in order):
+    [(t0, t1, p0, p1, q0, q1, d0, d1)], the ends (quaternions hemisphere-continuous along the
+    run) and end slopes (7,) of each, every point's in one numpy pass."""
+    if not points:
+        return []
+    times = np.array([float(t) for t, _, _ in points])
+    P = np.empty((len(points) + 1, 3))
+    R = np.empty((len(points), 3, 3))
+    P[0] = state.position
+    for k, (_, position, rotation) in enumerate(points):
+        P[k + 1] = np.asarray(position, dtype=float).reshape(3)
+        R[k] = np.asarray(rotation, dtype=float).reshape(3, 3)
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(R))):
+        raise TrajectoryError("The forearm's pose is NaN or infinite.")
+    T = np.concatenate([[state.time], times])
+    back = np.nonzero(~(T[1:] > T[:-1]))[0]
+    if len(back):
+        k = int(back[0])
+        raise TrajectoryError(f"A live step must go forward in time ({T[k]:.4f} s -> {T[k + 1]:.4f} s).")
+    C = np.empty((len(points) + 1, 4))
+    C[0] = state.quat
+    C[1:] = matrix_to_quat(R)
+    # Each quaternion on the side of the one before: the signs flip cumulatively.
+    flips = np.where(np.einsum("ij,ij->i", C[1:], C[:-1]) < 0, -1.0, 1.0)
+    C[1:] *= np.cumprod(flips)[:, None]
+    Y = np.concatenate([P, C], axis=1)  # (K+1, 7): the nodes, position then quaternion
+    # End slopes: the parabola through the node before, the segment's start and its end (the
+    # chord's slope where there is no node before).
+    D = np.empty((len(points), 7))
+    t0, t1, y0, y1 = T[:-1], T[1:], Y[:-1], Y[1:]
+    prev_t = np.empty(len(points))
+    prev_y = np.empty_like(y0)
+    prev_t[1:], prev_y[1:] = T[:-2], Y[:-2]
+    has_prev = np.ones(len(points), dtype=bool)
+    if state.previous is None:
+        has_prev[0] = False
+        prev_t[0], prev_y[0] = t0[0] - 1.0, y0[0]
+    else:
+        tp, pp, qp = state.previous
+        prev_t[0], prev_y[0] = tp, np.concatenate([pp, qp])
+    a, b = (t0 - prev_t)[:, None], (t1 - t0)[:, None]
+    D[:] = (b / (a * (a + b))) * prev_y - ((a + b) / (a * b)) * y0 + ((2 * b + a) / (b * (a + b))) * y1
+    if not has_prev[0]:
+        D[0] = (y1[0] - y0[0]) / (t1[0] - t0[0])
+    D0 = np.concatenate([[np.concatenate([state.velocity, state.quat_rate])], D[:-1]])
+    return [(float(T[k]), float(T[k + 1]), P[k], P[k + 1], C[k], C[k + 1], D0[k], D[k]) for k in range(len(points))]
 
 
 class LiveSim:
@@ -242,27 +280,7 @@ class LiveSim:
     def advance_points_steps(self, state, points):
         """:meth:`advance_points` as a generator: yields the number of points done after each
         one, returns the states (a bake shows its progress and can stop between frames)."""
-        segments = []  # (t0, t1, p0, p1, q0, q1, d0, d1): ends and end slopes of each segment
-        t0, p0, c0 = state.time, state.position, state.quat
-        d0 = np.concatenate([state.velocity, state.quat_rate])
-        previous = state.previous
-        for time, position, rotation in points:
-            p1, R1 = _checked(position, rotation)
-            t1 = float(time)
-            if not t1 > t0:
-                raise TrajectoryError(f"A live step must go forward in time ({t0:.4f} s -> {t1:.4f} s).")
-            c1 = quat_of(R1)
-            if np.dot(c1, c0) < 0:
-                c1 = -c1
-            prev_p = prev_q = None
-            if previous is not None:
-                tp, pp, qp = previous
-                prev_p, prev_q = (tp, pp), (tp, qp)
-            d1 = np.concatenate([_end_slope(prev_p, t0, p0, t1, p1), _end_slope(prev_q, t0, c0, t1, c1)])
-            segments.append((t0, t1, p0, p1, c0, c1, d0, d1))
-            previous = (t0, p0, c0)
-            t0, p0, c0, d0 = t1, p1, c1, d1
-
+        segments = _segments(state, points)  # (t0, t1, p0, p1, q0, q1, d0, d1) of each
         drive = self._drive(1)
         steps = [max(1, int(math.ceil((b - a) / drive.dt - 1e-9))) for a, b, *_ in segments]
         controls = [None] * len(segments)
