@@ -276,6 +276,19 @@ def test_size_does_not_change_the_relaxed_angles():
         assert np.degrees(np.max(np.abs(a - b))) < 3.0
 
 
+def test_the_statics_are_as_accurate_at_any_size():
+    """A uniformly scaled hand (the same proportions: a character's object scale) rests at the
+    same angles to the solver's accuracy: its tolerance follows the hand's own torques (with a
+    fixed 1e-8 N m a 2 cm hand was solved 0.008 degree off, a thousand times looser)."""
+    poses = {}
+    for length in (0.021, 0.189, 0.5):
+        hand = core.tune(core.default_hand("right", hand_length=length), fit_damping=False)
+        assert hand.tree.torque_scale > 0
+        poses[length] = core.steady_states(hand, [0.3, -0.9, 1.2], [2.0, 0.4, 3.0])
+    for length in (0.021, 0.5):
+        assert np.degrees(np.max(np.abs(poses[length] - poses[0.189]))) < 1e-4
+
+
 def test_build_equals_tune_then_sample():
     """core.build overlaps the damping fit with the sampling: the same model as one after the other."""
     hand = core.default_hand("left")

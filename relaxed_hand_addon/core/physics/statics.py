@@ -23,7 +23,13 @@ except ImportError:  # pragma: no cover - depends on the NumPy build
 
 MAX_ITERATIONS = 60
 STEP_TOLERANCE = 1e-11  # rad
-GRADIENT_TOLERANCE = 1e-8  # N m
+# A member is at rest once every free joint torque is below this fraction of the hand's largest
+# gravity torque (Tree.torque_scale: its wrist's, 0.30 N m for the default adult hand, where it
+# is 0.9e-8 N m).  Relative, so a character's size changes neither the accuracy nor the work:
+# gravity torques grow with the fourth power of the hand's size (an absolute 1e-8 N m was a
+# thousand times looser on a 2 cm hand than on a 20 cm one, and 200 times tighter on a 50 cm
+# one, whose builds took 60 % longer).
+GRADIENT_TOLERANCE = 3e-8
 
 
 def _penalty(q, lo, hi, k_lim):
@@ -103,6 +109,7 @@ def equilibrium(
         tau_all, J_all, U_all, R_all = statics(q_all, G_all, Gr_all)
     else:
         tau_all, J_all, U_all = statics(q_all, G_all)
+    tolerance = GRADIENT_TOLERANCE * tree.torque_scale
     todo = np.arange(N)  # samples still iterating
     definite = np.ones(N, dtype=bool)  # Hessian positive definite at the last iteration
     for _ in range(max_iterations):
@@ -111,7 +118,7 @@ def equilibrium(
         # Members already at rest leave before their Hessian is built: most
         # solves end here, one quadratic step after the last real move.
         g, active = _free_gradient(tau_all[todo], q_all[todo], qd, ks, lo, hi, hard, k_lim, fixed)
-        resting = np.max(np.abs(g), axis=1) < GRADIENT_TOLERANCE
+        resting = np.max(np.abs(g), axis=1) < tolerance
         if resting.any():
             keep = ~resting
             todo, g, active = todo[keep], g[keep], active[keep]
@@ -153,7 +160,7 @@ def equilibrium(
         todo = todo[~done]
     g_all, active = _free_gradient(tau_all, q_all, qd, ks, lo, hi, hard, k_lim, fixed)
     residual = np.max(np.abs(g_all), axis=1)
-    converged = residual < 10 * GRADIENT_TOLERANCE
+    converged = residual < 10 * tolerance
     if not rated:
         return q_all, converged, residual
     Hf = _free_hessian(J_all, ks, active, hard, q_all, lo, hi, k_lim)

@@ -15,11 +15,13 @@ bodies it moves, ``u_j = a_j x r_j`` and gravity ``G``:
 which is symmetric, as the Hessian of a potential must be.
 """
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..hand.dofs import DOF_NAMES, N_DOF
+from ..hand.paper_data import GRAVITY_M_S2
 from ..rotations import quat_to_matrix
 
 
@@ -287,6 +289,13 @@ class Tree:
         plan = self._plan
         r = np.matmul(plan["moved_mass"], com) - plan["mass_moved"][None, :, None] * anchors
         return axes, com, _cross(axes, r)
+
+    @functools.cached_property
+    def torque_scale(self):
+        """The hand's largest gravity torque (N m) at zero joint angles, over all gravity
+        directions (its wrist's): the scale of every torque of this hand."""
+        levers = self.torque_levers(np.zeros((1, N_DOF)))[0]
+        return float(np.max(np.linalg.norm(levers, axis=-1))) * GRAVITY_M_S2
 
     def torque_levers(self, q):
         """u (N,23,3): joint j's gravity torque is u_j . G for any gravity vector G."""
