@@ -275,7 +275,7 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     from relaxed_hand_addon.core.physics.stepping import needs_subframes
 
     assert needs_subframes((p, R[0]), (p, R[1]), (p, R[2]))
-    state = live._step(cache, 3, p, R[2], None, scene.frame_end)
+    state, = live._step_frames(cache, 3, [(p, R[2])], None, scene.frame_end)
     assert np.all(np.isfinite(state.q)) and cache.run_start[3] == 1
 
 

@@ -134,11 +134,6 @@ def _read_direct(scene, obj, plan, frames, at):
     return [(heads[i], R[i]) for i in range(len(frames))]
 
 
-def _step(cache, F, position, rotation, read, end, after=None):
-    """Simulate frame F from the cached frame before it (see :func:`_step_frames`)."""
-    return _step_frames(cache, F, [(position, rotation)], read, end, after)[-1]
-
-
 def _step_frames(cache, first, poses, read, end, after=None):
     """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
     frame before ``first``, through sub-frame readings where the arm's motion changes fast, as

@@ -210,16 +210,14 @@ def _segments(state, points):
     prev_t = np.empty(len(points))
     prev_y = np.empty_like(y0)
     prev_t[1:], prev_y[1:] = T[:-2], Y[:-2]
-    has_prev = np.ones(len(points), dtype=bool)
-    if state.previous is None:
-        has_prev[0] = False
+    if state.previous is None:  # a placeholder node; the first slope is the chord's below
         prev_t[0], prev_y[0] = t0[0] - 1.0, y0[0]
     else:
         tp, pp, qp = state.previous
         prev_t[0], prev_y[0] = tp, np.concatenate([pp, qp])
     a, b = (t0 - prev_t)[:, None], (t1 - t0)[:, None]
     D[:] = (b / (a * (a + b))) * prev_y - ((a + b) / (a * b)) * y0 + ((2 * b + a) / (b * (a + b))) * y1
-    if not has_prev[0]:
+    if state.previous is None:
         D[0] = (y1[0] - y0[0]) / (t1[0] - t0[0])
     D0 = np.concatenate([[np.concatenate([state.velocity, state.quat_rate])], D[:-1]])
     return [(float(T[k]), float(T[k + 1]), P[k], P[k + 1], C[k], C[k + 1], D0[k], D[k]) for k in range(len(points))]
