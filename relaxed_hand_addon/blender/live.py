@@ -116,22 +116,26 @@ def _read_frames(scene, obj, plan, frames, back_to):
     return out
 
 
-def _read_direct(scene, obj, plan, frames, at):
-    """Forearm poses at ``frames`` read straight from the F-curves (see :mod:`.direct_pose`),
-    or None where that does not apply or disagrees with ``at`` = (frame, position, rotation),
-    the pose the depsgraph gave at the current frame (a check that costs no evaluation)."""
+def _direct_reader(scene, obj, plan, at):
+    """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
+    :mod:`.direct_pose`), or None where that does not apply or disagrees with ``at`` = (frame,
+    position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
+    evaluation)."""
     from . import direct_pose
 
     reader, _ = direct_pose.reader(scene, obj, [plan.forearm, plan.hand])
     if reader is None:
         return None
+    unit = scene.unit_settings.scale_length or 1.0
+
+    def read(frames):
+        R, heads = plan.forearm_poses(reader.world, reader.read(frames)[0])
+        heads = heads * unit
+        return [(heads[i], R[i]) for i in range(len(frames))]
+
     frame, position, rotation = at
-    poses, _ = reader.read([*frames, frame])
-    R, heads = plan.forearm_poses(reader.world, poses)
-    heads = heads * (scene.unit_settings.scale_length or 1.0)
-    if not direct_pose.agrees(R[-1], heads[-1], rotation, position):
-        return None
-    return [(heads[i], R[i]) for i in range(len(frames))]
+    (seen_position, seen_rotation), = read([frame])
+    return read if direct_pose.agrees(seen_rotation, seen_position, rotation, position) else None
 
 
 def _step_frames(cache, first, poses, read, end, after=None):
@@ -237,9 +241,16 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         else:
             return state.q
 
+    direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
+
+    def read_direct(frames):
+        if not direct:
+            direct.append(_direct_reader(scene, obj, plan, (frame, position, rotation)))
+        return direct[0](frames) if direct[0] is not None else None
+
     def read_scene(frames):
-        direct = _read_direct(scene, obj, plan, frames, (frame, position, rotation))
-        return direct if direct is not None else _read_frames(scene, obj, plan, frames, F)
+        poses = read_direct(frames)
+        return poses if poses is not None else _read_frames(scene, obj, plan, frames, F)
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
@@ -265,7 +276,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         # checked against the scene when it is reached, as every cached frame is).
         last = max(F, min(F + sim_cache.READ_AHEAD_FRAMES - 1, end))
         wanted = list(range(F + 1, min(last + 1, end) + 1)) if can_read else []
-        ahead = _read_direct(scene, obj, plan, wanted, (frame, position, rotation)) if wanted else None
+        ahead = read_direct(wanted) if wanted else None
         if ahead is not None:
             poses += ahead[: last - F]
             after = ahead[last - F] if len(ahead) > last - F else None
