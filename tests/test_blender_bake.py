@@ -6,6 +6,7 @@ import math
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -125,6 +126,21 @@ def test_dynamic_bake_lags_in_the_flick_and_starts_relaxed(built_file):
     assert rep_d["keys_written"] == rep_k["keys_written"] == 2 * 16 * 4 * 250
 
 
+def test_a_dynamic_bake_of_both_hands_equals_each_hand_baked_alone(built_file):
+    # The hands are simulated at once, one thread each: what each gets must not depend on it.
+    obj = reopen(built_file)
+    sc = bpy.context.scene
+    baking.bake(sc, obj, mode="dynamic", frames=(1, 90))
+    both = keys_of(object_fcurves(obj))
+    for hand in list(obj.relaxed_hand.hands):
+        baking.restore_original(obj)
+        baking.bake(sc, obj, hands=[hand], mode="dynamic", frames=(1, 90))
+        bones = {n for n, _ in hand_cache.hand_state(obj, hand)[2].mapped}
+        alone = {k: v for k, v in keys_of(object_fcurves(obj)).items()
+                 if k[0].split('"')[1] in bones}
+        assert len(alone) == 16 * 4 and all(both[k] == v for k, v in alone.items())
+
+
 def test_bake_refuses_cleanly(built_file):
     obj = reopen(built_file)
     before = keys_of(object_fcurves(obj))
@@ -146,12 +162,15 @@ def test_bake_refuses_cleanly(built_file):
     finally:
         bpy.app.handlers.frame_change_post.remove(other_script)
     assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
-    # ... and so does cancelling a dynamic bake in the middle of its simulation, which tells its
-    # progress every few frames.
+    # ... and so does cancelling a dynamic bake in the middle of its simulation (both hands at
+    # once, in threads of their own), which tells its progress every few frames.
     steps = baking.bake_steps(bpy.context.scene, obj, mode="dynamic")
-    seen = [next(steps) for _ in range(12)]
+    seen = [next(steps)]
+    while seen[-1] <= 0.7:
+        seen.append(next(steps))
     assert seen == sorted(seen) and 0.7 < seen[-1] < 0.9
     steps.close()
+    assert not [t for t in threading.enumerate() if t.name.startswith("relaxed_hand_worker")]
     assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
 
 

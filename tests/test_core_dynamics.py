@@ -96,3 +96,62 @@ def test_left_hand_mirrors_right_dynamically(right_hand, left_hand):
     a = core.simulate(right_hand, t, p, q)
     b = core.simulate(left_hand, tl, pl, ql)
     assert np.degrees(np.max(np.abs(a - b))) < 1.0
+
+
+def test_hands_simulated_together_equal_each_simulated_alone(right_hand, left_hand):
+    from relaxed_hand_addon.core.physics.stepping import simulate_frames_steps
+    from relaxed_hand_addon.core.rotations import quat_to_matrix
+    from relaxed_hand_addon.core.steps import run_to_end, together
+
+    t, pos, quat = arm_path(24, 3.0, pitch_and_stop, lambda t: 0.4 + 0 * t)
+    R = quat_to_matrix(quat)
+    runs = lambda: [simulate_frames_steps(h, t, pos, R) for h in (right_hand, left_hand)]  # noqa: E731
+    alone = [run_to_end(g) for g in runs()]
+    steps = together(runs(), workers=2)
+    fractions = []
+    while True:
+        try:
+            fractions.append(next(steps))
+        except StopIteration as done:
+            both = done.value
+            break
+    assert all(np.array_equal(a, b) for a, b in zip(alone, both))  # bit for bit, in order
+    assert fractions == sorted(fractions) and all(0.0 <= f <= 1.0 for f in fractions)
+
+
+def test_together_stops_every_run_and_raises_the_first_error():
+    import threading
+    import time
+
+    from relaxed_hand_addon.core.steps import run_to_end, together
+
+    closed = []
+
+    def endless(name):
+        try:
+            while True:
+                yield 0.5
+        finally:
+            closed.append(name)
+
+    def failing():
+        for _ in range(5):
+            time.sleep(0.01)
+            yield 0.1
+        raise ValueError("the hand's model is broken")
+
+    with pytest.raises(ValueError, match="broken"):
+        run_to_end(together([endless("a"), failing()], workers=2))
+    assert closed == ["a"]  # the other run was stopped, its clean-up ran
+    steps = together([endless("b"), endless("c")], workers=2)
+    assert 0.0 <= next(steps) <= 0.5
+    steps.close()  # the caller stops: both runs stop between two of their steps
+    assert sorted(closed[1:]) == ["b", "c"]
+    assert not [th for th in threading.enumerate() if th.name.startswith("relaxed_hand_worker")]
+    # One worker: one run after the other in the caller's thread, as ``yield from`` would.
+    assert run_to_end(together([iter_result(1), iter_result(2)], workers=1)) == [1, 2]
+
+
+def iter_result(value):
+    yield 0.5
+    return value

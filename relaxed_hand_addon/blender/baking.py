@@ -21,7 +21,7 @@ from .handler_pause import frame_handlers_paused
 from .. import core
 from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
 from ..core.errors import RelaxedHandError
-from ..core.steps import rescaled, run_to_end
+from ..core.steps import rescaled, run_to_end, together
 
 MODES = ("kinematic", "dynamic")
 ORIGINAL_KEY = "relaxed_hand_original_action"
@@ -315,24 +315,29 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         between = read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
         yield 0.7
-        per_hand = []
         restarts = {}
         subframes = {}
-        t_sim = time.perf_counter()
-        for i, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
+        for i, (track, (hand, *_)) in enumerate(zip(tracks, states)):
             if cut_at[i]:
                 restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])
-            if i in cached:
-                q = cached[i]
-            else:
-                q = yield from rescaled(solve_steps(track, km, mode, preroll, cut_at[i], between.get(i)),
-                                        lambda done: 0.7 + 0.2 * (len(per_hand) + done) / len(tracks))
+        t_sim = time.perf_counter()
+        # The hands' solves are independent (core only, no Blender data): a dynamic bake runs
+        # them at once, one thread each (MuJoCo's steps leave Python's lock free).
+        todo = [i for i in range(len(tracks)) if i not in cached]
+        solved = yield from rescaled(
+            together([solve_steps(tracks[i], states[i][1], mode, preroll, cut_at[i], between.get(i)) for i in todo],
+                     workers=None if mode == "dynamic" else 1),
+            lambda done: 0.7 + 0.2 * done)
+        solved = {**dict(zip(todo, solved)), **cached}
+        per_hand = []
+        for i, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
+            q = solved[i]
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, plan, track, q))
-            yield 0.7 + 0.2 * len(per_hand) / len(tracks)
+        yield 0.9
         t_sim = time.perf_counter() - t_sim
         t_write = time.perf_counter()
         keys, action = _write(obj, per_hand, mode)
