@@ -38,7 +38,34 @@ def _fast_copy(action, factor):
     return fast
 
 
-def real_character_benchmarks(rounds=2):
+def _work_counts(obj):
+    """The work one build of ``obj``'s right hand does, counted (no clock): poses the statics
+    evaluate and MuJoCo steps of the damping fit.  Equal counts make a timing spread this
+    machine's noise, not the character's scale."""
+    from relaxed_hand_addon import api
+    from relaxed_hand_addon.core.physics import dynamics, tree
+
+    counts = {"statics_poses": 0, "statics_calls": 0, "damping_fit_steps": 0}
+    statics, step = tree.Tree.statics, dynamics.HandSim.step
+
+    def counted_statics(self, q, *args, **kwargs):
+        counts["statics_poses"] += len(q) if getattr(q, "ndim", 1) == 2 else 1
+        counts["statics_calls"] += 1
+        return statics(self, q, *args, **kwargs)
+
+    def counted_step(self, n):
+        counts["damping_fit_steps"] += int(n)
+        return step(self, n)
+
+    tree.Tree.statics, dynamics.HandSim.step = counted_statics, counted_step
+    try:
+        api.build(obj, hands="right", force=True)
+    finally:
+        tree.Tree.statics, dynamics.HandSim.step = statics, step
+    return counts
+
+
+def real_character_benchmarks(rounds=3):
     import bpy
 
     from relaxed_hand_addon import api
@@ -56,7 +83,7 @@ def real_character_benchmarks(rounds=2):
         rigs = [(label, source if unit == 1.0 and scale == 1.0 else
                  variant_rig(source, label[:20], unit_scale=unit, object_scale=scale)) for label, unit, scale in VARIANTS]
         api.build(source, hands="right", force=True)  # the first build of a session pays one-off costs
-        for _ in range(rounds):  # alternating, the best of each: this machine's speed drifts
+        for _ in range(rounds):  # alternating, the best of each: this machine's speed drifts by 40 %
             for label, obj in rigs:
                 try:
                     res = api.build(obj, hands="right", force=True)  # a copied object brings its models
@@ -67,6 +94,8 @@ def real_character_benchmarks(rounds=2):
         builds = [v for v in out["build_seconds_right_hand"].values() if isinstance(v, float)]
         if builds:
             out["build_spread"] = max(builds) / min(builds) - 1.0
+        out["build_work_right_hand"] = {label: _work_counts(obj) for label, obj in rigs
+                                        if isinstance(out["build_seconds_right_hand"][label], float)}
         # The fast dance on the human-size rig.
         scene = bpy.context.scene
         fast = _fast_copy(source.animation_data.action, SPEED_UP)
