@@ -306,3 +306,52 @@ def test_sub_frames_are_read_from_the_f_curves_where_nothing_else_moves_the_arm(
     # The evaluated path cannot read ahead (each frame is evaluated as it is reached).
     assert set(range(1, 160)) <= direct.keys() and evaluated.keys() == set(range(1, 160))
     assert max(np.max(np.abs(direct[f] - evaluated[f])) for f in evaluated) < 1e-5
+
+
+def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, monkeypatch):
+    import threading
+
+    obj, scene, hand = dynamic_scene(built_file)
+    for f in range(1, 9):
+        scene.frame_set(f)
+    cache = sim_cache.existing(obj, hand)
+    # Frame 2 simulated 2-13 itself; at frame 8, with fewer than AHEAD_MARGIN frames left, the
+    # next READ_AHEAD_FRAMES run in a thread while the animation plays on.
+    assert cache.ranges() == [(1, 13)]
+    assert cache.ahead is not None and cache.ahead.frames == list(range(14, 26))
+    sim_cache.collect(cache)
+    assert cache.ahead is None and cache.ranges() == [(1, 25)]
+    # An edit that reaches frames being simulated ahead drops them with the stale cached ones.
+    scene.frame_set(20)
+    assert cache.ahead is not None and cache.ahead.frames[0] == 26
+    fc = next(f for f in action_fcurves(obj.animation_data.action) if 'forearm.R"].rotation' in f.data_path)
+    kp = next(k for k in fc.keyframe_points if k.co[0] > 30)
+    kp.co[1] += 0.1
+    kp.handle_left[1] += 0.1
+    kp.handle_right[1] += 0.1
+    fc.update()
+    bpy.context.view_layer.update()
+    sim_cache.collect(cache)
+    assert cache.generation > 0 and not [f for f in cache.states if f >= 26]
+    # What the background gives is what the frame handler simulating every frame itself gives.
+    sim_cache.clear()
+    kp.co[1] -= 0.1
+    kp.handle_left[1] -= 0.1
+    kp.handle_right[1] -= 0.1
+    fc.update()
+
+    def played():
+        sim_cache.clear()
+        for f in range(1, 121):
+            scene.frame_set(f)
+        c = sim_cache.existing(obj, hand)
+        sim_cache.collect(c)
+        return {f: c.states[f].q.copy() for f in range(1, 121)}
+
+    background = played()
+    monkeypatch.setattr(live, "_simulate_ahead", lambda *args: None)
+    itself = played()
+    worst = max(float(np.max(np.abs(background[f] - itself[f]))) for f in itself)
+    assert math.degrees(worst) < 1e-3  # runs split otherwise: MuJoCo's solver warm start differs
+    sim_cache.clear()
+    assert not [t for t in threading.enumerate() if t.name == "relaxed_hand_live_ahead" and t.is_alive()]

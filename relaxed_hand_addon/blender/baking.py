@@ -140,6 +140,8 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     from . import sim_cache
 
     cache = sim_cache.existing(obj, hand)
+    if cache is not None:
+        sim_cache.collect(cache)  # frames being simulated ahead count once done
     if cache is None or preroll > 0 or cut_frames or not cache.complete(start, end):
         return None
     P, R = track.positions, track.rotations

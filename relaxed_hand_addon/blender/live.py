@@ -138,16 +138,14 @@ def _direct_reader(scene, obj, plan, at):
     return read if direct_pose.agrees(seen_rotation, seen_position, rotation, position) else None
 
 
-def _step_frames(cache, first, poses, read, end, after=None):
-    """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
-    frame before ``first``, through sub-frame readings where the arm's motion changes fast, as
-    the bake does (``read(frames)`` gives their poses; ``read`` is None when the scene cannot be
-    moved: the frame is then interpolated).  A cut into a frame (the bake's rule, which also
-    looks at the step after: ``after`` is the pose after the last frame when the caller has it,
-    else it is read; none past the scene's ``end``) restarts the simulation there from the
-    relaxed pose, as the bake does.  The frames between cuts run in one MuJoCo call (what a
-    bake's frames cost), so frames read ahead cost their simulation and little else.  Returns
-    the states."""
+def _plan_frames(cache, first, poses, read, end, after=None):
+    """What simulating the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from
+    the cached frame before ``first`` takes, as the bake does: the poses by frame, the frame each
+    frame's run starts at, the cuts (a jump into a frame no arm makes, by the bake's rule, which
+    also looks at the step after: ``after`` is the pose after the last frame when the caller has
+    it, else it is read; none past the scene's ``end``) and the sub-frame readings where the
+    arm's motion changes fast (``read(frames)`` gives poses; None when the scene cannot be moved:
+    the frame is then interpolated).  Reads the scene only; simulates nothing."""
     from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, frame_steps, is_cut,
                                          subframes_needed, subframes_per_frame)
 
@@ -189,7 +187,28 @@ def _step_frames(cache, first, poses, read, end, after=None):
     wanted = [t for f in sorted(inside) for t in inside[f]]
     readings = iter(read(wanted)) if wanted else iter(())
     between = {f: [(cache.time(t), *next(readings)) for t in inside[f]] for f in sorted(inside)}
+    return pose, runs, cuts, between
 
+
+def _points(cache, frames, pose, between):
+    """The points ((time, position, rotation), sub-frame readings first) a run through
+    ``frames`` passes, and the index of each frame's own."""
+    points, ends = [], []
+    for g in frames:
+        points += between.get(g, ())
+        points.append((cache.time(g), *pose[g]))
+        ends.append(len(points) - 1)
+    return points, ends
+
+
+def _step_frames(cache, first, poses, read, end, after=None):
+    """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
+    frame before ``first`` as :func:`_plan_frames` plans it; a cut restarts the simulation there
+    from the relaxed pose, as the bake does.  The frames between cuts run in one MuJoCo call
+    (what a bake's frames cost), so frames read ahead cost their simulation and little else.
+    Returns the states."""
+    last = first + len(poses) - 1
+    pose, runs, cuts, between = _plan_frames(cache, first, poses, read, end, after)
     out = []
     state = cache.states[first - 1]
     f = first
@@ -203,11 +222,7 @@ def _step_frames(cache, first, poses, read, end, after=None):
             f += 1
             continue
         stop = min([c for c in cuts if c > f] + [last + 1])
-        points, ends = [], []
-        for g in range(f, stop):
-            points += between.get(g, ())
-            points.append((cache.time(g), *pose[g]))
-            ends.append(len(points) - 1)
+        points, ends = _points(cache, range(f, stop), pose, between)
         states = cache.sim.advance_points(state, points)
         for g, j in zip(range(f, stop), ends):
             cache.store(g, states[j], *pose[g], runs[g])
@@ -215,6 +230,31 @@ def _step_frames(cache, first, poses, read, end, after=None):
         state = out[-1]
         f = stop
     return out
+
+
+def _simulate_ahead(cache, frame, read_direct, end):
+    """While the animation plays on from ``frame``: once fewer than AHEAD_MARGIN frames after it
+    are simulated, start simulating the next READ_AHEAD_FRAMES in the background (where the
+    F-curves alone give the arm, read now; never across a cut, which is left to the frame
+    handler when it gets there)."""
+    if cache.ahead is not None:
+        return
+    run, last = cache.run_start.get(frame), frame
+    while last + 1 in cache.states and cache.run_start.get(last + 1) == run:
+        last += 1
+    if last >= end or last - frame >= sim_cache.AHEAD_MARGIN:
+        return
+    stop = min(last + sim_cache.READ_AHEAD_FRAMES, end)
+    poses = read_direct(list(range(last + 1, min(stop + 1, end) + 1)))
+    if poses is None:
+        return
+    frames = list(range(last + 1, stop + 1))
+    pose, _, cuts, between = _plan_frames(cache, frames[0], poses[:len(frames)], read_direct, end,
+                                          poses[len(frames)] if len(poses) > len(frames) else None)
+    if cuts:
+        return
+    points, ends = _points(cache, frames, pose, between)
+    sim_cache.simulate_ahead(cache, frames, points, ends, pose)
 
 
 def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
@@ -231,15 +271,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         cache.animation = sim_cache.animation_fingerprint(obj, _hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
     position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
-    state = cache.states.get(F)
-    if state is not None:
-        if not cache.matches(F, position, rotation):
-            cache.invalidate_from(F)
-            cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
-        elif cache.run_start[F] == F and F - 1 in cache.states and F not in cache.cuts:
-            cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
-        else:
-            return state.q
+    start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
 
@@ -248,13 +280,28 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
             direct.append(_direct_reader(scene, obj, plan, (frame, position, rotation)))
         return direct[0](frames) if direct[0] is not None else None
 
+    # Frames simulated ahead in the background: stored once done (waited for when this frame
+    # is among them).
+    sim_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames)
+    state = cache.states.get(F)
+    if state is not None:
+        if not cache.matches(F, position, rotation):
+            cache.invalidate_from(F)
+            cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
+        elif cache.run_start[F] == F and F - 1 in cache.states and F not in cache.cuts:
+            cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
+        else:
+            if can_read and not rendering:
+                _simulate_ahead(cache, F, read_direct, end)
+            return state.q
+    sim_cache.collect(cache)  # this thread simulates the hand now: no run beside it
+
     def read_scene(frames):
         poses = read_direct(frames)
         return poses if poses is not None else _read_frames(scene, obj, plan, frames, F)
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
-    start, end = scene.frame_start, scene.frame_end
     if F - 1 not in cache.states and can_read and F > start:
         K = cache.last_before(F)
         first = K + 1 if K is not None and K >= start else start
@@ -452,10 +499,12 @@ def check_caches(scene, objects, full):
             new = fingerprint if full else {**fingerprint, "curves": cache.animation["curves"]}
             first = sim_cache.first_changed_frame(cache.animation, new)
             cache.animation = new
-            if first is None or not cache.states:
+            # The frames being simulated ahead count too: read before the edit, they are stale.
+            known = [*cache.states, *(cache.ahead.frames if cache.ahead is not None else ())]
+            if first is None or not known:
                 continue
-            frame = min(cache.states) if first == -math.inf else int(math.floor(first))
-            if any(f >= frame for f in cache.states):
+            frame = min(known) if first == -math.inf else int(math.floor(first))
+            if any(f >= frame for f in known):
                 cache.invalidate_from(frame)
                 cache.note = f"The animation changed: the cache is cleared from frame {max(frame, scene.frame_start)}."
 

@@ -11,6 +11,7 @@ at the scene's first frame, or restarts after a jump too far ahead to resimulate
 
 import hashlib
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,10 @@ NEAR_FRAMES = 48
 # half a second at 24 fps, so a frame costs its simulation, as in a bake, and the frame that
 # reads ahead about 12 frames of it (about 15 ms a hand on this project's test machine).
 READ_AHEAD_FRAMES = 12
+# While the animation plays on, once fewer than this many frames after the current one are
+# simulated, the next READ_AHEAD_FRAMES are simulated in a thread of their own (see
+# :func:`simulate_ahead`), so the frame handler finds them done instead of waiting for them.
+AHEAD_MARGIN = READ_AHEAD_FRAMES // 2
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
@@ -47,12 +52,15 @@ class HandCache:
     cuts: set = field(default_factory=set)  # frames the run restarted at for a cut in the animation
     note: str = ""  # the last thing worth saying (a restart, a resimulation, an invalidation)
     animation: dict = None  # the armature's animation fingerprint the frames were simulated with
+    generation: int = 0  # counts invalidations: frames simulated before one are not stored after it
+    ahead: object = None  # the :class:`Ahead` frames being simulated in the background, or None
 
     def time(self, frame):
         return frame / self.fps
 
     def invalidate_from(self, frame):
-        """Forget every frame from ``frame`` on."""
+        """Forget every frame from ``frame`` on (and what is being simulated ahead)."""
+        self.generation += 1
         for f in [f for f in self.states if f >= frame]:
             del self.states[f]
             self.poses.pop(f, None)
@@ -91,6 +99,57 @@ class HandCache:
         self.run_start[frame] = run_start
 
 
+@dataclass
+class Ahead:
+    """Frames simulated in a worker thread from a cached state; stored by :func:`collect`, on the
+    main thread, only if nothing was invalidated meanwhile."""
+
+    frames: list  # the frames, in order
+    ends: list  # per frame, its index in the states the run returns
+    poses: dict  # frame -> (position, rotation) simulated with
+    run_start: int
+    start: object  # the LiveState the run starts from (the cached state of frames[0] - 1)
+    generation: int
+    thread: threading.Thread = None
+    outcome: dict = field(default_factory=dict)  # "states" or "error"
+
+
+def simulate_ahead(cache, frames, points, ends, poses):
+    """Simulate ``frames`` (consecutive, after a cached frame, in one run and with no cut) in a
+    worker thread from the cached state before them, through ``points`` ((time, position,
+    rotation), sub-frame readings included; ``ends``: each frame's point).  MuJoCo leaves Python's
+    lock free while it steps, so the simulation runs beside Blender's playback.  The main thread
+    uses the hand's simulation only after :func:`collect` (``wait=True``) has joined it."""
+    start = cache.states[frames[0] - 1]
+    job = Ahead(list(frames), list(ends), dict(poses), cache.run_start[frames[0] - 1], start, cache.generation)
+
+    def work():
+        try:
+            job.outcome["states"] = cache.sim.advance_points(start, points)
+        except Exception as exc:  # the main thread simulates those frames itself and reports it
+            job.outcome["error"] = exc
+
+    job.thread = threading.Thread(target=work, daemon=True, name="relaxed_hand_live_ahead")
+    cache.ahead = job
+    job.thread.start()
+
+
+def collect(cache, wait=True):
+    """Store the frames simulated ahead once their thread is done (``wait``: wait for it; the
+    main thread must before it simulates this hand itself).  Dropped if the cache was
+    invalidated meanwhile or the run failed (the frames are then simulated when reached)."""
+    job = cache.ahead
+    if job is None or (not wait and job.thread.is_alive()):
+        return
+    job.thread.join()
+    cache.ahead = None
+    states = job.outcome.get("states")
+    if states is None or job.generation != cache.generation or cache.states.get(job.frames[0] - 1) is not job.start:
+        return
+    for frame, j in zip(job.frames, job.ends):
+        cache.store(frame, states[j], *job.poses[frame], job.run_start)
+
+
 _CACHES = {}  # (armature object name, side) -> HandCache
 
 
@@ -99,6 +158,8 @@ def cache_for(obj, hand, km, fps):
     key = (obj.name, hand.side)
     cache = _CACHES.get(key)
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
+        if cache is not None and cache.ahead is not None:
+            cache.ahead.thread.join()  # no run outlives its cache
         cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand))
         if key in _CACHES:
             cache.note = "The model or the frame rate changed: simulating again."
@@ -115,7 +176,9 @@ def existing(obj, hand):
 def clear(obj_name=None, side=None):
     """Forget the caches of one hand, one armature, or all."""
     for key in [k for k in _CACHES if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
-        del _CACHES[key]
+        cache = _CACHES.pop(key)
+        if cache.ahead is not None:
+            cache.ahead.thread.join()  # no run outlives its cache (file load, unregister)
 
 
 def caches_of(obj_name):
