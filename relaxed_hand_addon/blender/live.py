@@ -244,7 +244,7 @@ def _simulate_ahead(cache, frame, read_direct, end):
         last += 1
     if last >= end or last - frame >= sim_cache.AHEAD_MARGIN:
         return
-    stop = min(last + sim_cache.READ_AHEAD_FRAMES, end)
+    stop = min(last + sim_cache.AHEAD_FRAMES, end)
     poses = read_direct(list(range(last + 1, min(stop + 1, end) + 1)))
     if poses is None:
         return

@@ -33,7 +33,8 @@ READ_AHEAD_FRAMES = 12
 # While the animation plays on, once fewer than this many frames after the current one are
 # simulated, the next READ_AHEAD_FRAMES are simulated in a thread of their own (see
 # :func:`simulate_ahead`), so the frame handler finds them done instead of waiting for them.
-AHEAD_MARGIN = READ_AHEAD_FRAMES // 2
+AHEAD_FRAMES = READ_AHEAD_FRAMES
+AHEAD_MARGIN = AHEAD_FRAMES // 2
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
