@@ -267,7 +267,7 @@ def solve_steps(track, km, mode, preroll=0.0, cut_frames=(), between=None):
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
         return (yield from simulate_frames_steps(km.hand, track.times[at_keys], track.positions[at_keys],
                                                  track.rotations[at_keys], between, preroll=preroll,
-                                                 restarts=set(cut_frames)))
+                                                 restarts=set(cut_frames), guess=km.lookup))
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
 

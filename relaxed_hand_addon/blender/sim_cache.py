@@ -161,7 +161,7 @@ def cache_for(obj, hand, km, fps):
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
         if cache is not None and cache.ahead is not None:
             cache.ahead.thread.join()  # no run outlives its cache
-        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand))
+        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand, km.lookup))
         if key in _CACHES:
             cache.note = "The model or the frame rate changed: simulating again."
         _CACHES[key] = cache

@@ -51,10 +51,12 @@ class HandSim:
     """A MuJoCo hand (fixed or driven forearm) with the DOFs addressed in DOF_NAMES order."""
 
     def __init__(self, hand, forearm="fixed", model=None):
-        """``model``: this hand's compiled model of the same ``forearm`` kind, copied instead of
-        compiling the MJCF again (a copy costs a fraction of a compile)."""
+        """``model``: a compiled model of this hand and ``forearm`` kind to start from (default:
+        the hand's own, :meth:`TunedHand.compiled`); it is copied, never changed (a copy costs a
+        fraction of a compile: a bake or a live cache of a hand already simulated compiles
+        nothing)."""
         self.hand = hand
-        self.model = copy.copy(model) if model is not None else mjcf.compile_model(hand.mjcf(forearm=forearm))
+        self.model = copy.copy(model if model is not None else hand.compiled(forearm))
         self.data = mujoco.MjData(self.model)
         self.qadr = mjcf.dof_qpos_addresses(self.model)
         self.vadr = mjcf.dof_qvel_addresses(self.model)

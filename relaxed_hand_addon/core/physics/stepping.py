@@ -226,8 +226,14 @@ def _segments(state, points):
 class LiveSim:
     """Advances a tuned hand's driven simulation frame by frame; holds MuJoCo models only."""
 
-    def __init__(self, hand):
+    def __init__(self, hand, guess=None):
+        """``guess(inclination, rotation)``: a relaxed pose near the static equilibrium (a
+        :class:`KinematicModel`'s lookup) that a (re)start solves it from, where the hand has
+        one rest pose per orientation (the physiological model): a few Newton steps instead of
+        a dozen from the set points, the same pose to the solver's tolerance.  The paper's
+        model always starts from its set points (its branch depends on where it starts)."""
         self.hand = hand
+        self.guess = guess if hand.passive == "physiological" else None
         self._drives = {}
         self.ranges = np.asarray(hand.ranges, dtype=float)
         self._last = None  # (drive, state) the drive's MuJoCo data holds now: no restore needed
@@ -251,7 +257,8 @@ class LiveSim:
             inc, rot = orientation(rotation)
             G = gravity_vector(inc, rot) * abs(drive.sim.model.opt.gravity[2])
             args, kwargs = self.hand.statics_args()
-            q = equilibrium(self.hand.tree, G, *args, **kwargs)[0][0]
+            q0 = None if self.guess is None else np.asarray(self.guess(inc, rot), dtype=float)
+            q = equilibrium(self.hand.tree, G, *args, q0=q0, **kwargs)[0][0]
         drive.place(position, rotation, np.zeros(3), np.zeros(3), q)
         qpos, qvel = drive.state()
         state = LiveState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
@@ -363,20 +370,20 @@ def _checked(position, rotation):
     return p, R
 
 
-def simulate_frames(hand, times, positions, rotations, between=None, preroll=0.0, restarts=()):
+def simulate_frames(hand, times, positions, rotations, between=None, preroll=0.0, restarts=(), guess=None):
     """DOF angles (T, 23) at whole frames, as the live preview simulates them: from the static
     equilibrium of the first frame (after ``preroll`` seconds holding it), frame to frame,
     through the sub-frame readings ``between`` (frame index -> [(time, position, rotation)]
     inside the step that ends at it), restarting from the equilibrium at each index of
-    ``restarts`` (cuts in the animation)."""
-    return run_to_end(simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts))
+    ``restarts`` (cuts in the animation); ``guess`` as :class:`LiveSim`'s."""
+    return run_to_end(simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts, guess))
 
 
-def simulate_frames_steps(hand, times, positions, rotations, between=None, preroll=0.0, restarts=()):
+def simulate_frames_steps(hand, times, positions, rotations, between=None, preroll=0.0, restarts=(), guess=None):
     """:func:`simulate_frames` as a generator: yields the fraction of frames done every
     PROGRESS_EVERY frames, returns the angles."""
     between = between or {}
-    sim = LiveSim(hand)
+    sim = LiveSim(hand, guess)
     out = np.empty((len(times), len(hand.ranges)))
     starts = sorted({0, *(int(k) for k in restarts if 0 < int(k) < len(times))})
     for a, b in zip(starts, [*starts[1:], len(times)]):

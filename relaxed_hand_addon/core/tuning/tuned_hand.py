@@ -92,12 +92,26 @@ class TunedHand:
             springs=self.springs,
         )
 
+    def compiled(self, forearm="fixed"):
+        """This hand's compiled MuJoCo model (``forearm`` 'fixed' or 'free'), compiled once per
+        hand and kind (cached on the instance; a derived hand, with other damping say, compiles
+        its own).  Shared: callers that change it copy it first (``copy.copy``, a fraction of a
+        compile), as :class:`..physics.dynamics.HandSim` does."""
+        models = self.__dict__.get("_compiled")
+        if models is None:
+            models = {}
+            object.__setattr__(self, "_compiled", models)
+        model = models.get(forearm)
+        if model is None:
+            model = models[forearm] = mjcf.compile_model(self.mjcf(forearm=forearm))
+        return model
+
     @property
     def tree(self):
         """Batched statics tree (cached on the instance)."""
         t = self.__dict__.get("_tree")
         if t is None:
-            t = Tree.from_model(mjcf.compile_model(self.mjcf("fixed")))
+            t = Tree.from_model(self.compiled("fixed"))
             object.__setattr__(self, "_tree", t)
         return t
 
