@@ -90,9 +90,11 @@ def test_jumps_show_cached_frames_resimulate_near_ones_and_restart_far_ones(buil
         shown[f] = hand_pose(obj, hand)
     cache = sim_cache.existing(obj, hand)
     played = {f: cache.states[f].q.copy() for f in (20, 40)}
-    # Played on, the next frames were read from the F-curves and simulated ahead.
+    # Played on, the next frames were read from the F-curves and simulated ahead (the last run
+    # in the background: waited for here).
+    sim_cache.collect(cache)
     K = max(cache.states)
-    assert 40 < K < 40 + sim_cache.READ_AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
+    assert 40 < K <= 40 + sim_cache.AHEAD_MARGIN + sim_cache.AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
     # Back to a cached frame: shown at once, nothing simulated again.
     before = dict(cache.states)
     scene.frame_set(20)
@@ -312,33 +314,36 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     import threading
 
     obj, scene, hand = dynamic_scene(built_file)
-    for f in range(1, 9):
-        scene.frame_set(f)
+    scene.frame_set(1)
     cache = sim_cache.existing(obj, hand)
-    # Frame 2 simulated 2-13 itself; at frame 8, with fewer than AHEAD_MARGIN frames left, the
-    # next READ_AHEAD_FRAMES run in a thread while the animation plays on.
-    assert cache.ranges() == [(1, 13)]
-    assert cache.ahead is not None and cache.ahead.frames == list(range(14, 26))
-    sim_cache.collect(cache)
-    assert cache.ahead is None and cache.ranges() == [(1, 25)]
+    # At a simulated frame with fewer than AHEAD_MARGIN simulated after it, the next
+    # AHEAD_FRAMES run in a thread of their own while the animation plays on.
+    assert cache.ranges() == [(1, 1)]
+    ahead = list(range(2, 2 + sim_cache.AHEAD_FRAMES))
+    assert cache.ahead is not None and cache.ahead.frames == ahead
+    scene.frame_set(2)  # among them: waited for, then shown from the cache
+    assert cache.ahead is None and cache.ranges() == [(1, ahead[-1])]
     # An edit that reaches frames being simulated ahead drops them with the stale cached ones.
-    scene.frame_set(20)
-    assert cache.ahead is not None and cache.ahead.frames[0] == 26
+    scene.frame_set(ahead[-1] - sim_cache.AHEAD_MARGIN + 1)
+    assert cache.ahead is not None and cache.ahead.frames[0] == ahead[-1] + 1
     fc = next(f for f in action_fcurves(obj.animation_data.action) if 'forearm.R"].rotation' in f.data_path)
-    kp = next(k for k in fc.keyframe_points if k.co[0] > 30)
-    kp.co[1] += 0.1
-    kp.handle_left[1] += 0.1
-    kp.handle_right[1] += 0.1
-    fc.update()
+    index = next(i for i, k in enumerate(fc.keyframe_points) if k.co[0] > 30)
+    key_frame = fc.keyframe_points[index].co[0]
+
+    def nudge(by):  # a key's value and handles (points are fetched again after every update)
+        kp = fc.keyframe_points[index]
+        kp.co[1] += by
+        kp.handle_left[1] += by
+        kp.handle_right[1] += by
+        fc.update()
+
+    nudge(0.1)
     bpy.context.view_layer.update()
     sim_cache.collect(cache)
-    assert cache.generation > 0 and not [f for f in cache.states if f >= 26]
+    assert not [f for f in cache.states if f > ahead[-1]] and max(cache.states, default=0) < key_frame
     # What the background gives is what the frame handler simulating every frame itself gives.
     sim_cache.clear()
-    kp.co[1] -= 0.1
-    kp.handle_left[1] -= 0.1
-    kp.handle_right[1] -= 0.1
-    fc.update()
+    nudge(-0.1)
 
     def played():
         sim_cache.clear()
@@ -352,6 +357,6 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     monkeypatch.setattr(live, "_simulate_ahead", lambda *args: None)
     itself = played()
     worst = max(float(np.max(np.abs(background[f] - itself[f]))) for f in itself)
-    assert math.degrees(worst) < 1e-3  # runs split otherwise: MuJoCo's solver warm start differs
+    assert math.degrees(worst) < 1e-9  # runs split otherwise, and each continues the one before exactly
     sim_cache.clear()
     assert not [t for t in threading.enumerate() if t.name == "relaxed_hand_live_ahead" and t.is_alive()]

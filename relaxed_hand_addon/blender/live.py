@@ -294,7 +294,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
             if can_read and not rendering:
                 _simulate_ahead(cache, F, read_direct, end)
             return state.q
-    sim_cache.collect(cache)  # this thread simulates the hand now: no run beside it
+    sim_cache.collect(cache)  # what a run ahead has done counts before this thread simulates
 
     def read_scene(frames):
         poses = read_direct(frames)
@@ -320,13 +320,15 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         poses, after = [(position, rotation)], None
         # Played on from the frame before: where the F-curves alone give the arm, the next
         # frames are read from them now and simulated with this one in one MuJoCo call (each is
-        # checked against the scene when it is reached, as every cached frame is).
+        # checked against the scene when it is reached, as every cached frame is).  This frame's
+        # pose is read from them too, as the bake reads it: the depsgraph's agrees to single
+        # precision only, and where the runs split would then show.
         last = max(F, min(F + sim_cache.READ_AHEAD_FRAMES - 1, end))
-        wanted = list(range(F + 1, min(last + 1, end) + 1)) if can_read else []
+        wanted = list(range(F, min(last + 1, end) + 1)) if can_read else []
         ahead = read_direct(wanted) if wanted else None
         if ahead is not None:
-            poses += ahead[: last - F]
-            after = ahead[last - F] if len(ahead) > last - F else None
+            poses = ahead[: last - F + 1]
+            after = ahead[last - F + 1] if len(ahead) > last - F + 1 else None
         state = _step_frames(cache, F, poses, read, end, after)[0]
     else:
         state = cache.sim.start(cache.time(F), position, rotation)

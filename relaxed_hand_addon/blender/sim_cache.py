@@ -30,10 +30,15 @@ NEAR_FRAMES = 48
 # half a second at 24 fps, so a frame costs its simulation, as in a bake, and the frame that
 # reads ahead about 12 frames of it (about 15 ms a hand on this project's test machine).
 READ_AHEAD_FRAMES = 12
-# While the animation plays on, once fewer than this many frames after the current one are
-# simulated, the next READ_AHEAD_FRAMES are simulated in a thread of their own (see
+# While the animation plays on, once fewer than AHEAD_MARGIN frames after the current one are
+# simulated, the next AHEAD_FRAMES are simulated in a thread of their own (see
 # :func:`simulate_ahead`), so the frame handler finds them done instead of waiting for them.
-AHEAD_FRAMES = READ_AHEAD_FRAMES
+# Long runs: each costs the frame that starts it the reading of its frames from the F-curves
+# (about 10 ms a hand for 12 frames here, mostly making the reader), and where Blender keeps
+# Python busy (frames stepped by a script) the run shares the lock with it.  Measured on the
+# sample scene, both hands, frames stepped in a loop: 3.46 / 3.09 / 2.55 ms a hand a frame over
+# the handler-off playback with runs of 12 / 24 / 48 frames (the kinematic mode 1.63).
+AHEAD_FRAMES = 48
 AHEAD_MARGIN = AHEAD_FRAMES // 2
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
@@ -119,14 +124,16 @@ def simulate_ahead(cache, frames, points, ends, poses):
     """Simulate ``frames`` (consecutive, after a cached frame, in one run and with no cut) in a
     worker thread from the cached state before them, through ``points`` ((time, position,
     rotation), sub-frame readings included; ``ends``: each frame's point).  MuJoCo leaves Python's
-    lock free while it steps, so the simulation runs beside Blender's playback.  The main thread
-    uses the hand's simulation only after :func:`collect` (``wait=True``) has joined it."""
+    lock free while it steps, so the simulation runs beside Blender's playback.  The run has a
+    simulation of its own (its own MuJoCo data, from the hand's compiled model): nothing it
+    touches is the main thread's, which may go on simulating the hand meanwhile."""
     start = cache.states[frames[0] - 1]
     job = Ahead(list(frames), list(ends), dict(poses), cache.run_start[frames[0] - 1], start, cache.generation)
+    sim = LiveSim(cache.sim.hand, cache.sim.guess)
 
     def work():
         try:
-            job.outcome["states"] = cache.sim.advance_points(start, points)
+            job.outcome["states"] = sim.advance_points(start, points)
         except Exception as exc:  # the main thread simulates those frames itself and reports it
             job.outcome["error"] = exc
 
@@ -136,9 +143,9 @@ def simulate_ahead(cache, frames, points, ends, poses):
 
 
 def collect(cache, wait=True):
-    """Store the frames simulated ahead once their thread is done (``wait``: wait for it; the
-    main thread must before it simulates this hand itself).  Dropped if the cache was
-    invalidated meanwhile or the run failed (the frames are then simulated when reached)."""
+    """Store the frames simulated ahead once their thread is done (``wait``: wait for it).
+    Dropped if the cache was invalidated meanwhile or the run failed (the frames are then
+    simulated when reached, and a failure reported then)."""
     job = cache.ahead
     if job is None or (not wait and job.thread.is_alive()):
         return

@@ -254,13 +254,16 @@ class ForearmDrive:
         """The full state (qpos, qvel) as copies."""
         return self.sim.data.qpos.copy(), self.sim.data.qvel.copy()
 
-    def restore(self, qpos, qvel):
-        """Back to a saved state (warnings and solver warm start cleared with the rest)."""
+    def restore(self, qpos, qvel, warmstart=None):
+        """Back to a saved state (warnings cleared with the rest; the solver's warm start the
+        saved one, else zero)."""
         m, d = self.sim.model, self.sim.data
         mujoco.mj_resetData(m, d)
         d.qpos[:] = qpos
         d.qvel[:] = qvel
         mujoco.mj_forward(m, d)
+        if warmstart is not None:
+            d.qacc_warmstart[:] = warmstart
 
     def controls(self, pos, vel, acc, R, omega, alpha, quats=None):
         """Per-step controls (n, 13) for targets at the start of each of n steps (n+1 targets,

@@ -121,6 +121,10 @@ class LiveState:
     quat_rate: np.ndarray  # d quat / dt likewise
     previous: tuple = None  # (time, position, quat) of the frame before, for the end slopes
     restarted: bool = False  # a (re)start from the static equilibrium, not a continuation
+    # MuJoCo's constraint-solver warm start where the state ended a run (else None: zero): a run
+    # continued from this state is then the very run continued (live runs split otherwise
+    # than a bake's give the bake's frames exactly).
+    warmstart: np.ndarray = None
 
 
 @lru_cache(maxsize=64)
@@ -316,7 +320,7 @@ class LiveSim:
                    and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12):
                 j += 1
             ran = self._simulate(drive, state, controls[k:j], length / steps[k])
-            for m, (qpos, qvel, q_hist) in enumerate(ran):
+            for m, (qpos, qvel, q_hist, warm) in enumerate(ran):
                 t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
                 substeps = 1
                 while float(np.max(np.maximum(lo - q_hist, q_hist - hi))) > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
@@ -326,9 +330,10 @@ class LiveSim:
                     n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
-                    (qpos, qvel, q_hist), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
-                                                           (t1 - t0) / n)
-                state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False)
+                    (qpos, qvel, q_hist, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
+                                                                 (t1 - t0) / n)
+                state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False,
+                                  warm)
                 out.append(state)
                 if substeps > 1:
                     self._last = (self._drive(substeps), state)
@@ -345,10 +350,11 @@ class LiveSim:
         return out
 
     def _simulate(self, drive, state, controls, step):
-        """[(qpos, qvel, DOF angles after each step)] of consecutive segments (``controls``: one
-        (n, 13) array each, all at ``step``) run in one go from ``state``."""
+        """[(qpos, qvel, DOF angles after each step, warm start or None)] of consecutive segments
+        (``controls``: one (n, 13) array each, all at ``step``) run in one go from ``state``; the
+        warm start is the last segment's (the data's once the run is done)."""
         if self._last is None or self._last[0] is not drive or self._last[1] is not state:
-            drive.restore(state.qpos, state.qvel)
+            drive.restore(state.qpos, state.qvel, state.warmstart)
         self._last = None
         qpos_all, qvel_all = drive.run_states(np.concatenate(list(controls)), timestep=step)
         check_warnings(drive.sim.data)
@@ -358,7 +364,8 @@ class LiveSim:
         out, end = [], 0
         for c in controls:
             begin, end = end, end + len(c)
-            out.append((qpos_all[end - 1].copy(), qvel_all[end - 1].copy(), q_all[begin:end]))
+            out.append((qpos_all[end - 1].copy(), qvel_all[end - 1].copy(), q_all[begin:end], None))
+        out[-1] = (*out[-1][:3], drive.sim.data.qacc_warmstart.copy())
         return out
 
 
