@@ -234,9 +234,10 @@ def _step_frames(cache, first, poses, read, end, after=None):
 
 def _simulate_ahead(cache, frame, read_direct, end):
     """While the animation plays on from ``frame``: once fewer than AHEAD_MARGIN frames after it
-    are simulated, start simulating the next READ_AHEAD_FRAMES in the background (where the
-    F-curves alone give the arm, read now; never across a cut, which is left to the frame
-    handler when it gets there)."""
+    are simulated, start simulating the next AHEAD_FRAMES in the background
+    (:func:`.sim_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
+    the sub-frames the motion wants); never across a cut, which is left to the frame handler
+    when it gets there."""
     if cache.ahead is not None:
         return
     run, last = cache.run_start.get(frame), frame
@@ -259,7 +260,8 @@ def _simulate_ahead(cache, frame, read_direct, end):
 
 def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
     """The live dynamic hand's DOF angles at ``frame`` (see :mod:`.sim_cache`): a cached frame
-    as it is; the next frame simulated from the one before (with the frames after it, up to
+    as it is (and, played on, the frames after the cached ones started in the background, see
+    :func:`_simulate_ahead`); the next frame simulated from the one before (with the frames after it, up to
     READ_AHEAD_FRAMES, where the F-curves give them); a frame up to NEAR_FRAMES past the
     last simulated one (or past the scene's start) resimulated through the frames between
     (``can_read``: the scene may be moved to read them); a render always simulates its lead-in
