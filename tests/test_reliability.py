@@ -5,6 +5,7 @@ import hashlib
 import json
 import math
 import os
+import threading
 import subprocess
 import sys
 
@@ -448,11 +449,13 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     assert set(bpy.data.actions.keys()) == actions
     assert file_state() == before
     assert scene.frame_current == 33 and _ours_registered() == 1
-    # Esc in the modal bake closes the bake generator: the same clean-up.
+    # Esc in the modal bake closes the bake generator: the same clean-up, here in the middle of
+    # the simulation (the hands simulated at once in threads of their own, which stop too).
     steps = baking.bake_steps(scene, obj, mode="dynamic")
-    for _ in range(40):
-        next(steps)
+    while next(steps) <= 0.7:
+        pass
     steps.close()
+    assert not [t for t in threading.enumerate() if t.name.startswith("relaxed_hand_worker")]
     assert file_state() == before and scene.frame_current == 33 and _ours_registered() == 1
 
 

@@ -7,6 +7,7 @@ animator's own pose by the hand's influence.  Turning a hand off restores the
 animator's pose; nothing is keyed.
 """
 
+import atexit
 import functools
 import json
 import math
@@ -602,6 +603,8 @@ def register():
     unregister_handlers()
     for handlers, fn in _handlers():
         handlers.append(fn)
+    atexit.unregister(sim_cache.join_runs)  # once, however often registered
+    atexit.register(sim_cache.join_runs)
 
 
 def unregister_handlers():
@@ -612,6 +615,7 @@ def unregister_handlers():
 
 def unregister():
     unregister_handlers()
+    atexit.unregister(sim_cache.join_runs)
     hand_cache.clear()
     sim_cache.clear()
 

@@ -189,6 +189,13 @@ def clear(obj_name=None, side=None):
             cache.ahead.thread.join()  # no run outlives its cache (file load, unregister)
 
 
+def join_runs():
+    """Wait for every run ahead still going (at Blender's exit: no MuJoCo run outlives Python)."""
+    for cache in list(_CACHES.values()):
+        if cache.ahead is not None:
+            cache.ahead.thread.join()
+
+
 def caches_of(obj_name):
     return {side: c for (name, side), c in _CACHES.items() if name == obj_name}
 
