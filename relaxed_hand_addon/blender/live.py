@@ -242,8 +242,8 @@ def _simulate_ahead(cache, frame, read_direct, end):
     if cache.ahead is not None:
         return
     run, last = cache.run_start.get(frame), frame
-    while last + 1 in cache.states and cache.run_start.get(last + 1) == run:
-        last += 1
+    while last - frame < sim_cache.AHEAD_MARGIN and last + 1 in cache.states and cache.run_start.get(last + 1) == run:
+        last += 1  # at most AHEAD_MARGIN lookups a frame, however much is cached
     if last >= end or last - frame >= sim_cache.AHEAD_MARGIN:
         return
     stop = min(last + sim_cache.AHEAD_FRAMES, end)

@@ -166,8 +166,8 @@ def cache_for(obj, hand, km, fps):
     key = (obj.name, hand.side)
     cache = _CACHES.get(key)
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
-        if cache is not None and cache.ahead is not None:
-            cache.ahead.thread.join()  # no run outlives its cache
+        if cache is not None:
+            _wait(cache)  # no run outlives its cache
         cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand, km.lookup))
         if key in _CACHES:
             cache.note = "The model or the frame rate changed: simulating again."
@@ -184,16 +184,18 @@ def existing(obj, hand):
 def clear(obj_name=None, side=None):
     """Forget the caches of one hand, one armature, or all."""
     for key in [k for k in _CACHES if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
-        cache = _CACHES.pop(key)
-        if cache.ahead is not None:
-            cache.ahead.thread.join()  # no run outlives its cache (file load, unregister)
+        _wait(_CACHES.pop(key))  # no run outlives its cache (file load, unregister)
+
+
+def _wait(cache):
+    if cache.ahead is not None:
+        cache.ahead.thread.join()
 
 
 def join_runs():
     """Wait for every run ahead still going (at Blender's exit: no MuJoCo run outlives Python)."""
     for cache in list(_CACHES.values()):
-        if cache.ahead is not None:
-            cache.ahead.thread.join()
+        _wait(cache)
 
 
 def caches_of(obj_name):
