@@ -92,6 +92,7 @@ def live_benchmarks(frames=250, repeats=3):
         }
     )
     out.update(dynamic_live_benchmarks(obj, scene, playback, frames, repeats))
+    out["paced_playback"] = paced_playback(obj, scene)
     out.update(bake_benchmarks())
     shutil.rmtree(tmp, ignore_errors=True)
     return out
@@ -123,6 +124,38 @@ def dynamic_live_benchmarks(obj, scene, playback, frames, repeats):
     return {"dynamic_live_ms_per_hand_per_frame": share / hands,
             "dynamic_live_playback_ms_per_frame_handler_off": sorted(offs)[len(offs) // 2],
             "dynamic_live_cached_frames": {side: len(c.states) for side, c in caches.items()}}
+
+
+def paced_playback(obj, scene, frames=120):
+    """Playback paced at the scene's frame rate, Blender idle between frames as in the viewport
+    (where a run simulated ahead in the background gets its time): per frame the time
+    ``frame_set`` takes, mean and worst (and worst after frame 2, which simulates the first 12
+    frames itself), with the handler off, both hands kinematic and both dynamic (cache emptied)."""
+    from relaxed_hand_addon.blender import sim_cache
+
+    fps = scene.render.fps / scene.render.fps_base
+
+    def run(enabled, mode):
+        for h in obj.relaxed_hand.hands:
+            h.enabled, h.live_mode = enabled, mode
+        sim_cache.clear()
+        scene.frame_set(1)
+        spent = []
+        due = time.perf_counter()
+        for f in range(2, frames + 1):
+            due += 1.0 / fps
+            t = time.perf_counter()
+            scene.frame_set(f)
+            spent.append((time.perf_counter() - t) * 1e3)
+            time.sleep(max(0.0, due - time.perf_counter()))
+        return {"mean_ms": sum(spent) / len(spent), "worst_ms": max(spent), "worst_after_frame_2_ms": max(spent[1:])}
+
+    out = {"fps": fps, "frames": frames, "hands": len(obj.relaxed_hand.hands), "handler_off": run(False, "KINEMATIC"),
+           "kinematic": run(True, "KINEMATIC"), "dynamic": run(True, "DYNAMIC")}
+    for h in obj.relaxed_hand.hands:
+        h.enabled, h.live_mode = False, "KINEMATIC"
+    sim_cache.clear()
+    return out
 
 
 def _conventional_bake(scene, obj, hand, start, end):
