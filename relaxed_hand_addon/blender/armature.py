@@ -276,7 +276,8 @@ class PosePlan:
 
         Shared by :meth:`bases_from` (mathutils matrices, one frame) and
         :meth:`bases_many` (numpy, stacked frames): ``rest``/``rest_T`` the bones'
-        rest rotations and their transposes, ``transpose`` and ``to_quat`` in kind.
+        rest rotations and their transposes, ``transpose`` and ``to_quat`` in kind
+        (``to_quat`` None: the local rotation matrices themselves).
         """
         hand_turn = desired[self.hand] @ transpose(ev[self.hand])
         posed = {}
@@ -308,8 +309,35 @@ class PosePlan:
                 local = rest_T[name] @ R
             else:
                 local = (rest_T[name] @ rest[p]) @ transpose(posed_rotation(p)) @ R
-            out[name] = to_quat(local)
+            out[name] = local if to_quat is None else to_quat(local)
         return out
+
+    def _stacked_constants(self):
+        """numpy constants of :meth:`bases_many`, made on its first call: the rest rotations of
+        the bones a pose reads (not the whole armature's) and each mapped bone's rest-to-posed
+        product, stacked in mapping order."""
+        c = self.__dict__.get("_stacked")
+        if c is None:
+            names = {self.forearm, self.hand, *self.need_eval, *self.need_basis}
+            for name, _ in self.mapped:
+                names.add(name)
+                names.add(self.parent[name])
+            for name in list(self.need_basis):
+                names.add(self.parent[name])
+            names.discard(None)
+            rest = {n: _np3(self.rest[n]) for n in names}
+            F = _np3(self.F)
+            R_rest_T = [_np3(r) for r in self.R_rest_T]
+            c = {
+                "rest": rest,
+                "rest_T": {n: r.T.copy() for n, r in rest.items()},
+                "forearm": rest[self.forearm].T @ F,
+                "bodies": np.array([k for _, k in self.mapped], dtype=np.intp),
+                # in double precision (the mathutils products of bases_from are single)
+                "from_rest": np.array([R_rest_T[k] @ F.T @ rest[name] for name, k in self.mapped]),
+            }
+            self._stacked = c
+        return c
 
     def bases_many(self, captured, Q):
         """:meth:`bases_from` for many frames at once: {bone: (T, 4) quaternions (w, x, y, z)}.
@@ -317,8 +345,9 @@ class PosePlan:
         ``captured``: what :meth:`capture` returned at each of T frames (or a
         :class:`StackedCapture` of them); ``Q``:
         (T, 23) angles.  The same products as :meth:`bases_from`, stacked in
-        numpy (a bake of a thousand frames costs about as much as a few frames
-        done one by one); the quaternions have w >= 0.
+        numpy, all bones' in one product where they do not depend on each other
+        (a bake of a thousand frames costs about as much as a few frames done one
+        by one); the quaternions have w >= 0.
         """
         T = len(captured)
         if T == 0:
@@ -328,14 +357,15 @@ class PosePlan:
         else:
             ev = {n: matrices_to_array([c[0][n] for c in captured]) for n in self.need_eval}
             ba = {n: matrices_to_array([c[1][n] for c in captured]) for n in self.need_basis}
-        rest = {n: _np3(self.rest[n]) for n in self.parent}
-        F = _np3(self.F)
+        c = self._stacked_constants()
         seg = self.tree.body_frames(Q)[0]
-        R_rest_T = np.array([_np3(r) for r in self.R_rest_T])
-        A = ev[self.forearm] @ (rest[self.forearm].T @ F)
-        desired = {name: A @ seg[:, k] @ (R_rest_T[k] @ F.T @ rest[name]) for name, k in self.mapped}
-        return self._local_rotations(desired, ev, ba, rest, {n: r.T for n, r in rest.items()},
-                                     lambda m: np.swapaxes(m, -1, -2), matrix_to_quat)
+        A = ev[self.forearm] @ c["forearm"]  # (T,3,3)
+        # desired_b = A seg_k(b) C_b for every mapped bone b at once: (T, bones, 3, 3)
+        stacked = np.matmul(A[:, None], np.matmul(seg[:, c["bodies"]], c["from_rest"]))
+        desired = {name: stacked[:, j] for j, (name, _) in enumerate(self.mapped)}
+        local = self._local_rotations(desired, ev, ba, c["rest"], c["rest_T"], lambda m: np.swapaxes(m, -1, -2), None)
+        quats = matrix_to_quat(np.stack([local[name] for name, _ in self.mapped], axis=1))  # (T, bones, 4)
+        return {name: quats[:, j] for j, (name, _) in enumerate(self.mapped)}
 
 
 def _under_any(bone, names):
