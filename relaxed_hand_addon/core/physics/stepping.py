@@ -55,6 +55,17 @@ CUT_DISTANCE_M = 0.3
 CUT_RATIO = 3.0
 
 
+def finer_substeps(substeps, overshoot):
+    """The sub-step count to redo a segment at that ran ``substeps`` per step and put a joint
+    ``overshoot`` radians past its range: a limit's overshoot falls about in proportion to the
+    step (its time constant is tied to it; measured on the fast dance of benchmarks/
+    real_characters.py: 2.0-2.5 times per halving), so the count that should bring it within
+    LIMIT_OVERSHOOT_RAD, at least twice the last and at most MAX_SUBSTEPS.  Going there at once
+    skips the runs at the counts between, which a violent segment would fail anyway."""
+    ratio = max(float(overshoot) / LIMIT_OVERSHOOT_RAD, 2.0)
+    return int(min(MAX_SUBSTEPS, substeps * 2 ** math.ceil(math.log2(ratio) - 1e-9)))
+
+
 def is_cut(step, around):
     """Whether the frame-to-frame ``step`` (turn in degrees, wrist travel in metres) is a cut,
     given the steps ``around`` it (the one before and the one after, where there are)."""
@@ -323,15 +334,18 @@ class LiveSim:
             for m, (qpos, qvel, q_hist, warm) in enumerate(ran):
                 t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
                 substeps = 1
-                while float(np.max(np.maximum(lo - q_hist, q_hist - hi))) > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
-                    # A joint flung past its limit: this segment again at a finer step (see dynamics).
-                    substeps *= 2
+                over = float(np.max(np.maximum(lo - q_hist, q_hist - hi)))
+                while over > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
+                    # A joint flung past its limit: this segment again at a finer step (see
+                    # dynamics), straight at the one that should keep it within the bound.
+                    substeps = finer_substeps(substeps, over)
                     finer = self._drive(substeps)
                     n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
                     (qpos, qvel, q_hist, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
                                                                  (t1 - t0) / n)
+                    over = float(np.max(np.maximum(lo - q_hist, q_hist - hi)))
                 state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False,
                                   warm)
                 out.append(state)
