@@ -110,20 +110,23 @@ def dynamic_live_benchmarks(obj, scene, playback, frames, repeats):
         sim_cache.clear()
         return playback(enabled, 1)
 
-    offs, ons = [dynamic(False)], []
+    offs, ons, cached = [dynamic(False)], [], {}
     for _ in range(repeats):
         ons.append(dynamic(True))
+        caches = sim_cache.caches_of(obj.name)
+        for c in caches.values():
+            sim_cache.collect(c)  # a run still simulating ahead at the last frame lands, then counts
+        cached = {side: len(c.states) for side, c in caches.items()}
         offs.append(dynamic(False))
     shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
     share = shares[len(shares) // 2]
-    caches = sim_cache.caches_of(obj.name)
     for h in obj.relaxed_hand.hands:
         h.enabled = False
         h.live_mode = "KINEMATIC"
     hands = len(obj.relaxed_hand.hands)
     return {"dynamic_live_ms_per_hand_per_frame": share / hands,
             "dynamic_live_playback_ms_per_frame_handler_off": sorted(offs)[len(offs) // 2],
-            "dynamic_live_cached_frames": {side: len(c.states) for side, c in caches.items()}}
+            "dynamic_live_cached_frames": cached}
 
 
 def paced_playback(obj, scene, frames=120):

@@ -433,6 +433,16 @@ def write_bases(obj, bases):
     bones = obj.pose.bones
     for name, quat in bases.items():
         pb = bones[name]
+        if pb.rotation_mode == "QUATERNION":
+            # The raw array read and written in place (no mathutils wrapper per bone: half the
+            # cost of a hand's write), the sign kept continuous with what is there.
+            raw = pb.path_resolve("rotation_quaternion", False)
+            w, x, y, z = quat
+            a, b, c, d = raw
+            if w * a + x * b + y * c + z * d < 0.0:
+                w, x, y, z = -w, -x, -y, -z
+            raw.foreach_set((w, x, y, z))
+            continue
         prop, values = _basis_values(pb, quat)
         pb.path_resolve(prop, False).foreach_set(values)
     if bases:
