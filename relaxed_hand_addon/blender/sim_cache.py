@@ -60,6 +60,9 @@ class HandCache:
     animation: dict = None  # the armature's animation fingerprint the frames were simulated with
     generation: int = 0  # counts invalidations: frames simulated before one are not stored after it
     ahead: object = None  # the :class:`Ahead` frames being simulated in the background, or None
+    # The simulation the background runs use, one run at a time (a run starts only once the one
+    # before was collected), never the main thread's: made once, so a run sets up no MuJoCo data.
+    ahead_sim: object = None
 
     def time(self, frame):
         return frame / self.fps
@@ -126,10 +129,14 @@ def simulate_ahead(cache, frames, points, ends, poses):
     rotation), sub-frame readings included; ``ends``: each frame's point).  MuJoCo leaves Python's
     lock free while it steps, so the simulation runs beside Blender's playback.  The run has a
     simulation of its own (its own MuJoCo data, from the hand's compiled model): nothing it
-    touches is the main thread's, which may go on simulating the hand meanwhile."""
+    touches is the main thread's, which may go on simulating the hand meanwhile.  Successive runs
+    share that simulation: where one starts from the state the one before ended with, its MuJoCo
+    data holds it already."""
     start = cache.states[frames[0] - 1]
     job = Ahead(list(frames), list(ends), dict(poses), cache.run_start[frames[0] - 1], start, cache.generation)
-    sim = LiveSim(cache.sim.hand, cache.sim.guess)
+    if cache.ahead_sim is None:
+        cache.ahead_sim = LiveSim(cache.sim.hand, cache.sim.guess)
+    sim = cache.ahead_sim
 
     def work():
         try:
