@@ -94,7 +94,7 @@ def test_jumps_show_cached_frames_resimulate_near_ones_and_restart_far_ones(buil
     # in the background: waited for here).
     sim_cache.collect(cache)
     K = max(cache.states)
-    assert 40 < K <= 40 + sim_cache.AHEAD_MARGIN + sim_cache.AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
+    assert 40 < K <= 40 + cache.ahead_margin + sim_cache.AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
     # Back to a cached frame: shown at once, nothing simulated again.
     before = dict(cache.states)
     scene.frame_set(20)
@@ -316,7 +316,7 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     obj, scene, hand = dynamic_scene(built_file)
     scene.frame_set(1)
     cache = sim_cache.existing(obj, hand)
-    # At a simulated frame with fewer than AHEAD_MARGIN simulated after it, the next
+    # At a simulated frame with fewer than the margin (AHEAD_MARGIN) simulated after it, the next
     # AHEAD_FRAMES run in a thread of their own while the animation plays on.
     assert cache.ranges() == [(1, 1)]
     ahead = list(range(2, 2 + sim_cache.AHEAD_FRAMES))
@@ -324,7 +324,7 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     scene.frame_set(2)  # among them: waited for, then shown from the cache
     assert cache.ahead is None and cache.ranges() == [(1, ahead[-1])]
     # An edit that reaches frames being simulated ahead drops them with the stale cached ones.
-    scene.frame_set(ahead[-1] - sim_cache.AHEAD_MARGIN + 1)
+    scene.frame_set(ahead[-1] - cache.ahead_margin + 1)
     assert cache.ahead is not None and cache.ahead.frames[0] == ahead[-1] + 1
     fc = next(f for f in action_fcurves(obj.animation_data.action) if 'forearm.R"].rotation' in f.data_path)
     index = next(i for i, k in enumerate(fc.keyframe_points) if k.co[0] > 30)
@@ -360,3 +360,32 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     assert math.degrees(worst) < 1e-9  # runs split otherwise, and each continues the one before exactly
     sim_cache.clear()
     assert not [t for t in threading.enumerate() if t.name == "relaxed_hand_live_ahead" and t.is_alive()]
+
+
+def test_the_two_hands_start_their_runs_ahead_on_different_frames(built_file):
+    # Both hands dynamic, played on: each run ahead is planned on the main thread (the F-curves
+    # read for its frames), and the left hand starts its runs AHEAD_STAGGER frames sooner than
+    # the right, so that no frame plans both.
+    obj, scene, _ = dynamic_scene(built_file)
+    for h in obj.relaxed_hand.hands:
+        h.enabled, h.live_mode = True, "DYNAMIC"
+    sim_cache.clear()
+    started = {}
+    last = {}
+    for f in range(1, 121):
+        scene.frame_set(f)
+        for h in obj.relaxed_hand.hands:
+            cache = sim_cache.existing(obj, h)
+            job = cache.ahead if cache is not None else None
+            if job is not None and last.get(h.side) is not job:
+                started.setdefault(h.side, []).append(f)
+                last[h.side] = job
+    assert set(started) == {"left", "right"}
+    # The first runs start together, right after the start (which simulates its first frames in
+    # the handler); from then on the hands take turns.
+    assert started["left"][0] == started["right"][0] <= 3
+    later = {side: frames[1:] for side, frames in started.items()}
+    assert len(later["left"]) >= 2 and len(later["right"]) >= 2
+    assert not set(later["left"]) & set(later["right"]), started
+    margins = {h.side: sim_cache.existing(obj, h).ahead_margin for h in obj.relaxed_hand.hands}
+    assert margins["left"] - margins["right"] == sim_cache.AHEAD_STAGGER["left"] > 0

@@ -234,17 +234,19 @@ def _step_frames(cache, first, poses, read, end, after=None):
 
 
 def _simulate_ahead(cache, frame, read_direct, end):
-    """While the animation plays on from ``frame``: once fewer than AHEAD_MARGIN frames after it
-    are simulated, start simulating the next AHEAD_FRAMES in the background
+    """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
+    after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
+    the next AHEAD_FRAMES in the background
     (:func:`.sim_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
     the sub-frames the motion wants); never across a cut, which is left to the frame handler
     when it gets there."""
     if cache.ahead is not None:
         return
     run, last = cache.run_start.get(frame), frame
-    while last - frame < sim_cache.AHEAD_MARGIN and last + 1 in cache.states and cache.run_start.get(last + 1) == run:
-        last += 1  # at most AHEAD_MARGIN lookups a frame, however much is cached
-    if last >= end or last - frame >= sim_cache.AHEAD_MARGIN:
+    margin = cache.ahead_margin
+    while last - frame < margin and last + 1 in cache.states and cache.run_start.get(last + 1) == run:
+        last += 1  # at most ``margin`` lookups a frame, however much is cached
+    if last >= end or last - frame >= margin:
         return
     stop = min(last + sim_cache.AHEAD_FRAMES, end)
     poses = read_direct(list(range(last + 1, min(stop + 1, end) + 1)))

@@ -40,6 +40,11 @@ READ_AHEAD_FRAMES = 12
 # the handler-off playback with runs of 12 / 24 / 48 frames (the kinematic mode 1.63).
 AHEAD_FRAMES = 48
 AHEAD_MARGIN = AHEAD_FRAMES // 2
+# The left hand starts its runs this many frames sooner than the right, so that the two hands
+# of an armature plan their runs (read the F-curves, 10-15 ms a hand) on different frames and no
+# frame pays for both (measured paced at 24 fps: the worst frame after the start 34-40 ms with
+# both on one frame; see the README's *Measured figures*).
+AHEAD_STAGGER = {"left": AHEAD_FRAMES // 4, "right": 0}
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
@@ -63,6 +68,7 @@ class HandCache:
     # The simulation the background runs use, one run at a time (a run starts only once the one
     # before was collected), never the main thread's: made once, so a run sets up no MuJoCo data.
     ahead_sim: object = None
+    ahead_margin: int = AHEAD_MARGIN  # a run ahead starts once fewer frames than this are left
 
     def time(self, frame):
         return frame / self.fps
@@ -175,7 +181,8 @@ def cache_for(obj, hand, km, fps):
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
         if cache is not None:
             _wait(cache)  # no run outlives its cache
-        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand, km.lookup))
+        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand, km.lookup),
+                          ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
         if key in _CACHES:
             cache.note = "The model or the frame rate changed: simulating again."
         _CACHES[key] = cache
