@@ -8,6 +8,7 @@ simulated second.  The step is the module's constant; it is set for each run her
 """
 
 import contextlib
+import dataclasses
 import math
 import time
 
@@ -61,18 +62,26 @@ def _resting_on_limit(hand):
     return float(np.degrees(np.max(np.maximum(lo - Q[-1], Q[-1] - hi))))
 
 
+def _fresh(hand):
+    """The same tuned hand without its compiled MuJoCo models: a tuned hand compiles each model
+    once and keeps it (:meth:`TunedHand.compiled`), with the step in force then, so a hand
+    simulated at another step must compile its models again under that step."""
+    return dataclasses.replace(hand)
+
+
 def timestep_benchmarks():
-    hands = {passive: core.tune(core.default_hand("right"), passive=passive) for passive in ("physiological", "paper")}
-    hand = hands["physiological"]
+    tuned = {passive: core.tune(core.default_hand("right"), passive=passive) for passive in ("physiological", "paper")}
     cases = shots()
     reference = {}
     with internal_step(REFERENCE_S):
+        hand = _fresh(tuned["physiological"])
         for name, (t, p, q) in cases.items():
             reference[name] = core.simulate(hand, t, p, q)
     out = {"shipped_step_ms": mjcf.TIMESTEP * 1e3, "reference_step_ms": REFERENCE_S * 1e3}
     for dt in (REFERENCE_S,) + STEPS_S:
         row = {}
         with internal_step(dt):
+            hand, paper = _fresh(tuned["physiological"]), _fresh(tuned["paper"])
             for name, (t, p, q) in cases.items():
                 begin = time.perf_counter()
                 Q = core.simulate(hand, t, p, q)
@@ -81,7 +90,7 @@ def timestep_benchmarks():
                              "realtime_factor": float((t[-1] - t[0]) / seconds)}
             row["relaxation_s"] = {test: relaxation_time(hand, test)
                                    for test in ("wrist_flexion", "wrist_deviation", "fingers")}
-            row["paper_model_past_range_at_rest_deg"] = _resting_on_limit(hands["paper"])
+            row["paper_model_past_range_at_rest_deg"] = _resting_on_limit(paper)
         out[f"{dt * 1e3:g}_ms"] = row
     return out
 
