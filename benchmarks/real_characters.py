@@ -65,7 +65,7 @@ def _work_counts(obj):
     return counts
 
 
-def real_character_benchmarks(rounds=3):
+def real_character_benchmarks(rounds=5):
     import bpy
 
     from relaxed_hand_addon import api
@@ -83,7 +83,7 @@ def real_character_benchmarks(rounds=3):
         rigs = [(label, source if unit == 1.0 and scale == 1.0 else
                  variant_rig(source, label[:20], unit_scale=unit, object_scale=scale)) for label, unit, scale in VARIANTS]
         api.build(source, hands="right", force=True)  # the first build of a session pays one-off costs
-        for _ in range(rounds):  # alternating, the best of each: this machine's speed drifts by 40 %
+        for _ in range(rounds):  # alternating, the best of each: this machine's speed drifts by 40 % and more
             for label, obj in rigs:
                 try:
                     res = api.build(obj, hands="right", force=True)  # a copied object brings its models
