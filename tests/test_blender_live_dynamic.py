@@ -316,12 +316,17 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     obj, scene, hand = dynamic_scene(built_file)
     scene.frame_set(1)
     cache = sim_cache.existing(obj, hand)
-    # At a simulated frame with fewer than the margin (AHEAD_MARGIN) simulated after it, the next
-    # AHEAD_FRAMES run in a thread of their own while the animation plays on.
+    # A (re)start sets the next READ_AHEAD_FRAMES simulating in a thread of their own at once.
     assert cache.ranges() == [(1, 1)]
-    ahead = list(range(2, 2 + sim_cache.AHEAD_FRAMES))
-    assert cache.ahead is not None and cache.ahead.frames == ahead
-    scene.frame_set(2)  # among them: waited for, then shown from the cache
+    first = list(range(2, 2 + sim_cache.READ_AHEAD_FRAMES))
+    assert cache.ahead is not None and cache.ahead.frames == first
+    # Frame 2 is among them: waited for, then shown from the cache; at a simulated frame with
+    # fewer than the margin (AHEAD_MARGIN) simulated after it, the next AHEAD_FRAMES run in the
+    # background while the animation plays on.
+    scene.frame_set(2)
+    ahead = list(range(first[-1] + 1, first[-1] + 1 + sim_cache.AHEAD_FRAMES))
+    assert cache.ranges() == [(1, first[-1])] and cache.ahead is not None and cache.ahead.frames == ahead
+    sim_cache.collect(cache)
     assert cache.ahead is None and cache.ranges() == [(1, ahead[-1])]
     # An edit that reaches frames being simulated ahead drops them with the stale cached ones.
     scene.frame_set(ahead[-1] - cache.ahead_margin + 1)
@@ -354,7 +359,7 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
         return {f: c.states[f].q.copy() for f in range(1, 121)}
 
     background = played()
-    monkeypatch.setattr(live, "_simulate_ahead", lambda *args: None)
+    monkeypatch.setattr(live, "_simulate_ahead", lambda *args, **kwargs: None)
     itself = played()
     worst = max(float(np.max(np.abs(background[f] - itself[f]))) for f in itself)
     assert math.degrees(worst) < 1e-9  # runs split otherwise, and each continues the one before exactly
@@ -381,10 +386,10 @@ def test_the_two_hands_start_their_runs_ahead_on_different_frames(built_file):
                 started.setdefault(h.side, []).append(f)
                 last[h.side] = job
     assert set(started) == {"left", "right"}
-    # The first runs start together, right after the start (which simulates its first frames in
-    # the handler); from then on the hands take turns.
-    assert started["left"][0] == started["right"][0] <= 3
-    later = {side: frames[1:] for side, frames in started.items()}
+    # The first runs start together: a short one at the start (frame 1), the first long one at
+    # the next frame; from then on the hands take turns.
+    assert started["left"][:2] == started["right"][:2] == [1, 2]
+    later = {side: frames[2:] for side, frames in started.items()}
     assert len(later["left"]) >= 2 and len(later["right"]) >= 2
     assert not set(later["left"]) & set(later["right"]), started
     margins = {h.side: sim_cache.existing(obj, h).ahead_margin for h in obj.relaxed_hand.hands}

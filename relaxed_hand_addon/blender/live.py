@@ -233,10 +233,10 @@ def _step_frames(cache, first, poses, read, end, after=None):
     return out
 
 
-def _simulate_ahead(cache, frame, read_direct, end):
+def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES):
     """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
     after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
-    the next AHEAD_FRAMES in the background
+    the next ``count`` (AHEAD_FRAMES) in the background
     (:func:`.sim_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
     the sub-frames the motion wants); never across a cut, which is left to the frame handler
     when it gets there."""
@@ -248,7 +248,7 @@ def _simulate_ahead(cache, frame, read_direct, end):
         last += 1  # at most ``margin`` lookups a frame, however much is cached
     if last >= end or last - frame >= margin:
         return
-    stop = min(last + sim_cache.AHEAD_FRAMES, end)
+    stop = min(last + count, end)
     poses = read_direct(list(range(last + 1, min(stop + 1, end) + 1)))
     if poses is None:
         return
@@ -341,6 +341,10 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         if F != start:
             cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "
                           f"resimulate); play from frame {start} for the bake's motion.")
+        if can_read and not rendering:
+            # The next few frames in the background at once: played on right away, the next
+            # frame finds them done (or nearly), instead of simulating them in the handler.
+            _simulate_ahead(cache, F, read_direct, end, count=sim_cache.READ_AHEAD_FRAMES)
     return state.q
 
 
