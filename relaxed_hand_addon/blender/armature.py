@@ -403,13 +403,21 @@ def set_basis(pb, quat):
     setattr(pb, prop, values)
 
 
+def _continuous(quat, current):
+    """``quat`` (w, x, y, z) as a tuple, its sign flipped where that keeps it on the side of the
+    ``current`` quaternion's (what is there), so nothing interpolates the long way round."""
+    w, x, y, z = quat
+    a, b, c, d = current
+    if w * a + x * b + y * c + z * d < 0.0:
+        return -w, -x, -y, -z
+    return w, x, y, z
+
+
 def _basis_values(pb, quat):
     """(property name, values) that put Quaternion ``quat`` into a pose bone in its rotation mode."""
     mode = pb.rotation_mode
     if mode == "QUATERNION":
-        if quat.dot(pb.rotation_quaternion) < 0:
-            quat = -quat  # keep the sign continuous with what is there
-        return "rotation_quaternion", tuple(quat)
+        return "rotation_quaternion", _continuous(quat, pb.rotation_quaternion)
     if mode == "AXIS_ANGLE":
         axis, angle = quat.to_axis_angle()
         return "rotation_axis_angle", (angle, axis[0], axis[1], axis[2])
@@ -437,11 +445,7 @@ def write_bases(obj, bases):
             # The raw array read and written in place (no mathutils wrapper per bone: half the
             # cost of a hand's write), the sign kept continuous with what is there.
             raw = pb.path_resolve("rotation_quaternion", False)
-            w, x, y, z = quat
-            a, b, c, d = raw
-            if w * a + x * b + y * c + z * d < 0.0:
-                w, x, y, z = -w, -x, -y, -z
-            raw.foreach_set((w, x, y, z))
+            raw.foreach_set(_continuous(quat, raw))
             continue
         prop, values = _basis_values(pb, quat)
         pb.path_resolve(prop, False).foreach_set(values)

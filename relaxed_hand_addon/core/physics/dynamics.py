@@ -186,6 +186,12 @@ LIMIT_OVERSHOOT_RAD = math.radians(0.4)
 MAX_SUBSTEPS = 8
 
 
+def limit_overshoot(q, lo, hi):
+    """How far (radians) the joint deepest past its range ``lo``..``hi`` is, over all the rows of
+    ``q`` (negative when every joint is inside its range)."""
+    return float(np.max(np.maximum(lo - q, q - hi)))
+
+
 def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None, record_frames=False):
     """Simulate the hand with the forearm on a prescribed trajectory.
 
@@ -201,7 +207,7 @@ def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None,
     while True:
         result = _run_driven(hand, times, positions, quaternions, preroll, initial_q, record_frames, substeps)
         q = result[1] if record_frames else result[0]
-        overshoot = float(np.max(np.maximum(lo - q, q - hi)))
+        overshoot = limit_overshoot(q, lo, hi)
         if overshoot <= LIMIT_OVERSHOOT_RAD or substeps >= MAX_SUBSTEPS:
             return result
         substeps *= 2

@@ -33,7 +33,8 @@ import numpy as np
 from ..errors import SimulationError, TrajectoryError
 from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
 from ..steps import run_to_end
-from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, validate_trajectory
+from .dynamics import (LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, limit_overshoot,
+                       validate_trajectory)
 
 # Where the forearm's motion changes faster than this from one frame to the next, its path
 # inside the frame is read at sub-frames (see the module's doc for the measurement).
@@ -255,9 +256,8 @@ class LiveSim:
 
     def _drive(self, substeps):
         if substeps not in self._drives:
-            # A finer drive is the same model at a shorter step: copied from the first one.
-            base = self._drives.get(1)
-            self._drives[substeps] = ForearmDrive(self.hand, substeps, base.sim.model if base else None)
+            # A finer drive is the same model at a shorter step (each copies the hand's compiled one).
+            self._drives[substeps] = ForearmDrive(self.hand, substeps)
         return self._drives[substeps]
 
     def start(self, time, position, rotation, q=None):
@@ -334,7 +334,7 @@ class LiveSim:
             for m, (qpos, qvel, q_hist, warm) in enumerate(ran):
                 t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
                 substeps = 1
-                over = float(np.max(np.maximum(lo - q_hist, q_hist - hi)))
+                over = limit_overshoot(q_hist, lo, hi)
                 while over > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
                     # A joint flung past its limit: this segment again at a finer step (see
                     # dynamics), straight at the one that should keep it within the bound.
@@ -345,7 +345,7 @@ class LiveSim:
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
                     (qpos, qvel, q_hist, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
                                                                  (t1 - t0) / n)
-                    over = float(np.max(np.maximum(lo - q_hist, q_hist - hi)))
+                    over = limit_overshoot(q_hist, lo, hi)
                 state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False,
                                   warm)
                 out.append(state)
