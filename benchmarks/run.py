@@ -97,10 +97,29 @@ def realtime_factor(hand, seconds=10.0):
     return seconds / timed(lambda: core.simulate(hand, t, 0.26 * R[:, :, 0], matrix_to_quat(R)), repeat=3)
 
 
+def _as_fixed_tendons(xml, springs):
+    """The driven hand's MJCF with its passive actuators (and their tendons) replaced by the same
+    springs as fixed tendons with two-value springlength dead bands (the realisation before)."""
+    import re
+
+    from relaxed_hand_addon.core.hand.dofs import DOF_NAMES
+
+    tendons = []
+    for i, name in enumerate(DOF_NAMES):
+        partner = "" if springs.coupling[i] == 0.0 else (
+            f'<joint joint="{DOF_NAMES[int(springs.partner[i])]}" coef="{float(springs.coupling[i])!r}"/>')
+        for j, k in enumerate(springs.stiffness[i]):
+            if k > 0.0 and not (j == 0 and not partner):
+                tendons.append(f'<fixed stiffness="{float(k)!r}" springlength="{float(springs.lower[i, j])!r} '
+                               f'{float(springs.upper[i, j])!r}"><joint joint="{name}" coef="1"/>{partner}</fixed>')
+    xml = re.sub(r'<general name="passive_[^>]*/>', "", re.sub(r"<tendon>.*?</tendon>", "", xml, flags=re.S))
+    return xml.replace("<actuator>", "<tendon>" + "".join(tendons) + "</tendon><actuator>", 1)
+
+
 def step_costs():
     """Microseconds per MuJoCo step (mjcf.TIMESTEP) of the driven hand: the paper's joint springs, the
-    physiological law as fixed tendons (what the add-on uses), and the same law as a Python
-    mjcb_passive callback (the alternative the tendons replace)."""
+    physiological law as joint springs and clamped passive actuators (what the add-on uses), the same
+    springs as fixed tendons, and the law as a Python mjcb_passive callback."""
     import mujoco
 
     from relaxed_hand_addon.core.hand import mjcf
@@ -122,9 +141,16 @@ def step_costs():
     def passive(model, data):
         data.qfrc_passive[vadr] += springs.torques(data.qpos[qadr][None])[0]
 
+    actuated = mjcf.compile_model(phys.mjcf("free"))
+    tendons = mjcf.compile_model(_as_fixed_tendons(phys.mjcf("free"), springs))
     out = {"paper_joint_springs_us": per_step(mjcf.compile_model(paper.mjcf("free"))),
-           "physiological_tendons_us": per_step(mjcf.compile_model(phys.mjcf("free"))),
-           "tendons": int(mjcf.compile_model(phys.mjcf("free")).ntendon)}
+           "physiological_actuators_us": [], "physiological_fixed_tendons_us": [],
+           "passive_actuators": int(actuated.nu - 6), "fixed_tendons_instead": int(tendons.ntendon)}
+    for _ in range(5):  # alternating, the median of each: this machine's speed drifts
+        out["physiological_actuators_us"].append(per_step(actuated))
+        out["physiological_fixed_tendons_us"].append(per_step(tendons))
+    for key in ("physiological_actuators_us", "physiological_fixed_tendons_us"):
+        out[key] = float(np.median(out[key]))
     mujoco.set_mjcb_passive(passive)
     try:
         out["physiological_python_callback_us"] = per_step(plain)

@@ -82,7 +82,7 @@ def test_law_stiffens_toward_both_range_ends(physio_right):
 
 def test_passive_torques_of_statics_equal_mujocos(physio_right):
     """The twin of test_batched_statics_match_mujoco for the passive law: the statics'
-    springs and MuJoCo's tendons and joint springs give the same joint torques."""
+    springs and MuJoCo's joint springs and passive actuators give the same joint torques."""
     model = mjcf.compile_model(physio_right.mjcf("fixed"))
     data = mujoco.MjData(model)
     qadr, vadr = mjcf.dof_qpos_addresses(model), mjcf.dof_qvel_addresses(model)
@@ -94,13 +94,14 @@ def test_passive_torques_of_statics_equal_mujocos(physio_right):
         data.qpos[qadr] = q
         data.qvel[:] = 0
         mujoco.mj_forward(model, data)
-        assert np.allclose(springs.torques(q[None])[0], data.qfrc_spring[vadr], atol=1e-12)
+        passive = data.qfrc_spring[vadr] + data.qfrc_actuator[vadr]  # the fixed forearm has no drive
+        assert np.allclose(springs.torques(q[None])[0], passive, rtol=1e-7, atol=1e-12)  # MJCF: 9 digits
         # and the energy the statics minimise has the springs' torques as its gradient
         h = 1e-7
         for k in (DOF_INDEX["wrist_flexion"], DOF_INDEX["index_pip_flexion"]):
             e = np.eye(23)[k] * h
             fd = (springs.energy((q + e)[None]) - springs.energy((q - e)[None]))[0] / (2 * h)
-            assert fd == pytest.approx(-data.qfrc_spring[vadr][k], abs=1e-7)
+            assert fd == pytest.approx(-passive[k], abs=1e-7)
 
 
 def _sphere(step_deg):

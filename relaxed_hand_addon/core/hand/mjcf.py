@@ -5,7 +5,7 @@ middle, distal phalanx of each finger), one hinge joint per DOF named as in
 ``DOF_NAMES``; each body frame has x along its segment and z on its dorsal
 side, so flexion is always +y.  Joint ``stiffness``/``springref``/``damping``
 are exactly the PD terms of the paper's eq. 1; the physiological law is a set
-of fixed tendons instead (see physics/passive.py).  Self-contact is off: the
+of clamped affine actuators instead (see physics/passive.py).  Self-contact is off: the
 paper's model has none and the joint limits keep fingers apart.
 """
 
@@ -93,7 +93,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     is turned instead of the arm).  ``forearm="free"``: a heavy free "drive"
     body carries the hand so that the arm's accelerations reach it.
     ``springs``: the physiological passive law (:class:`..physics.passive.TendonSprings`)
-    as fixed tendons; the joints then carry no spring of their own.
+    as actuators without control (after the drive's six servos); the joints then carry no
+    spring of their own but the law's first where tenodesis couples nothing.
     """
     validate(geometry)
     if limit_mode not in LIMIT_MODES:
@@ -191,6 +192,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         ]
     else:
         raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
+    tendons, passive = springs.mjcf_elements(DOF_NAMES) if springs is not None else ([], [])
+    drive = _drive_actuators() if forearm == "free" else []
     return "\n".join(
         [
             f'<mujoco model="relaxed_hand_{g.side}">',
@@ -208,8 +211,9 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             "<worldbody>",
             *world,
             "</worldbody>",
-            *(["<tendon>", *springs.mjcf_tendons(DOF_NAMES), "</tendon>"] if springs is not None else []),
-            *(_drive_actuators() if forearm == "free" else []),
+            *(["<tendon>", *tendons, "</tendon>"] if tendons else []),
+            # The drive's servos first: a run's controls are ctrl[0:6].
+            *(["<actuator>", *drive, *passive, "</actuator>"] if drive or passive else []),
             "</mujoco>",
         ]
     )
@@ -222,7 +226,7 @@ def _drive_actuators():
     carries the feed-forward (mass x acceleration + kv x target velocity, in the target frame),
     so the whole drive runs inside MuJoCo's step, and implicitfast takes its damping implicitly."""
     kp, kv = DRIVE_BANDWIDTH**2, 2.0 * DRIVE_BANDWIDTH
-    lines = ["<actuator>"]
+    lines = []
     for i, name in enumerate(DRIVE_ACTUATORS):
         gear = [0.0] * 6
         gear[i] = 1.0
@@ -231,7 +235,6 @@ def _drive_actuators():
             f'<general name="{name}" site="drive" refsite="drive_target" gear="{_fmt(gear)}" gainprm="1" '
             f'biastype="affine" biasprm="0 {-scale * kp:.9g} {-scale * kv:.9g}"/>'
         )
-    lines.append("</actuator>")
     return lines
 
 

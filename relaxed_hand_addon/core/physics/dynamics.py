@@ -186,10 +186,15 @@ LIMIT_OVERSHOOT_RAD = math.radians(0.4)
 MAX_SUBSTEPS = 8
 
 
+def row_overshoots(q, lo, hi):
+    """How far (radians) the joint deepest past its range ``lo``..``hi`` is in each row of ``q``
+    (negative where every joint is inside its range)."""
+    return np.max(np.maximum(lo - q, q - hi), axis=-1)
+
+
 def limit_overshoot(q, lo, hi):
-    """How far (radians) the joint deepest past its range ``lo``..``hi`` is, over all the rows of
-    ``q`` (negative when every joint is inside its range)."""
-    return float(np.max(np.maximum(lo - q, q - hi)))
+    """:func:`row_overshoots` over all the rows of ``q`` at once."""
+    return float(np.max(row_overshoots(q, lo, hi)))
 
 
 def run_driven(hand, times, positions, quaternions, preroll=0.0, initial_q=None, record_frames=False):
@@ -228,21 +233,34 @@ class ForearmDrive:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, substeps=1, model=None):
-        self.sim = sim = HandSim(hand, forearm="free", model=model)
-        m = sim.model
+    def __init__(self, hand, substeps=1, model=None, shared=None):
+        """``shared``: a drive of the same hand whose MuJoCo model, data and rollout runner this
+        one uses at its own step (every run sets the step and the limits' time constant), so a
+        finer drive costs no model copy and continues from whatever state the data holds."""
         self.substeps = substeps
         self.dt = mjcf.TIMESTEP / substeps
-        if substeps > 1:
-            m.opt.timestep = self.dt
-            m.jnt_solref[:, 0] = np.minimum(m.jnt_solref[:, 0], 2 * self.dt)
+        if shared is not None:
+            self.sim, self._base_solref, self._nstate = shared.sim, shared._base_solref, shared._nstate
+            self._runner = shared._runner
+        else:
+            self.sim = HandSim(hand, forearm="free", model=model)
+            self._base_solref = self.sim.model.jnt_solref[:, 0].copy()
+            self._nstate = mujoco.mj_stateSize(self.sim.model, self.STATE_SPEC)
+            self._runner = [None]  # MuJoCo's rollout runner, made on the first run (no threads)
+        m = self.sim.model
+        # The limits as stiff as the step allows (time constant 2 dt, see mjcf.LIMIT_SOLREF).
+        self._solref = np.minimum(self._base_solref, 2 * self.dt)
+        self._set_step(self.dt)
         self.body = m.body("forearm").id
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
         self.kv = 2.0 * DRIVE_BANDWIDTH
-        self._nstate = mujoco.mj_stateSize(m, self.STATE_SPEC)
-        if mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13 or m.nu != 6:
+        if m.nu < 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != m.nu + 7 or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]:
             raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
-        self._rollout = None  # MuJoCo's rollout runner, made on the first run (no threads)
+
+    def _set_step(self, timestep):
+        m = self.sim.model
+        m.opt.timestep = timestep
+        m.jnt_solref[:, 0] = self._solref
 
     def place(self, pos, R, vel, omega, q):
         """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
@@ -324,15 +342,14 @@ class ForearmDrive:
         the data's state; the data holds the last afterwards."""
         sim = self.sim
         m, d = sim.model, sim.data
-        if timestep is not None:
-            m.opt.timestep = timestep
+        self._set_step(self.dt if timestep is None else timestep)
         n = len(controls)
         if sim._k_lim is None:
             return self._rollout_states(controls)
         # The paper's penalty limits are torques read from the state: one step at a time.
         qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
         for k in range(n):
-            d.ctrl[:] = controls[k, 0:6]
+            d.ctrl[0:6] = controls[k, 0:6]
             d.mocap_pos[0] = controls[k, 6:9]
             d.mocap_quat[0] = controls[k, 9:13]
             sim.apply_penalty()
@@ -348,13 +365,18 @@ class ForearmDrive:
 
         m, d = self.sim.model, self.sim.data
         n = len(controls)
-        if self._rollout is None:
-            self._rollout = rollout.Rollout(nthread=0)
+        if m.nu > 6:
+            # The rollout sets every actuator's control: the passive law's (no gain) get zero.
+            full = np.zeros((n, m.nu + 7))
+            full[:, 0:6], full[:, m.nu:] = controls[:, 0:6], controls[:, 6:13]
+            controls = full
+        if self._runner[0] is None:
+            self._runner[0] = rollout.Rollout(nthread=0)
         initial = np.empty((1, self._nstate))
         mujoco.mj_getState(m, d, initial[0], self.STATE_SPEC)
         warm = d.qacc_warmstart.reshape(1, -1).copy()
         states = np.empty((1, n, self._nstate))
-        self._rollout.rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
+        self._runner[0].rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
                               skip_checks=True, nstep=n, initial_warmstart=warm, state=states,
                               sensordata=np.empty((1, n, 0)), chunk_size=1)
         # FULLPHYSICS lays the state out as time, qpos, qvel, ...

@@ -15,19 +15,25 @@ moves by ``-c`` per unit of wrist flexion, and the wrist feels ``c M`` back
 (the coupling is one tendon crossing both joints, so it has a potential and
 the hand stays conservative).
 
-MuJoCo applies no nonlinear joint spring natively, and a Python passive
-callback triples the step's cost, so the law is realised exactly as MuJoCo
-applies it: as a sum of **fixed tendons** (length ``L = theta + c psi``), each
-a linear spring with a two-value ``springlength`` dead band (one-sided but for
-the first, and that one a plain joint spring where no tenodesis couples the
-joint).  Their stiffnesses add up to a stiffness that steps through the double
-exponential's own values at ``KNOTS_PER_SIDE`` + 1 evenly spaced knots per
-side: K0 from the rest angle, the curve's stiffness at each knot from there
-on, R K0 from the range end on (the moment is piecewise linear, its potential
-piecewise quadratic).  Measured: 150 tendons cost a step about 13 us
-(276, with five knots and no joint springs, 26 us).  The statics use the very same
-springs (:class:`TendonSprings`: energy, gradient, Hessian), so the relaxed
-pose of the lookup and of the simulation is the same pose.
+MuJoCo's joint springs are linear (4.0's polynomial stiffness is smooth, not
+this law), and a Python passive callback triples the step's cost, so the law
+is realised exactly as MuJoCo applies it: as a sum of linear springs on the
+length ``L = theta + c psi``, one-sided but for the first (a plain joint
+spring where no tenodesis couples the joint).  Their stiffnesses add up to a
+stiffness that steps through the double exponential's own values at
+``KNOTS_PER_SIDE`` + 1 evenly spaced knots per side: K0 from the rest angle,
+the curve's stiffness at each knot from there on, R K0 from the range end on
+(the moment is piecewise linear, its potential piecewise quadratic).  Each
+one-sided spring is an actuator without control whose affine bias is the
+spring's force, clamped to zero on its dead side by its force range; L is the
+joint itself, or one fixed tendon per coupled joint.  Measured (callgrind, the
+fast dance of benchmarks/real_characters.py): 4 % fewer instructions per step
+than the same springs as 150 fixed tendons with ``springlength`` dead bands
+(their Jacobians and spring-damper pass cost more than 150 actuators on the
+joints and 12 tendons); either way the springs are about a third of the
+step.  The statics use the
+very same springs (:class:`TendonSprings`: energy, gradient, Hessian), so the
+relaxed pose of the lookup and of the simulation is the same pose.
 """
 
 from dataclasses import dataclass
@@ -56,7 +62,7 @@ def exponents(rest, ranges, end_ratios):
 
 @dataclass(frozen=True)
 class TendonSprings:
-    """Passive springs as MuJoCo applies fixed-tendon springs, in blocks of one DOF each.
+    """Passive springs as MuJoCo applies them (:meth:`mjcf_elements`), in blocks of one DOF each.
 
     Spring j of DOF i has length ``L = q_i + coupling_i q_{partner_i}``,
     stiffness ``stiffness[i, j]`` and dead band ``[lower[i, j], upper[i, j]]``:
@@ -81,7 +87,7 @@ class TendonSprings:
         return np.where(above, over, 0.0) + np.where(below, under, 0.0), above | below
 
     def _torques(self, F):
-        """Joint torques (N,23) from the blocks' tendon forces F (N,23)."""
+        """Joint torques (N,23) from the blocks' spring forces F (N,23) along their lengths L."""
         torques = -F
         coupled = np.nonzero(self.coupling)[0]
         if len(coupled):
@@ -89,7 +95,7 @@ class TendonSprings:
         return torques
 
     def block_forces(self, q):
-        """(N,23): each block's tendon force (its springs summed; positive = pulls L down)."""
+        """(N,23): each block's force along L (its springs summed; positive = pulls L down)."""
         return np.sum(self.stiffness * self._stretch(q)[0], axis=2)
 
     def block_stiffness(self, q):
@@ -102,7 +108,7 @@ class TendonSprings:
         return 0.5 * np.sum(self.stiffness * stretch * stretch, axis=(1, 2))
 
     def torques(self, q):
-        """Passive joint torques (N,23) (what MuJoCo's qfrc_spring holds)."""
+        """Passive joint torques (N,23) (MuJoCo's qfrc_spring plus the passive actuators' qfrc_actuator)."""
         return self._torques(self.block_forces(q))
 
     def evaluate(self, q):
@@ -131,23 +137,38 @@ class TendonSprings:
         plain = self.coupling == 0.0
         return np.where(plain, self.stiffness[:, 0], 0.0), np.where(plain, self.lower[:, 0], 0.0)
 
-    def mjcf_tendons(self, dof_names):
-        """``<fixed>`` tendon elements (MJCF) for the springs :meth:`joint_springs` leaves."""
-        out = []
+    def mjcf_elements(self, dof_names):
+        """MJCF for the springs :meth:`joint_springs` leaves: (``<fixed>`` tendons, ``<general>``
+        actuators).  Each spring is one actuator with no control (gain 0) and an affine bias, the
+        spring's force ``-k (L - end)``; a one-sided spring's force range clamps it to zero on the
+        dead band's side, which is what the dead band does.  L is the joint angle itself where no
+        tenodesis couples the joint, else one fixed tendon per coupled joint (``q + c psi``) that
+        all its springs pull.  Written at full precision: the statics' torques are these to
+        rounding."""
+        tendons, actuators = [], []
         for i, name in enumerate(dof_names):
+            coupled = self.coupling[i] != 0.0
+            if coupled:
+                partner = dof_names[int(self.partner[i])]
+                tendons.append(f'<fixed name="passive_{name}"><joint joint="{name}" coef="1"/>'
+                               f'<joint joint="{partner}" coef="{float(self.coupling[i])!r}"/></fixed>')
+                transmission = f'tendon="passive_{name}"'
+            else:
+                transmission = f'joint="{name}"'
             for j in range(self.stiffness.shape[1]):
                 k = float(self.stiffness[i, j])
-                if k <= 0.0 or (j == 0 and self.coupling[i] == 0.0):
+                if k <= 0.0 or (j == 0 and not coupled):
                     continue
-                partner = ""
-                if self.coupling[i] != 0.0:
-                    partner = f'<joint joint="{dof_names[int(self.partner[i])]}" coef="{float(self.coupling[i]):.9g}"/>'
-                out.append(
-                    f'<fixed name="passive_{name}_{j}" stiffness="{k:.9g}" '
-                    f'springlength="{float(self.lower[i, j]):.9g} {float(self.upper[i, j]):.9g}">'
-                    f'<joint joint="{name}" coef="1"/>{partner}</fixed>'
-                )
-        return out
+                lo, hi = float(self.lower[i, j]), float(self.upper[i, j])
+                if lo <= -FAR:  # pulls down above ``hi`` only
+                    end, clamp = hi, ' forcelimited="true" forcerange="-1e30 0"'
+                elif hi >= FAR:  # pushes up below ``lo`` only
+                    end, clamp = lo, ' forcelimited="true" forcerange="0 1e30"'
+                else:  # the two-sided first spring (dead band [r, r])
+                    end, clamp = lo, ""
+                actuators.append(f'<general name="passive_{name}_{j}" {transmission} gainprm="0" biastype="affine" '
+                                 f'biasprm="{k * end!r} {-k!r} 0"{clamp}/>')
+        return tendons, actuators
 
 
 def knots(span):

@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import SimulationError, TrajectoryError
 from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
 from ..steps import run_to_end
-from .dynamics import (LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, limit_overshoot,
+from .dynamics import (LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, row_overshoots,
                        validate_trajectory)
 
 # Where the forearm's motion changes faster than this from one frame to the next, its path
@@ -168,8 +168,8 @@ def _segment_targets(n, h, y0, y1, d0, d1):
     ddy = (curve @ Y) / (h * h)[:, None, None]
     K = len(h)
     quat, rate = y[..., 3:], dy[..., 3:]
-    unit = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    unit *= np.where(unit[..., :1] < 0, -1.0, 1.0)  # w >= 0, as matrix_to_quat gives
+    # Unit, with w >= 0 as matrix_to_quat gives.
+    unit = quat * (np.copysign(1.0, quat[..., :1]) / np.sqrt(np.einsum("...i,...i->...", quat, quat))[..., None])
     omega = _omega(quat.reshape(-1, 4), rate.reshape(-1, 4)).reshape(K, n + 1, 3)
     step = (h / n)[:, None]
     alpha = np.empty_like(omega)  # d omega / dt: central differences, one-sided at the ends
@@ -182,14 +182,17 @@ def _segment_targets(n, h, y0, y1, d0, d1):
 
 def _omega(quat, rate):
     """World angular velocity of the normalised quaternion path (rows of quat, d quat/dt)."""
-    norm = np.linalg.norm(quat, axis=1, keepdims=True)
+    norm = np.sqrt(np.einsum("ij,ij->i", quat, quat))[:, None]
     n = quat / norm
-    nd = (rate - n * np.sum(n * rate, axis=1, keepdims=True)) / norm
+    nd = (rate - n * np.einsum("ij,ij->i", n, rate)[:, None]) / norm
     w, v = n[:, :1], -n[:, 1:]  # conj(n)
     dw, dv = nd[:, :1], nd[:, 1:]
-    # vector part of nd * conj(n)
-    vec = dw * v + w * dv + np.cross(dv, v)
-    return 2.0 * vec
+    # vector part of nd * conj(n); the cross product by components (np.cross costs 60 us a call)
+    cross = np.empty_like(dv)
+    cross[:, 0] = dv[:, 1] * v[:, 2] - dv[:, 2] * v[:, 1]
+    cross[:, 1] = dv[:, 2] * v[:, 0] - dv[:, 0] * v[:, 2]
+    cross[:, 2] = dv[:, 0] * v[:, 1] - dv[:, 1] * v[:, 0]
+    return 2.0 * (dw * v + w * dv + cross)
 
 
 def _segments(state, points):
@@ -252,12 +255,13 @@ class LiveSim:
         self.guess = guess if hand.passive == "physiological" else None
         self._drives = {}
         self.ranges = np.asarray(hand.ranges, dtype=float)
-        self._last = None  # (drive, state) the drive's MuJoCo data holds now: no restore needed
+        self._last = None  # the state the drives' MuJoCo data holds now: no restore needed
 
     def _drive(self, substeps):
         if substeps not in self._drives:
-            # A finer drive is the same model at a shorter step (each copies the hand's compiled one).
-            self._drives[substeps] = ForearmDrive(self.hand, substeps)
+            # A finer drive is the same model and data at a shorter step.
+            self._drives[substeps] = ForearmDrive(self.hand, substeps,
+                                                  shared=None if substeps == 1 else self._drive(1))
         return self._drives[substeps]
 
     def start(self, time, position, rotation, q=None):
@@ -278,7 +282,7 @@ class LiveSim:
         qpos, qvel = drive.state()
         state = LiveState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
                           np.zeros(3), np.zeros(4), None, True)
-        self._last = (drive, state)
+        self._last = state
         return state
 
     def advance(self, state, time, position, rotation):
@@ -316,7 +320,6 @@ class LiveSim:
                 controls[k] = batch[j]
 
         out = []
-        lo, hi = self.ranges.T
         k = 0
         limit = RUN_SEGMENTS
         while k < len(segments):
@@ -331,10 +334,9 @@ class LiveSim:
                    and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12):
                 j += 1
             ran = self._simulate(drive, state, controls[k:j], length / steps[k])
-            for m, (qpos, qvel, q_hist, warm) in enumerate(ran):
+            for m, (qpos, qvel, q_end, over, warm) in enumerate(ran):
                 t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
                 substeps = 1
-                over = limit_overshoot(q_hist, lo, hi)
                 while over > LIMIT_OVERSHOOT_RAD and substeps < MAX_SUBSTEPS:
                     # A joint flung past its limit: this segment again at a finer step (see
                     # dynamics), straight at the one that should keep it within the bound.
@@ -343,20 +345,18 @@ class LiveSim:
                     n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
-                    (qpos, qvel, q_hist, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
-                                                                 (t1 - t0) / n)
-                    over = limit_overshoot(q_hist, lo, hi)
-                state = LiveState(t1, q_hist[-1].copy(), qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False,
-                                  warm)
+                    (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
+                                                                      (t1 - t0) / n)
+                state = LiveState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm)
                 out.append(state)
                 if substeps > 1:
-                    self._last = (self._drive(substeps), state)
+                    self._last = state
                     k += m + 1  # the rest of the run went on from the coarse segment: run it again
                     limit = 1
                     break
                 yield len(out)
             else:
-                self._last = (drive, state)  # the data holds the run's last state
+                self._last = state  # the data holds the run's last state
                 k = j
                 limit = min(RUN_SEGMENTS, 2 * limit)
                 continue
@@ -364,10 +364,12 @@ class LiveSim:
         return out
 
     def _simulate(self, drive, state, controls, step):
-        """[(qpos, qvel, DOF angles after each step, warm start or None)] of consecutive segments
-        (``controls``: one (n, 13) array each, all at ``step``) run in one go from ``state``; the
-        warm start is the last segment's (the data's once the run is done)."""
-        if self._last is None or self._last[0] is not drive or self._last[1] is not state:
+        """[(qpos, qvel, DOF angles at the end, overshoot, warm start or None)] of consecutive
+        segments (``controls``: one (n, 13) array each, all at ``step``) run in one go from
+        ``state``: the overshoot is how far past its range the deepest joint went in any of the
+        segment's steps (every step of the run in one pass),
+        the warm start is the last segment's (the data's once the run is done)."""
+        if self._last is not state:
             drive.restore(state.qpos, state.qvel, state.warmstart)
         self._last = None
         qpos_all, qvel_all = drive.run_states(np.concatenate(list(controls)), timestep=step)
@@ -375,11 +377,12 @@ class LiveSim:
         q_all = qpos_all[:, drive.sim.qadr]
         if not np.all(np.isfinite(q_all)):
             raise SimulationError("The live simulation produced non-finite joint angles.")
-        out, end = [], 0
-        for c in controls:
-            begin, end = end, end + len(c)
-            out.append((qpos_all[end - 1].copy(), qvel_all[end - 1].copy(), q_all[begin:end], None))
-        out[-1] = (*out[-1][:3], drive.sim.data.qacc_warmstart.copy())
+        lo, hi = self.ranges.T
+        ends = np.cumsum([len(c) for c in controls])
+        overs = np.maximum.reduceat(row_overshoots(q_all, lo, hi), ends - ends[0]).tolist()
+        out = [(qpos_all[e - 1].copy(), qvel_all[e - 1].copy(), q_all[e - 1].copy(), o, None)
+               for e, o in zip(ends.tolist(), overs)]
+        out[-1] = (*out[-1][:4], drive.sim.data.qacc_warmstart.copy())
         return out
 
 

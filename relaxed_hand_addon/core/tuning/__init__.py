@@ -150,7 +150,7 @@ def _physiological_law_report(hand, qd, slopes, sources):
         r_lo, r_hi = hand.end_ratios[i]
         law[n] = {
             "law": "double exponential about the rest angle, stiffening toward both range ends "
-                   "(fixed-tendon springs in MuJoCo)",
+                   "(piecewise-linear springs in MuJoCo: joint springs and clamped passive actuators)",
             "stiffness_N_m_per_rad": float(hand.stiffness[i]),
             "rest_deg": math.degrees(hand.set_points[i]),
             "set_point_deg": math.degrees(qd[i]),
