@@ -155,3 +155,33 @@ def test_together_stops_every_run_and_raises_the_first_error():
 def iter_result(value):
     yield 0.5
     return value
+
+
+def test_a_run_split_after_violent_frames_equals_one_run(physio_right):
+    """Violent frames are redone at finer steps on the base drive's own MuJoCo model and data
+    (each run sets its step and its limits' time constant): a run continued in the same
+    simulation after them equals one continued from the saved state in a fresh simulation, as
+    the live preview's runs, split otherwise than a bake's, must; no joint ends a frame more than
+    0.5 degree past its range."""
+    from relaxed_hand_addon.core.physics.stepping import LiveSim
+
+    t = np.arange(0.0, 1.5, 1.0 / 24.0)
+    # Thumb up, then a 25 rad/s turn about the forearm's axis stopped dead: fingers flung at their limits.
+    R = core.forearm_rotation(np.full_like(t, 0.2), np.clip((t - 0.4) * 25.0, 0.0, 6.0))
+    P = 0.26 * R[:, :, 0]
+    points = [(t[k], P[k], R[k]) for k in range(1, len(t))]
+    one = LiveSim(physio_right)
+    states = one.advance_points(one.start(t[0], P[0], R[0]), points)
+    assert max(one._drives) > 1  # some frames were redone at a finer step
+    assert one._drives[max(one._drives)].sim is one._drives[1].sim
+    lo, hi = np.asarray(physio_right.ranges).T
+    Q = np.array([s.q for s in states])
+    assert np.degrees(np.max(np.maximum(lo - Q, Q - hi))) < 0.5
+    k = int(np.searchsorted(t, 0.7))  # after the violent frames: the rest is calm
+    fresh = LiveSim(physio_right)
+    rest = np.array([s.q for s in fresh.advance_points(states[k - 1], points[k:])])
+    assert np.degrees(np.max(np.abs(rest - Q[k:]))) < 1e-6
+    # The last runs were at the base step: the shared model is back at its step and limits.
+    model, compiled = one._drives[1].sim.model, physio_right.compiled("free")
+    assert model.opt.timestep == pytest.approx(compiled.opt.timestep, rel=0.1)
+    assert np.array_equal(model.jnt_solref, compiled.jnt_solref)

@@ -248,8 +248,9 @@ class ForearmDrive:
             self._nstate = mujoco.mj_stateSize(self.sim.model, self.STATE_SPEC)
             self._runner = [None]  # MuJoCo's rollout runner, made on the first run (no threads)
         m = self.sim.model
-        # The limits as stiff as the step allows (time constant 2 dt, see mjcf.LIMIT_SOLREF).
-        self._solref = np.minimum(self._base_solref, 2 * self.dt)
+        # The limits as stiff as the step allows (time constant 2 dt, see mjcf.LIMIT_SOLREF); the
+        # base step runs on the compiled values themselves.
+        self._solref = self._base_solref if substeps == 1 else np.minimum(self._base_solref, 2 * self.dt)
         self._set_step(self.dt)
         self.body = m.body("forearm").id
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
