@@ -218,7 +218,7 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
             result.failed[hand.side] = str(exc)
             continue
         finally:
-            hand_cache.clear()  # a rebuilt hand gets a new key; drop decoded copies of the old one
+            hand_cache.clear(obj)  # a rebuilt hand gets a new key; drop decoded copies of the old one
         if job.from_cache:
             result.from_cache.append(hand.side)
         else:

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
@@ -74,7 +75,7 @@ def test_readme_api_example_runs_as_written(tmp_path):
     assert (tmp_path / "gesture_relaxed.blend").exists()
 
 
-def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path):
+def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path, monkeypatch):
     obj = reopen(built_file)
     original = obj.animation_data.action
     assert api.build("metarig", hands="right").up_to_date == ["right"]
@@ -99,6 +100,25 @@ def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path):
     forced = api.build(obj, hands="right", force=True, grid_step=10)
     assert list(forced.built) == ["right"] and f"in {forced.built['right']:.1f} s" in hand_of(obj, "right").status
     assert forced.hands["right"]["build_seconds"] == forced.built["right"]
+    # The build left its model decoded from what it stored, and compiled: the bake right after
+    # decodes and compiles nothing, and uses the file's model (float32 grid) exactly.
+    import base64
+
+    from relaxed_hand_addon.blender import model_store
+    from relaxed_hand_addon.core.hand import mjcf
+
+    work = []
+    real_decode, real_compile = model_store.core.model_from_bytes, mjcf.compile_model
+    monkeypatch.setattr(model_store.core, "model_from_bytes", lambda *a, **k: work.append("decode") or real_decode(*a, **k))
+    monkeypatch.setattr(mjcf, "compile_model", lambda *a, **k: work.append("compile") or real_compile(*a, **k))
+    assert api.bake(obj, hands="right", mode="dynamic", frames=(1, 3)).keys_written == 3 * KEYS_PER_FRAME
+    assert work == []
+    hand = hand_of(obj, "right")
+    primed = model_store.decode(model_store.read_blob(hand), hand.model_id)
+    stored = real_decode(base64.b64decode(model_store.read_blob(hand)))
+    inc, rot = np.radians([-60.0, 10.0, 45.0]), np.radians([0.0, 90.0, -150.0])
+    assert np.array_equal(primed.lookup_many(inc, rot), stored.lookup_many(inc, rot))
+    api.restore(obj)
 
 
 @pytest.mark.parametrize("call,message", [

@@ -145,7 +145,9 @@ def settings_differ(hand, tuned):
 def store(obj, hand, job):
     """Write a computed model into the hand's properties."""
     km = job.result
-    hand.model_data = model_store.encode(km)  # sets hand.model_id too
+    blob = model_store.encode(km)
+    hand.model_data = blob  # sets hand.model_id too
+    model_store.prime(blob, hand.model_id)
     hand.model_fingerprint = model_store.fingerprint(job.rig_hand)
     skipped = job.rig_hand.mapping.skipped
     n_i, n_r = km.shape

@@ -15,10 +15,13 @@ _HANDS = {}  # (object name, side, model key) -> (KinematicModel, RigHand, PoseP
 _MAX_HANDS = 32
 
 
-def clear():
-    """Forget every built hand (models are decoded and rigs measured again on next use)."""
+def clear(built=None):
+    """Forget every built hand (models are decoded and rigs measured again on next use); after
+    a build of ``built`` (an armature object), the decoded models its hands hold now stay: the
+    build decoded them from what it stored (:func:`.model_store.prime`)."""
     _HANDS.clear()
-    model_store.clear_cache()
+    keep = {h.model_id for h in built.relaxed_hand.hands if h.model_id} if built is not None else ()
+    model_store.clear_cache(keep)
 
 
 def hand_state(obj, hand):

@@ -85,8 +85,21 @@ def decode(text, key=None):
     return km
 
 
-def clear_cache():
-    _CACHE.clear()
+def prime(text, key):
+    """Decode a model just stored (``text``, its ``key``) into the cache and set up what its
+    bakes and previews use (the statics tree, the driven MuJoCo model): the first bake or
+    preview after a build then starts at once, with the very objects a decode after reopening
+    the file would make (the file's model, not the build's, whose grid is not yet float32)."""
+    km = decode(text, key)
+    km.hand.tree  # noqa: B018 - built on first use
+    km.hand.compiled("free")
+    return km
+
+
+def clear_cache(keep=()):
+    """Forget the decoded models but those of the keys in ``keep``."""
+    for key in [k for k in _CACHE if k not in keep]:
+        del _CACHE[key]
 
 
 def fingerprint(rig_hand):

@@ -139,7 +139,7 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
             return {"CANCELLED"}
         finally:
             wm.progress_end()
-        hand_cache.clear()
+        hand_cache.clear(obj)
         self.report({"INFO"}, "; ".join(h.status for h, _ in jobs))
         return {"FINISHED"}
 
@@ -198,7 +198,7 @@ class RELAXEDHAND_OT_build(_ModalProgress, bpy.types.Operator):
         for side, job in self._jobs:
             if side in by_side:
                 building.store(obj, by_side[side], job)
-        hand_cache.clear()
+        hand_cache.clear(obj)
         self.report({"INFO"}, "; ".join(by_side[s].status for s, _ in self._jobs if s in by_side))
         return {"FINISHED"}
 

@@ -23,7 +23,7 @@ from ..rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
 # the same at three times the speed and 0.7 through a 90-degree flick (1 ms: 0.04 / 0.11 / 0.28),
 # relaxation times within 0.003 s of those at 1 ms, and a finger resting on its limit 0.02
 # degree past it; the stiffest mode (a finger at its stiffened range end) has omega * dt = 1.0,
-# half the explicit bound, with implicitfast's damping implicit on top.  Half the steps of 1 ms
+# half the explicit bound, with the joints' damping implicit on top (Euler).  Half the steps of 1 ms
 # is half the cost of every dynamic run; the error it adds is of the order of that of interpolating the
 # forearm between frames (see the README's *The two live modes*).
 TIMESTEP = 0.002
@@ -182,7 +182,14 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     elif forearm == "free":
         world = [
             '<body name="forearm" pos="0 0 0" gravcomp="1">',
-            '<freejoint name="forearm_drive"/>',
+            # A free joint's six degrees of freedom as three slides along the world axes and a
+            # ball (the same qpos and qvel layout), so translation and rotation each get the
+            # drive servos' velocity feedback as joint damping of their own (see _drive_actuators).
+            *(f'<joint name="forearm_drive_{a}" type="slide" axis="{v}" limited="false" '
+              f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_MASS:.9g}"/>'
+              for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))),
+            f'<joint name="forearm_drive_turn" type="ball" limited="false" '
+            f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_INERTIA:.9g}"/>',
             f'<inertial pos="0 0 0" mass="{DRIVE_MASS:.9g}" diaginertia="{_fmt([DRIVE_INERTIA] * 3)}"/>',
             '<site name="drive" pos="0 0 0"/>',
             *palm,
@@ -198,7 +205,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         [
             f'<mujoco model="relaxed_hand_{g.side}">',
             '<compiler angle="radian" autolimits="true"/>',
-            f'<option timestep="{TIMESTEP}" integrator="implicitfast" '
+            f'<option timestep="{TIMESTEP}" integrator="Euler" '
             f'gravity="0 0 {-paper_data.GRAVITY_M_S2}">',
             '<flag contact="disable"/>',
             "</option>",
@@ -224,7 +231,12 @@ def _drive_actuators():
     transmission with a reference site): force = control - kp e - kv e', per axis of the target
     frame, e the forearm's offset (translation, rotation vector) from the target.  The control
     carries the feed-forward (mass x acceleration + kv x target velocity, in the target frame),
-    so the whole drive runs inside MuJoCo's step, and implicitfast takes its damping implicitly."""
+    so the whole drive runs inside MuJoCo's step.  The servos' damping on the forearm's own
+    velocity, -kv x mass x velocity, is the same vector in any frame (one gain on every axis, a
+    spherical body), so it is the drive joints' damping instead: Euler's integrator takes joint
+    damping implicitly, and with no velocity-dependent actuator left it is implicitfast's step
+    to rounding (measured: 1e-12 degree on the fast dance), without the actuator derivatives
+    implicitfast computes for all 156 actuators (9 % fewer instructions a step, callgrind)."""
     kp, kv = DRIVE_BANDWIDTH**2, 2.0 * DRIVE_BANDWIDTH
     lines = []
     for i, name in enumerate(DRIVE_ACTUATORS):
@@ -233,7 +245,7 @@ def _drive_actuators():
         scale = DRIVE_MASS if i < 3 else DRIVE_INERTIA
         lines.append(
             f'<general name="{name}" site="drive" refsite="drive_target" gear="{_fmt(gear)}" gainprm="1" '
-            f'biastype="affine" biasprm="0 {-scale * kp:.9g} {-scale * kv:.9g}"/>'
+            f'biastype="affine" biasprm="0 {-scale * kp:.9g} 0"/>'
         )
     return lines
 
