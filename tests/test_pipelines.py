@@ -109,7 +109,8 @@ def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path, mon
 
     work = []
     real_decode, real_compile = model_store.core.model_from_bytes, mjcf.compile_model
-    monkeypatch.setattr(model_store.core, "model_from_bytes", lambda *a, **k: work.append("decode") or real_decode(*a, **k))
+    monkeypatch.setattr(model_store.core, "model_from_bytes",
+                        lambda *a, **k: work.append("decode") or real_decode(*a, **k))
     monkeypatch.setattr(mjcf, "compile_model", lambda *a, **k: work.append("compile") or real_compile(*a, **k))
     assert api.bake(obj, hands="right", mode="dynamic", frames=(1, 3)).keys_written == 3 * KEYS_PER_FRAME
     assert work == []

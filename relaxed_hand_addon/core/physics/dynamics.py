@@ -255,7 +255,8 @@ class ForearmDrive:
         self.body = m.body("forearm").id
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
         self.kv = 2.0 * DRIVE_BANDWIDTH
-        if m.nu < 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != m.nu + 7 or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]:
+        if (m.nu < 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != m.nu + 7
+                or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]):
             raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
 
     def _set_step(self, timestep):

@@ -367,8 +367,8 @@ class LiveSim:
         """[(qpos, qvel, DOF angles at the end, overshoot, warm start or None)] of consecutive
         segments (``controls``: one (n, 13) array each, all at ``step``) run in one go from
         ``state``: the overshoot is how far past its range the deepest joint went in any of the
-        segment's steps (every step of the run in one pass),
-        the warm start is the last segment's (the data's once the run is done)."""
+        segment's steps (every step of the run in one pass), the warm start is the last
+        segment's (the data's once the run is done)."""
         if self._last is not state:
             drive.restore(state.qpos, state.qvel, state.warmstart)
         self._last = None
@@ -378,8 +378,9 @@ class LiveSim:
         if not np.all(np.isfinite(q_all)):
             raise SimulationError("The live simulation produced non-finite joint angles.")
         lo, hi = self.ranges.T
-        ends = np.cumsum([len(c) for c in controls])
-        overs = np.maximum.reduceat(row_overshoots(q_all, lo, hi), ends - ends[0]).tolist()
+        lengths = np.array([len(c) for c in controls])
+        ends = np.cumsum(lengths)
+        overs = np.maximum.reduceat(row_overshoots(q_all, lo, hi), ends - lengths).tolist()
         out = [(qpos_all[e - 1].copy(), qvel_all[e - 1].copy(), q_all[e - 1].copy(), o, None)
                for e, o in zip(ends.tolist(), overs)]
         out[-1] = (*out[-1][:4], drive.sim.data.qacc_warmstart.copy())
