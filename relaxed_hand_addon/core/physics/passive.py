@@ -31,9 +31,9 @@ fast dance of benchmarks/real_characters.py): 4 % fewer instructions per step
 than the same springs as 150 fixed tendons with ``springlength`` dead bands
 (their Jacobians and spring-damper pass cost more than 150 actuators on the
 joints and 12 tendons); either way the springs are about a third of the
-step.  The statics use the
-very same springs (:class:`TendonSprings`: energy, gradient, Hessian), so the
-relaxed pose of the lookup and of the simulation is the same pose.
+step.  The statics use the very same springs (:class:`TendonSprings`:
+energy, gradient, Hessian), so the relaxed pose of the lookup and of the
+simulation is the same pose.
 """
 
 from dataclasses import dataclass
