@@ -97,29 +97,44 @@ def realtime_factor(hand, seconds=10.0):
     return seconds / timed(lambda: core.simulate(hand, t, 0.26 * R[:, :, 0], matrix_to_quat(R)), repeat=3)
 
 
-def _as_fixed_tendons(xml, springs):
-    """The driven hand's MJCF with its passive actuators (and their tendons) replaced by the same
-    springs as fixed tendons with two-value springlength dead bands (the realisation before)."""
+def _staircase_as_actuators(hand):
+    """The driven hand's MJCF with the earlier realisation of the physiological law: the staircase
+    springs (passive.build_springs(law="staircase")) as clamped affine actuators without control,
+    on the joint or on one tendon per coupled joint (what the add-on ran before the cubic tendon
+    springs), for the side-by-side step cost."""
     import re
+    from dataclasses import replace
 
     from relaxed_hand_addon.core.hand.dofs import DOF_NAMES
+    from relaxed_hand_addon.core.physics.passive import FAR
 
-    tendons = []
+    stairs = replace(hand, spring_law="staircase").springs
+    xml = re.sub(r"<tendon>.*?</tendon>", "", replace(hand, spring_law="staircase").mjcf("free"), flags=re.S)
+    tendons, actuators = [], []
     for i, name in enumerate(DOF_NAMES):
-        partner = "" if springs.coupling[i] == 0.0 else (
-            f'<joint joint="{DOF_NAMES[int(springs.partner[i])]}" coef="{float(springs.coupling[i])!r}"/>')
-        for j, k in enumerate(springs.stiffness[i]):
-            if k > 0.0 and not (j == 0 and not partner):
-                tendons.append(f'<fixed stiffness="{float(k)!r}" springlength="{float(springs.lower[i, j])!r} '
-                               f'{float(springs.upper[i, j])!r}"><joint joint="{name}" coef="1"/>{partner}</fixed>')
-    xml = re.sub(r'<general name="passive_[^>]*/>', "", re.sub(r"<tendon>.*?</tendon>", "", xml, flags=re.S))
+        coupled = stairs.coupling[i] != 0.0
+        if coupled:
+            partner = DOF_NAMES[int(stairs.partner[i])]
+            tendons.append(f'<fixed name="stairs_{name}"><joint joint="{name}" coef="1"/><joint '
+                           f'joint="{partner}" coef="{float(stairs.coupling[i])!r}"/></fixed>')
+        where = f'tendon="stairs_{name}"' if coupled else f'joint="{name}"'
+        for j in range(stairs.coefficients.shape[1]):
+            k = float(stairs.coefficients[i, j, 0])
+            if k <= 0.0 or (j == 0 and not coupled):
+                continue
+            lo, hi = float(stairs.lower[i, j]), float(stairs.upper[i, j])
+            end, clamp = ((hi, ' forcelimited="true" forcerange="-1e30 0"') if lo <= -FAR else
+                          (lo, ' forcelimited="true" forcerange="0 1e30"') if hi >= FAR else (lo, ""))
+            actuators.append(f'<general {where} gainprm="0" biastype="affine" biasprm="{k * end!r} {-k!r} 0"{clamp}/>')
+    xml = xml.replace("</actuator>", "".join(actuators) + "</actuator>", 1)
     return xml.replace("<actuator>", "<tendon>" + "".join(tendons) + "</tendon><actuator>", 1)
 
 
 def step_costs():
     """Microseconds per MuJoCo step (mjcf.TIMESTEP) of the driven hand: the paper's joint springs, the
-    physiological law as joint springs and clamped passive actuators (what the add-on uses), the same
-    springs as fixed tendons, and the law as a Python mjcb_passive callback."""
+    physiological law as the add-on realises it (a joint or tendon spring about the rest angle and
+    one cubic tendon spring per side), as it realised it before (the staircase of linear springs
+    as clamped passive actuators), and as a Python mjcb_passive callback."""
     import mujoco
 
     from relaxed_hand_addon.core.hand import mjcf
@@ -141,15 +156,16 @@ def step_costs():
     def passive(model, data):
         data.qfrc_passive[vadr] += springs.torques(data.qpos[qadr][None])[0]
 
-    actuated = mjcf.compile_model(phys.mjcf("free"))
-    tendons = mjcf.compile_model(_as_fixed_tendons(phys.mjcf("free"), springs))
+    cubic = mjcf.compile_model(phys.mjcf("free"))
+    stairs = mjcf.compile_model(_staircase_as_actuators(phys))
     out = {"paper_joint_springs_us": per_step(mjcf.compile_model(paper.mjcf("free"))),
-           "physiological_actuators_us": [], "physiological_fixed_tendons_us": [],
-           "passive_actuators": int(actuated.nu - 6), "fixed_tendons_instead": int(tendons.ntendon)}
+           "physiological_cubic_tendons_us": [], "physiological_staircase_actuators_us": [],
+           "cubic_tendons": int(cubic.ntendon), "staircase_actuators": int(stairs.nu - 6),
+           "staircase_tendons": int(stairs.ntendon)}
     for _ in range(5):  # alternating, the median of each: this machine's speed drifts
-        out["physiological_actuators_us"].append(per_step(actuated))
-        out["physiological_fixed_tendons_us"].append(per_step(tendons))
-    for key in ("physiological_actuators_us", "physiological_fixed_tendons_us"):
+        out["physiological_cubic_tendons_us"].append(per_step(cubic))
+        out["physiological_staircase_actuators_us"].append(per_step(stairs))
+    for key in ("physiological_cubic_tendons_us", "physiological_staircase_actuators_us"):
         out[key] = float(np.median(out[key]))
     mujoco.set_mjcb_passive(passive)
     try:

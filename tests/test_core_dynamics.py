@@ -166,8 +166,8 @@ def test_a_run_split_after_violent_frames_equals_one_run(physio_right):
     from relaxed_hand_addon.core.physics.stepping import LiveSim
 
     t = np.arange(0.0, 1.5, 1.0 / 24.0)
-    # Thumb up, then a 25 rad/s turn about the forearm's axis stopped dead: fingers flung at their limits.
-    R = core.forearm_rotation(np.full_like(t, 0.2), np.clip((t - 0.4) * 25.0, 0.0, 6.0))
+    # Thumb up, then a 40 rad/s turn about the forearm's axis stopped dead: fingers flung at their limits.
+    R = core.forearm_rotation(np.full_like(t, 0.2), np.clip((t - 0.4) * 40.0, 0.0, 6.0))
     P = 0.26 * R[:, :, 0]
     points = [(t[k], P[k], R[k]) for k in range(1, len(t))]
     one = LiveSim(physio_right)

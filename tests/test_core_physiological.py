@@ -80,9 +80,60 @@ def test_law_stiffens_toward_both_range_ends(physio_right):
         assert ratio_hi == pytest.approx(physio_right.end_ratios[i][1], rel=0.02)
 
 
+def _law_errors(hand, law):
+    """Per DOF and side, the largest gap between the realised moment and the double exponential's
+    over that side of the range, over the exact moment at the range end."""
+    r = np.asarray(hand.set_points)
+    rng = np.asarray(hand.ranges)
+    a, b = passive.exponents(r, rng, hand.end_ratios)
+    out = []
+    for side, end in ((0, rng[:, 0]), (1, rng[:, 1])):
+        t = np.linspace(0.0, 1.0, 201)[:, None]
+        x = t * (end - r)
+        exact = passive.double_exponential(x, 1.0, a, b)
+        real = np.array([passive.unit_moment(xx, r, rng, hand.end_ratios, law=law) for xx in x])
+        out.append(np.max(np.abs(real - exact), axis=0) / np.abs(exact[-1]))
+    return np.array(out)
+
+
+def test_springs_follow_the_double_exponential(physio_right):
+    """The cubic springs follow the law within 8 % of its moment at the range end over each
+    side of every joint's range (the staircase before them missed it by up to about half)."""
+    cubic, stairs = _law_errors(physio_right, "cubic"), _law_errors(physio_right, "staircase")
+    assert cubic.max() < 0.08
+    assert stairs.max() > 0.3
+    # one linear spring and one cubic per side: 58 tendon springs in all, no actuator
+    model = physio_right.compiled("free")
+    assert model.nu == 6 and model.ntendon == 58 and np.any(model.tendon_stiffnesspoly)
+
+
+def test_hands_stored_with_the_staircase_springs_keep_them():
+    """A physiological model stored before the cubic springs (its record has no spring law)
+    keeps the springs it was sampled with: its lookup is its own statics' relaxed pose."""
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "samples" / "physiological_staircase_right_format3.rhand"
+    old = core.load_model(str(path))
+    hand = old.hand
+    assert hand.passive == "physiological" and hand.spring_law == "staircase"
+    assert hand.springs.coefficients.shape == (23, 1 + 2 * passive.KNOTS_PER_SIDE, 3)
+    inc, rot = np.radians([10.0, -40.0, 60.0]), np.radians([0.0, 120.0, -150.0])
+    assert np.degrees(np.abs(old.lookup_many(inc, rot) - core.steady_states(hand, inc, rot))).max() < 0.5
+    model = mjcf.compile_model(hand.mjcf("fixed"))
+    data = mujoco.MjData(model)
+    q = np.asarray(hand.set_points) + 0.2
+    data.qpos[mjcf.dof_qpos_addresses(model)] = q
+    mujoco.mj_forward(model, data)
+    assert np.allclose(hand.springs.torques(q[None])[0], data.qfrc_spring[mjcf.dof_qvel_addresses(model)],
+                       rtol=1e-9, atol=1e-12)
+    record = hand.to_dict()
+    assert record["spring_law"] == "staircase"
+    assert core.TunedHand.from_dict(record).springs.coefficients.shape[1] == 7
+
+
 def test_passive_torques_of_statics_equal_mujocos(physio_right):
     """The twin of test_batched_statics_match_mujoco for the passive law: the statics'
-    springs and MuJoCo's joint springs and passive actuators give the same joint torques."""
+    springs and MuJoCo's joint and tendon springs give the same joint torques."""
     model = mjcf.compile_model(physio_right.mjcf("fixed"))
     data = mujoco.MjData(model)
     qadr, vadr = mjcf.dof_qpos_addresses(model), mjcf.dof_qvel_addresses(model)
@@ -94,8 +145,9 @@ def test_passive_torques_of_statics_equal_mujocos(physio_right):
         data.qpos[qadr] = q
         data.qvel[:] = 0
         mujoco.mj_forward(model, data)
-        passive = data.qfrc_spring[vadr] + data.qfrc_actuator[vadr]  # the fixed forearm has no drive
-        assert np.allclose(springs.torques(q[None])[0], passive, rtol=1e-7, atol=1e-12)  # MJCF: 9 digits
+        passive = data.qfrc_spring[vadr]
+        assert model.nu == 0 and not np.any(data.qfrc_actuator)
+        assert np.allclose(springs.torques(q[None])[0], passive, rtol=1e-9, atol=1e-12)
         # and the energy the statics minimise has the springs' torques as its gradient
         h = 1e-7
         for k in (DOF_INDEX["wrist_flexion"], DOF_INDEX["index_pip_flexion"]):

@@ -5,7 +5,7 @@ middle, distal phalanx of each finger), one hinge joint per DOF named as in
 ``DOF_NAMES``; each body frame has x along its segment and z on its dorsal
 side, so flexion is always +y.  Joint ``stiffness``/``springref``/``damping``
 are exactly the PD terms of the paper's eq. 1; the physiological law is a set
-of clamped affine actuators instead (see physics/passive.py).  Self-contact is off: the
+of polynomial tendon springs instead (see physics/passive.py).  Self-contact is off: the
 paper's model has none and the joint limits keep fingers apart.
 """
 
@@ -92,9 +92,9 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
     is turned instead of the arm).  ``forearm="free"``: a heavy free "drive"
     body carries the hand so that the arm's accelerations reach it.
-    ``springs``: the physiological passive law (:class:`..physics.passive.TendonSprings`)
-    as actuators without control (after the drive's six servos); the joints then carry no
-    spring of their own but the law's first where tenodesis couples nothing.
+    ``springs``: the physiological passive law (:class:`..physics.passive.PassiveSprings`)
+    as tendon springs; the joints then carry no spring of their own but the law's first
+    (linear, about the rest angle) where tenodesis couples nothing.
     """
     validate(geometry)
     if limit_mode not in LIMIT_MODES:
@@ -115,6 +115,9 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     dorsal = np.array([0.0, 0.0, 1.0])
 
     joint_stiffness, joint_ref = (stiffness, set_points) if springs is None else springs.joint_springs()
+    # The passive law's joint springs at full precision, as its tendons: its statics equal MuJoCo's
+    # torques to rounding (9 digits of the rest angle are 1e-7 of a small stretch).
+    spring = "{:.9g}".format if springs is None else (lambda v: repr(float(v)))
 
     def joint(name):
         i = idx[name]
@@ -122,7 +125,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         limited = "true" if limit_mode == "mujoco" else "false"
         return (
             f'<joint name="{name}" axis="{_fmt(axes[name])}" range="{lo:.9g} {hi:.9g}" limited="{limited}" '
-            f'stiffness="{joint_stiffness[i]:.9g}" springref="{joint_ref[i]:.9g}" damping="{damping[i]:.9g}"/>'
+            f'stiffness="{spring(joint_stiffness[i])}" springref="{spring(joint_ref[i])}" damping="{damping[i]:.9g}"/>'
         )
 
     def capsule(name, length, radius):
@@ -199,7 +202,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         ]
     else:
         raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
-    tendons, passive = springs.mjcf_elements(DOF_NAMES) if springs is not None else ([], [])
+    tendons = springs.mjcf_tendons(DOF_NAMES) if springs is not None else []
     drive = _drive_actuators() if forearm == "free" else []
     return "\n".join(
         [
@@ -220,7 +223,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             "</worldbody>",
             *(["<tendon>", *tendons, "</tendon>"] if tendons else []),
             # The drive's servos first: a run's controls are ctrl[0:6].
-            *(["<actuator>", *drive, *passive, "</actuator>"] if drive or passive else []),
+            *(["<actuator>", *drive, "</actuator>"] if drive else []),
             "</mujoco>",
         ]
     )
@@ -236,7 +239,8 @@ def _drive_actuators():
     spherical body), so it is the drive joints' damping instead: Euler's integrator takes joint
     damping implicitly, and with no velocity-dependent actuator left it is implicitfast's step
     to rounding (measured: 1e-12 degree on the fast dance), without the actuator derivatives
-    implicitfast computes for all 156 actuators (9 % fewer instructions a step, callgrind)."""
+    implicitfast computes for every actuator (9 % fewer instructions a step, callgrind, when the
+    passive law was 150 actuators besides these six)."""
     kp, kv = DRIVE_BANDWIDTH**2, 2.0 * DRIVE_BANDWIDTH
     lines = []
     for i, name in enumerate(DRIVE_ACTUATORS):

@@ -255,9 +255,9 @@ class ForearmDrive:
         self.body = m.body("forearm").id
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
         self.kv = 2.0 * DRIVE_BANDWIDTH
-        if (m.nu < 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != m.nu + 7
+        if (m.nu != 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13
                 or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]):
-            raise SimulationError("The driven hand model lacks its drive (six servos and a target).")
+            raise SimulationError("The driven hand model lacks its drive (six servos, no other actuator, a target).")
 
     def _set_step(self, timestep):
         m = self.sim.model
@@ -367,11 +367,6 @@ class ForearmDrive:
 
         m, d = self.sim.model, self.sim.data
         n = len(controls)
-        if m.nu > 6:
-            # The rollout sets every actuator's control: the passive law's (no gain) get zero.
-            full = np.zeros((n, m.nu + 7))
-            full[:, 0:6], full[:, m.nu:] = controls[:, 0:6], controls[:, 6:13]
-            controls = full
         if self._runner[0] is None:
             self._runner[0] = rollout.Rollout(nthread=0)
         initial = np.empty((1, self._nstate))

@@ -15,34 +15,45 @@ moves by ``-c`` per unit of wrist flexion, and the wrist feels ``c M`` back
 (the coupling is one tendon crossing both joints, so it has a potential and
 the hand stays conservative).
 
-MuJoCo's joint springs are linear (4.0's polynomial stiffness is smooth, not
-this law), and a Python passive callback triples the step's cost, so the law
-is realised exactly as MuJoCo applies it: as a sum of linear springs on the
-length ``L = theta + c psi``, one-sided but for the first (a plain joint
-spring where no tenodesis couples the joint).  Their stiffnesses add up to a
-stiffness that steps through the double exponential's own values at
-``KNOTS_PER_SIDE`` + 1 evenly spaced knots per side: K0 from the rest angle,
-the curve's stiffness at each knot from there on, R K0 from the range end on
-(the moment is piecewise linear, its potential piecewise quadratic).  Each
-one-sided spring is an actuator without control whose affine bias is the
-spring's force, clamped to zero on its dead side by its force range; L is the
-joint itself, or one fixed tendon per coupled joint.  Measured (callgrind, the
-fast dance of benchmarks/real_characters.py): 4 % fewer instructions per step
-than the same springs as 150 fixed tendons with ``springlength`` dead bands
-(their Jacobians and spring-damper pass cost more than 150 actuators on the
-joints and 12 tendons); either way the springs are about a third of the
-step.  The statics use the very same springs (:class:`TendonSprings`:
-energy, gradient, Hessian), so the relaxed pose of the lookup and of the
-simulation is the same pose.
+MuJoCo applies it as it stands, with no per-step Python callback (which
+triples a step's cost): a few springs on the length ``L = theta + c psi``,
+each a polynomial ``F = k1 x + k2 x^2 + k3 x^3`` of its stretch past a dead
+band, which is what MuJoCo 4's joint and tendon springs are (``stiffness``
+with three coefficients, ``springlength`` with two values).  Per DOF
+(:data:`LAWS`, "cubic", the default since the springs moved into tendons):
+
+- a linear spring K0 about the rest angle, both ways (the joint's own spring
+  where no tenodesis couples the joint, else a tendon ``theta + c psi``);
+- per side one cubic spring from :data:`CUBIC_START` of the way to the range
+  end on, its stiffness ``K0 (p t + q t^2)`` (t its stretch over the span),
+  fitted to the double exponential's stiffness halfway from there and at the
+  range end (so R-fold there exactly), ``p, q >= 0``: the stiffness never
+  falls, and is continuous everywhere.
+
+Measured against the double exponential over each side of every range of the
+default hand (moment error over the moment at the range end): 2.8 % rms at the
+median side, 4.1 % at the worst, 6.7 % at most anywhere.  The earlier
+realisation ("staircase", which records stored before it keep): K0, then
+three one-sided linear springs per side adding the curve's stiffness at
+evenly spaced knots: 14 % rms at the median side, 48 % at most, and 150
+passive elements (clamped actuators) instead of 58 (callgrind, a step of the
+driven hand at rest: 158 k instructions with the staircase, 127 k with the
+cubic tendons, 100 k with the paper's linear joint springs; ``make bench``
+times them side by side).  The statics
+use the very same springs (:class:`PassiveSprings`: energy, gradient,
+Hessian), so the relaxed pose of the lookup and of the simulation is the
+same pose.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..hand.dofs import N_DOF
 
-KNOTS_PER_SIDE = 3
+LAWS = ("cubic", "staircase")
+CUBIC_START = 0.3  # of the span from the rest angle to the range end, where a side's cubic spring starts
+KNOTS_PER_SIDE = 3  # the staircase's knots per side
 # A one-sided spring's far dead-band end: beyond any joint's reach (radians).
 FAR = 100.0
 
@@ -61,15 +72,17 @@ def exponents(rest, ranges, end_ratios):
 
 
 @dataclass(frozen=True)
-class TendonSprings:
-    """Passive springs as MuJoCo applies them (:meth:`mjcf_elements`), in blocks of one DOF each.
+class PassiveSprings:
+    """Passive springs as MuJoCo applies them (:meth:`mjcf_tendons`), in blocks of one DOF each.
 
-    Spring j of DOF i has length ``L = q_i + coupling_i q_{partner_i}``,
-    stiffness ``stiffness[i, j]`` and dead band ``[lower[i, j], upper[i, j]]``:
-    force ``-k (L - upper)`` above it, ``-k (L - lower)`` below it, none inside.
+    Spring j of DOF i has length ``L = q_i + coupling_i q_{partner_i}``, dead band
+    ``[lower[i, j], upper[i, j]]`` and polynomial ``coefficients[i, j] = (k1, k2, k3)``:
+    with ``x`` the stretch past the dead band (``L - upper`` above it, ``L - lower``
+    below it, 0 inside), its force along L is ``-(k1 x + k2 x^2 + k3 x^3)``
+    (MuJoCo's tendon spring).
     """
 
-    stiffness: np.ndarray  # (23, S) N m/rad
+    coefficients: np.ndarray  # (23, S, 3): k1 N m/rad, k2 N m/rad^2, k3 N m/rad^3
     lower: np.ndarray  # (23, S) rad
     upper: np.ndarray  # (23, S) rad
     partner: np.ndarray  # (23,) int: the DOF each block's springs also pull (the wrist's flexion)
@@ -80,11 +93,12 @@ class TendonSprings:
         return (q + self.coupling * q[:, self.partner])[:, :, None]
 
     def _stretch(self, q):
-        """(stretch past each spring's dead band (N,23,S), which springs act (N,23,S))."""
+        """(stretch past each spring's dead band (N,23,S), which springs act (N,23,S)).  A
+        spring acts on its dead band's ends too: a two-sided spring at its rest length has its
+        linear stiffness, a one-sided one none (it has no linear term)."""
         L = self.lengths(q)
         over, under = L - self.upper, L - self.lower
-        above, below = over > 0.0, under < 0.0
-        return np.where(above, over, 0.0) + np.where(below, under, 0.0), above | below
+        return np.where(over > 0.0, over, 0.0) + np.where(under < 0.0, under, 0.0), (over >= 0.0) | (under <= 0.0)
 
     def _torques(self, F):
         """Joint torques (N,23) from the blocks' spring forces F (N,23) along their lengths L."""
@@ -94,31 +108,39 @@ class TendonSprings:
             np.add.at(torques.T, self.partner[coupled], -(F[:, coupled] * self.coupling[coupled]).T)
         return torques
 
+    def _terms(self, q):
+        """(energy (N,23,S), force (N,23,S), stiffness (N,23,S)) of every spring at poses q."""
+        x, acting = self._stretch(q)
+        k1, k2, k3 = self.coefficients[..., 0], self.coefficients[..., 1], self.coefficients[..., 2]
+        x2 = x * x
+        energy = x2 * (0.5 * k1 + x * (k2 / 3.0 + 0.25 * k3 * x))
+        force = x * (k1 + x * (k2 + k3 * x))
+        stiffness = np.where(acting, k1, 0.0) + x * (2.0 * k2 + 3.0 * k3 * x)
+        return energy, force, stiffness
+
     def block_forces(self, q):
         """(N,23): each block's force along L (its springs summed; positive = pulls L down)."""
-        return np.sum(self.stiffness * self._stretch(q)[0], axis=2)
+        return np.sum(self._terms(q)[1], axis=2)
 
     def block_stiffness(self, q):
-        """(N,23): each block's active stiffness dF/dL at q."""
-        return np.sum(np.where(self._stretch(q)[1], self.stiffness, 0.0), axis=2)
+        """(N,23): each block's stiffness dF/dL at q."""
+        return np.sum(self._terms(q)[2], axis=2)
 
     def energy(self, q):
         """Potential (N,) of the springs at poses q (N,23)."""
-        stretch = self._stretch(q)[0]
-        return 0.5 * np.sum(self.stiffness * stretch * stretch, axis=(1, 2))
+        return np.sum(self._terms(q)[0], axis=(1, 2))
 
     def torques(self, q):
-        """Passive joint torques (N,23) (MuJoCo's qfrc_spring plus the passive actuators' qfrc_actuator)."""
+        """Passive joint torques (N,23) (MuJoCo's qfrc_spring)."""
         return self._torques(self.block_forces(q))
 
     def evaluate(self, q):
         """(energy (N,), torques (N,23), Hessian d2V/dq2 (N,23,23)) at poses q (N,23), in one pass."""
         q = np.atleast_2d(q)
-        stretch, acting = self._stretch(q)
-        k_stretch = self.stiffness * stretch
-        energy = 0.5 * np.sum(k_stretch * stretch, axis=(1, 2))
-        torques = self._torques(np.sum(k_stretch, axis=2))
-        kappa = np.sum(np.where(acting, self.stiffness, 0.0), axis=2)
+        e, f, k = self._terms(q)
+        energy = np.sum(e, axis=(1, 2))
+        torques = self._torques(np.sum(f, axis=2))
+        kappa = np.sum(k, axis=2)
         H = np.zeros((len(q), N_DOF, N_DOF))
         diag = np.arange(N_DOF)
         H[:, diag, diag] = kappa
@@ -131,89 +153,108 @@ class TendonSprings:
             np.add.at(H, (slice(None), p, p), cross * c)
         return energy, torques, H
 
+    def uncoupled(self):
+        """The same springs with no tenodesis (each length the joint alone)."""
+        return replace(self, coupling=np.zeros(N_DOF))
+
     def joint_springs(self):
         """(stiffness (23,), springref (23,)) of the springs MuJoCo can hold as plain joint
-        springs: the first (two-sided, K0) spring of every block its partner does not pull."""
+        springs: the first (two-sided, linear) spring of every block its partner does not pull."""
         plain = self.coupling == 0.0
-        return np.where(plain, self.stiffness[:, 0], 0.0), np.where(plain, self.lower[:, 0], 0.0)
+        return np.where(plain, self.coefficients[:, 0, 0], 0.0), np.where(plain, self.lower[:, 0], 0.0)
 
-    def mjcf_elements(self, dof_names):
-        """MJCF for the springs :meth:`joint_springs` leaves: (``<fixed>`` tendons, ``<general>``
-        actuators).  Each spring is one actuator with no control (gain 0) and an affine bias, the
-        spring's force ``-k (L - end)``; a one-sided spring's force range clamps it to zero on the
-        dead band's side, which is what the dead band does.  L is the joint angle itself where no
-        tenodesis couples the joint, else one fixed tendon per coupled joint (``q + c psi``) that
-        all its springs pull.  Written at full precision: the statics' torques are these to
-        rounding."""
-        tendons, actuators = [], []
+    def mjcf_tendons(self, dof_names):
+        """``<fixed>`` tendons of the springs :meth:`joint_springs` leaves, each a MuJoCo tendon
+        spring: its dead band as ``springlength``, its polynomial as ``stiffness`` (on the joint
+        alone, or on the joint and the wrist's flexion where tenodesis couples them).  Written at
+        full precision: the statics' torques are these to rounding."""
+        tendons = []
         for i, name in enumerate(dof_names):
             coupled = self.coupling[i] != 0.0
+            joints = f'<joint joint="{name}" coef="1"/>'
             if coupled:
-                partner = dof_names[int(self.partner[i])]
-                tendons.append(f'<fixed name="passive_{name}"><joint joint="{name}" coef="1"/>'
-                               f'<joint joint="{partner}" coef="{float(self.coupling[i])!r}"/></fixed>')
-                transmission = f'tendon="passive_{name}"'
-            else:
-                transmission = f'joint="{name}"'
-            for j in range(self.stiffness.shape[1]):
-                k = float(self.stiffness[i, j])
-                if k <= 0.0 or (j == 0 and not coupled):
+                joints += f'<joint joint="{dof_names[int(self.partner[i])]}" coef="{float(self.coupling[i])!r}"/>'
+            for j in range(self.coefficients.shape[1]):
+                k = [float(v) for v in self.coefficients[i, j]]
+                if not any(k) or (j == 0 and not coupled):
                     continue
                 lo, hi = float(self.lower[i, j]), float(self.upper[i, j])
-                if lo <= -FAR:  # pulls down above ``hi`` only
-                    end, clamp = hi, ' forcelimited="true" forcerange="-1e30 0"'
-                elif hi >= FAR:  # pushes up below ``lo`` only
-                    end, clamp = lo, ' forcelimited="true" forcerange="0 1e30"'
-                else:  # the two-sided first spring (dead band [r, r])
-                    end, clamp = lo, ""
-                actuators.append(f'<general name="passive_{name}_{j}" {transmission} gainprm="0" biastype="affine" '
-                                 f'biasprm="{k * end!r} {-k!r} 0"{clamp}/>')
-        return tendons, actuators
+                tendons.append(f'<fixed name="passive_{name}_{j}" springlength="{lo!r} {hi!r}" '
+                               f'stiffness="{k[0]!r} {k[1]!r} {k[2]!r}">{joints}</fixed>')
+        return tendons
 
 
-def knots(span):
-    """Knot offsets (..., KNOTS_PER_SIDE + 1) from the rest angle toward one range end
-    ``span`` away: evenly spaced, the first at the rest angle, the last at the end."""
-    return np.asarray(span, dtype=float)[..., None] * (np.arange(KNOTS_PER_SIDE + 1) / KNOTS_PER_SIDE)
+def _side_target(rate, other, span, law_point):
+    """The double exponential's stiffness per K0 at ``law_point`` of the span (never below
+    any nearer point's: the law's stiffness is taken as never falling toward the end)."""
+    y = np.asarray(span, dtype=float)[..., None] * np.asarray(law_point, dtype=float)
+    k = (np.exp(rate[..., None] * y) + np.exp(-other[..., None] * y)) / 2.0
+    return np.maximum(np.maximum.accumulate(k, axis=-1), 1.0)
 
 
-def _side_steps(k0, rate, other, span):
-    """One side of the law: the stiffness steps past the rest angle and their offsets from it,
-    both (..., KNOTS_PER_SIDE).  From each knot on, the stiffness is the double
-    exponential's at that knot, K0 (exp(rate y) + exp(-other y)) / 2 (R K0 from the
-    range end on), never decreasing."""
-    y = knots(span)
-    k = np.asarray(k0, dtype=float)[..., None] * (np.exp(rate[..., None] * y) + np.exp(-other[..., None] * y)) / 2.0
-    k = np.maximum.accumulate(k, axis=-1)
-    return np.diff(k, axis=-1), y[..., 1:]
+def _cubic_side(rate, other, span):
+    """One side's cubic spring per K0: (p, q) of its stiffness ``p t + q t^2`` (t = stretch /
+    span past its start), through the law's stiffness halfway to the end and at the end."""
+    t_mid, t_end = 0.5 * (1.0 - CUBIC_START), 1.0 - CUBIC_START
+    k = _side_target(rate, other, span, [CUBIC_START + t_mid, 1.0])
+    d_mid, d_end = k[:, 0] - 1.0, k[:, 1] - 1.0
+    det = t_mid * t_end * (t_end - t_mid)
+    p = (d_mid * t_end**2 - d_end * t_mid**2) / det
+    q = (d_end * t_mid - d_mid * t_end) / det
+    # Where the fit would let the stiffness fall (p < 0 dips after the start; q < 0 falls
+    # past the end), the nearest rising spring through the end point.
+    dip = p < 0.0
+    p, q = np.where(dip, 0.0, p), np.where(dip, d_end / t_end**2, q)
+    fall = q < 0.0
+    return np.where(fall, d_end / t_end, p), np.where(fall, 0.0, q)
 
 
-def build_springs(rest, k0, ranges, end_ratios, coupling, partner):
-    """The :class:`TendonSprings` of the law for every DOF.
+def build_springs(rest, k0, ranges, end_ratios, coupling, partner, law="cubic"):
+    """The :class:`PassiveSprings` of the law for every DOF.
 
-    rest, k0, coupling: (23,); ranges, end_ratios: (23,2); partner: (23,) int.
-    Each DOF's block: first a two-sided spring of stiffness K0 about its rest
-    angle (dead band [r, r]), then ``KNOTS_PER_SIDE`` one-sided springs toward its
-    high end (dead band ``[-FAR, r + y_j]``) and as many toward its low end
-    (``[r - y_j, FAR]``), each adding the stiffness step at its knot.
+    rest, k0, coupling: (23,); ranges, end_ratios: (23,2); partner: (23,) int; law: one of
+    :data:`LAWS` (see the module doc).  Each DOF's block starts with a two-sided linear spring
+    of stiffness K0 about its rest angle (dead band [r, r]); then, "cubic": one cubic spring
+    per side from :data:`CUBIC_START` of the span on; "staircase": ``KNOTS_PER_SIDE`` one-sided
+    linear springs per side, each adding the law's stiffness step at its knot.
     """
+    if law not in LAWS:
+        raise ValueError(f"law must be one of {LAWS}, not {law!r}")
     r = np.asarray(rest, dtype=float)
     rng = np.asarray(ranges, dtype=float)
+    k0 = np.asarray(k0, dtype=float)
     a, b = exponents(r, rng, end_ratios)
-    up_k, up_y = _side_steps(k0, b, a, rng[:, 1] - r)
-    lo_k, lo_y = _side_steps(k0, a, b, r - rng[:, 0])
-    n = up_k.shape[1]
-    k0 = np.asarray(k0, dtype=float)[:, None]
-    stiffness = np.concatenate([k0, up_k, lo_k], axis=1)
-    lower = np.concatenate([r[:, None], np.full((N_DOF, n), -FAR), r[:, None] - lo_y], axis=1)
-    upper = np.concatenate([r[:, None], r[:, None] + up_y, np.full((N_DOF, n), FAR)], axis=1)
-    return TendonSprings(stiffness, lower, upper, np.asarray(partner, dtype=int),
-                         np.asarray(coupling, dtype=float))
+    span_hi, span_lo = rng[:, 1] - r, r - rng[:, 0]
+    first = np.zeros((N_DOF, 1, 3))
+    first[:, 0, 0] = k0
+    if law == "cubic":
+        p_hi, q_hi = _cubic_side(b, a, span_hi)
+        p_lo, q_lo = _cubic_side(a, b, span_lo)
+        # Stiffness K0 (p t + q t^2) with t = x / span: k2 = K0 p / (2 span), k3 = K0 q / (3 span^2);
+        # below the range the stretch x is negative, so k2 changes sign.
+        hi = np.stack([np.zeros(N_DOF), k0 * p_hi / (2.0 * span_hi), k0 * q_hi / (3.0 * span_hi**2)], axis=1)
+        lo = np.stack([np.zeros(N_DOF), -k0 * p_lo / (2.0 * span_lo), k0 * q_lo / (3.0 * span_lo**2)], axis=1)
+        coefficients = np.concatenate([first, hi[:, None], lo[:, None]], axis=1)
+        lower = np.stack([r, np.full(N_DOF, -FAR), r - CUBIC_START * span_lo], axis=1)
+        upper = np.stack([r, r + CUBIC_START * span_hi, np.full(N_DOF, FAR)], axis=1)
+    else:
+        knots = np.arange(KNOTS_PER_SIDE + 1) / KNOTS_PER_SIDE
+        up_k = k0[:, None] * np.diff(_side_target(b, a, span_hi, knots), axis=-1)
+        lo_k = k0[:, None] * np.diff(_side_target(a, b, span_lo, knots), axis=-1)
+        steps = np.zeros((N_DOF, 2 * KNOTS_PER_SIDE, 3))
+        steps[:, :, 0] = np.concatenate([up_k, lo_k], axis=1)
+        coefficients = np.concatenate([first, steps], axis=1)
+        far = np.full((N_DOF, KNOTS_PER_SIDE), FAR)
+        lower = np.concatenate([r[:, None], -far, r[:, None] - span_lo[:, None] * knots[1:]], axis=1)
+        upper = np.concatenate([r[:, None], r[:, None] + span_hi[:, None] * knots[1:], far], axis=1)
+    return PassiveSprings(coefficients, lower, upper, np.asarray(partner, dtype=int),
+                          np.asarray(coupling, dtype=float))
 
 
-def unit_moment(x, rest, ranges, end_ratios):
-    """The piecewise-linear law's moment (N m) per unit K0 at stretch x, per DOF (23,): what
+def unit_moment(x, rest, ranges, end_ratios, law="cubic"):
+    """The realised law's moment (N m) per unit K0 at stretch x, per DOF (23,): what
     :func:`build_springs` realises, divided by K0 (it is linear in K0)."""
-    springs = build_springs(rest, np.ones(N_DOF), ranges, end_ratios, np.zeros(N_DOF), np.zeros(N_DOF, dtype=int))
+    springs = build_springs(rest, np.ones(N_DOF), ranges, end_ratios, np.zeros(N_DOF), np.zeros(N_DOF, dtype=int),
+                            law=law)
     q = np.asarray(rest, dtype=float) + np.asarray(x, dtype=float)
     return springs.torques(q[None])[0]

@@ -144,13 +144,20 @@ def _paper_law_report(qd, ks, dev):
     return law
 
 
+_REALISED = {
+    "cubic": "(in MuJoCo: a linear spring about the rest angle and one cubic tendon spring per side, "
+             "fitted to the curve; see core/physics/passive.py)",
+    "staircase": "(in MuJoCo: piecewise-linear springs, the curve's stiffness at three knots per side)",
+}
+
+
 def _physiological_law_report(hand, qd, slopes, sources):
     law = {}
     for i, n in enumerate(DOF_NAMES):
         r_lo, r_hi = hand.end_ratios[i]
         law[n] = {
             "law": "double exponential about the rest angle, stiffening toward both range ends "
-                   "(piecewise-linear springs in MuJoCo: joint springs and clamped passive actuators)",
+                   + _REALISED[hand.spring_law],
             "stiffness_N_m_per_rad": float(hand.stiffness[i]),
             "rest_deg": math.degrees(hand.set_points[i]),
             "set_point_deg": math.degrees(qd[i]),

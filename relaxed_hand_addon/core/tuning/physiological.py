@@ -28,13 +28,18 @@ the character's size, as with the paper's calibration.
 End ratios R (stiffness at the range end / at the rest angle): Knutson's
 MCP curve at its measured ends (computed from [Knu00], about 22 at -45
 degrees and 19 at 90) for fingers and thumb.  The wrist takes
-``WRIST_END_RATIO``: Table 2's thumb-up observation puts the wrist's ulnar
-deviation 1 degree from its range end, so with a large R the fitted mid-range
-stiffness collapses (0.17 N m/rad at R = 15, 0.24 at R = 8) below the
-stiffness gravity takes away when the forearm points up (the hand is then an
-inverted pendulum on the wrist), and the wrist rests either radial or ulnar
-(measured at R = 8: -12.5 and +18.3 degrees at inclination 80, rotation 130);
-R = 3 leaves K0 at 0.38 N m/rad, monostable with margin.
+``WRIST_END_RATIO`` (no measured curve gives one): Table 2's thumb-up
+observation puts the wrist's ulnar deviation 1 degree from its range end, so
+with a large R the fitted mid-range stiffness collapses below the stiffness
+gravity takes away when the forearm points up (the hand is then an inverted
+pendulum on the wrist), and the wrist rests either radial or ulnar (measured
+with the earlier staircase springs at R = 8: K0 0.24 N m/rad, -12.5 and +18.3
+degrees at inclination 80, rotation 130).  With the cubic springs, which
+follow the curve near the range end where the staircase fell short of it
+(so the same R fitted a stiffer K0), measured on the default hand palm-up
+(the steepest change of the wrist's deviation per degree of inclination, at
+inclination 80, rotation 110): R = 4: K0 0.29, 8.4 degrees; R = 3: 0.34, 3.3;
+R = 2.5: 0.37, 2.4; R = 2: 0.41, 1.8, what the staircase gave at R = 3.
 
 Tenodesis [Su05]: each finger joint's spring length is ``theta + s psi``
 (psi = wrist flexion, s the slope), so its rest angle moves ``s`` degrees
@@ -58,7 +63,7 @@ from .calibration import (MIN_TORQUE_FRACTION, calibration_gravity, cannot_produ
                           untuned_stiffness)
 from .tuned_hand import TENODESIS_PARTNER
 
-WRIST_END_RATIO = 3.0
+WRIST_END_RATIO = 2.0
 REST_TOLERANCE = 1e-10  # rad: a solved rest angle
 COUPLING_PROBE = math.radians(5.0)  # the wrist's excursion either side of its sag that measures a slope
 FIXED_POINT_TOLERANCE = 1e-7
@@ -207,8 +212,7 @@ def _fit_coupling(tree, springs, r, k0, coupling, slopes, observed, ranges, limi
     psi0 = observed[TENODESIS_PARTNER]
     start = r.copy()
     start[TENODESIS_PARTNER] = psi0
-    plain = passive.TendonSprings(springs.stiffness, springs.lower, springs.upper, springs.partner,
-                                  np.zeros(N_DOF))
+    plain = springs.uncoupled()
     q_c = equilibrium(tree, G, r, k0, ranges, limit_mode, None, q0=start, fixed=held, springs=springs)[0][0]
     q_0 = equilibrium(tree, G, r, k0, ranges, limit_mode, None, q0=start, fixed=held, springs=plain)[0][0]
     coupled = coupling != 0.0

@@ -25,7 +25,9 @@ class TunedHand:
     [NS06] eq. 1) or "physiological" (:mod:`..physics.passive`: mid-range
     stiffness ``stiffness`` about the rest angle ``set_points``, stiffening
     ``end_ratios``-fold toward the range ends, finger rest angles shifted by
-    the wrist's flexion with slopes ``coupling`` when ``tenodesis``).
+    the wrist's flexion with slopes ``coupling`` when ``tenodesis``), realised as
+    ``spring_law`` says (:data:`..physics.passive.LAWS`: "cubic" since the law's springs
+    became tendon springs, "staircase" for hands stored before).
     Damping is ``damping`` on every joint.  ``report`` is a JSON-serialisable
     record of the tuning (residuals, times, the law per joint).
     """
@@ -44,6 +46,7 @@ class TunedHand:
     tenodesis: bool = False
     end_ratios: tuple = ()
     coupling: tuple = ()
+    spring_law: str = "cubic"
 
     @property
     def side(self):
@@ -56,14 +59,14 @@ class TunedHand:
 
     @property
     def springs(self):
-        """The physiological law's :class:`~..physics.passive.TendonSprings` (cached), or None
+        """The physiological law's :class:`~..physics.passive.PassiveSprings` (cached), or None
         for the paper's linear joint springs."""
         if self.passive != "physiological":
             return None
         s = self.__dict__.get("_springs")
         if s is None:
             s = passive.build_springs(self.set_points, self.stiffness, self.ranges, self.end_ratios,
-                                      self.coupling, np.full(N_DOF, TENODESIS_PARTNER))
+                                      self.coupling, np.full(N_DOF, TENODESIS_PARTNER), law=self.spring_law)
             object.__setattr__(self, "_springs", s)
         return s
 
@@ -134,12 +137,14 @@ class TunedHand:
             out["tenodesis"] = bool(self.tenodesis)
             out["end_ratios"] = [list(map(float, r)) for r in self.end_ratios]
             out["coupling"] = list(map(float, self.coupling))
+            out["spring_law"] = self.spring_law
         return out
 
     @staticmethod
     def from_dict(d):
         """Inverse of :meth:`to_dict`, with checks.  A record from before the physiological
-        model (no "passive" key) is the paper's."""
+        model (no "passive" key) is the paper's; a physiological one from before the cubic
+        springs (no "spring_law" key) keeps the staircase it was sampled with."""
         try:
             passive_model = str(d.get("passive", "paper"))
             physiological = passive_model == "physiological"
@@ -158,6 +163,7 @@ class TunedHand:
                 tenodesis=bool(d.get("tenodesis", False)) if physiological else False,
                 end_ratios=tuple((float(a), float(b)) for a, b in d["end_ratios"]) if physiological else (),
                 coupling=tuple(float(x) for x in d["coupling"]) if physiological else (),
+                spring_law=str(d.get("spring_law", "staircase")) if physiological else "cubic",
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise TuningError(f"The tuned hand record is incomplete or malformed ({exc}).") from None
@@ -172,6 +178,8 @@ class TunedHand:
             raise TuningError(f"The tuned hand's limit mode {hand.limit_mode!r} is unknown.")
         if hand.passive not in PASSIVE_MODELS:
             raise TuningError(f"The tuned hand's passive model {hand.passive!r} is unknown.")
+        if hand.spring_law not in passive.LAWS:
+            raise TuningError(f"The tuned hand's spring law {hand.spring_law!r} is unknown.")
         if physiological and np.any(np.asarray(hand.end_ratios) < 1.0):
             raise TuningError("The tuned hand's end stiffening ratios must be at least 1.")
         return hand
