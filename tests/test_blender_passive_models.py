@@ -70,7 +70,7 @@ def test_command_line_passive_option_rebuilds_and_reports(built_file, tmp_path, 
     assert "invalid choice: 'linear'" in capsys.readouterr().err
 
 
-def test_a_model_stored_before_the_physiological_model_still_loads(built_file, tmp_path, capsys):
+def test_models_stored_before_the_physiological_model_and_its_cubic_springs_still_load(built_file, tmp_path, capsys):
     # The shipped format-2 file as a hand's stored model: it loads, and says it is the paper's.
     obj = reopen(built_file)
     hand = hand_of(obj, "right")
@@ -81,6 +81,13 @@ def test_a_model_stored_before_the_physiological_model_still_loads(built_file, t
     km = hand_cache.hand_state(obj, hand)[0]
     assert km.hand.passive == "paper"
     assert "paper 2006" in building.model_label(km.hand)
+    # and a physiological one from before the cubic springs keeps its staircase and says so
+    old = core.load_model(str(ROOT / "samples" / "physiological_staircase_right_format3.rhand"))
+    hand.model_data = model_store.encode(old)
+    hand_cache.clear()
+    km = hand_cache.hand_state(obj, hand)[0]
+    assert km.hand.spring_law == "staircase"
+    assert "staircase springs (rebuild for the cubic ones)" in building.model_label(km.hand)
 
 
 @pytest.mark.skipif(not MAKEHUMAN.exists(), reason="the shared MakeHuman rig is not beside the checkout")

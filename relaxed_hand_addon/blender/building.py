@@ -129,7 +129,9 @@ def ik_warning(obj, mapping):
 def model_label(tuned):
     """How a tuned hand's joints are modelled, in a few words ("physiological, tenodesis")."""
     if tuned.passive == "physiological":
-        return "physiological" + (", tenodesis" if tuned.tenodesis else "")
+        return ("physiological" + (", tenodesis" if tuned.tenodesis else "")
+                + (", its earlier staircase springs (rebuild for the cubic ones)" if tuned.spring_law == "staircase"
+                   else ""))
     return "paper 2006"
 
 

@@ -4,7 +4,8 @@ The characters of a production come back shot after shot: the same rig, the same
 same settings give the same model (the build is deterministic), so a batch builds each hand
 once and the other shots load it.  The key is a hash of the build's inputs: the measured
 geometry (full precision), the set points, the stiffness scales, the grid step, the passive
-model, tenodesis, the model file format and the add-on version; any change is a miss.  Files
+model, tenodesis, the physiological law's springs, the model file format and the add-on
+version; any change is a miss.  Files
 are written atomically, so workers sharing the folder never read half a model; a file that
 does not load (truncated, another version) counts as a miss and is rebuilt over.
 """
@@ -15,6 +16,7 @@ import os
 
 from .errors import ModelFileError
 from .lookup.kinematic_model import FORMAT_VERSION, load_model
+from .physics import passive as passive_law
 
 SUFFIX = ".rhand"
 
@@ -30,6 +32,9 @@ def key(geometry, set_points, stiffness_scale, grid_step, passive, tenodesis, ve
         "tenodesis": bool(tenodesis) if passive == "physiological" else False,
         "format": FORMAT_VERSION,
         "version": version,
+        # What a build makes of the same inputs: a cache filled before the cubic springs
+        # holds staircase models.
+        "spring_law": passive_law.DEFAULT_LAW if passive == "physiological" else None,
     }
     # repr keeps every bit of the floats (json's float repr is the shortest exact one).
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=repr).encode()).hexdigest()

@@ -52,6 +52,7 @@ import numpy as np
 from ..hand.dofs import N_DOF
 
 LAWS = ("cubic", "staircase")
+DEFAULT_LAW = "cubic"  # what a tuning makes; "staircase" is kept for hands stored before it
 CUBIC_START = 0.3  # of the span from the rest angle to the range end, where a side's cubic spring starts
 KNOTS_PER_SIDE = 3  # the staircase's knots per side
 # A one-sided spring's far dead-band end: beyond any joint's reach (radians).
@@ -209,7 +210,7 @@ def _cubic_side(rate, other, span):
     return np.where(fall, d_end / t_end, p), np.where(fall, 0.0, q)
 
 
-def build_springs(rest, k0, ranges, end_ratios, coupling, partner, law="cubic"):
+def build_springs(rest, k0, ranges, end_ratios, coupling, partner, law=DEFAULT_LAW):
     """The :class:`PassiveSprings` of the law for every DOF.
 
     rest, k0, coupling: (23,); ranges, end_ratios: (23,2); partner: (23,) int; law: one of
@@ -251,7 +252,7 @@ def build_springs(rest, k0, ranges, end_ratios, coupling, partner, law="cubic"):
                           np.asarray(coupling, dtype=float))
 
 
-def unit_moment(x, rest, ranges, end_ratios, law="cubic"):
+def unit_moment(x, rest, ranges, end_ratios, law=DEFAULT_LAW):
     """The realised law's moment (N m) per unit K0 at stretch x, per DOF (23,): what
     :func:`build_springs` realises, divided by K0 (it is linear in K0)."""
     springs = build_springs(rest, np.ones(N_DOF), ranges, end_ratios, np.zeros(N_DOF), np.zeros(N_DOF, dtype=int),

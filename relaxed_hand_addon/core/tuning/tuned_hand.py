@@ -9,6 +9,7 @@ from ..hand import mjcf
 from ..hand.dofs import DOF_INDEX, DOF_NAMES, N_DOF, damping_group
 from ..hand.geometry import HandGeometry
 from ..physics import passive
+from ..physics.passive import DEFAULT_LAW
 from ..physics.tree import Tree
 
 PASSIVE_MODELS = ("physiological", "paper")
@@ -46,7 +47,7 @@ class TunedHand:
     tenodesis: bool = False
     end_ratios: tuple = ()
     coupling: tuple = ()
-    spring_law: str = "cubic"
+    spring_law: str = DEFAULT_LAW
 
     @property
     def side(self):
@@ -163,7 +164,7 @@ class TunedHand:
                 tenodesis=bool(d.get("tenodesis", False)) if physiological else False,
                 end_ratios=tuple((float(a), float(b)) for a, b in d["end_ratios"]) if physiological else (),
                 coupling=tuple(float(x) for x in d["coupling"]) if physiological else (),
-                spring_law=str(d.get("spring_law", "staircase")) if physiological else "cubic",
+                spring_law=str(d.get("spring_law", "staircase")) if physiological else DEFAULT_LAW,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise TuningError(f"The tuned hand record is incomplete or malformed ({exc}).") from None
