@@ -107,6 +107,23 @@ def test_springs_follow_the_double_exponential(physio_right):
     assert model.nu == 6 and model.ntendon == 58 and np.any(model.tendon_stiffnesspoly)
 
 
+def test_the_tunings_unit_moment_is_the_springs_moment(physio_right):
+    """The closed form the tuning solves with is the moment of the springs MuJoCo applies,
+    across both sides of every range and past its ends."""
+    r = np.asarray(physio_right.set_points)
+    rng = np.asarray(physio_right.ranges)
+    zeros = np.zeros(len(r))
+    for law in passive.LAWS:
+        springs = passive.build_springs(r, np.ones(len(r)), rng, physio_right.end_ratios, zeros,
+                                        zeros.astype(int), law=law)
+        for t in np.linspace(-1.2, 1.2, 61):
+            x = np.where(t > 0, t * (rng[:, 1] - r), -t * (r - rng[:, 0]))
+            expected = springs.torques((r + x)[None])[0]
+            got = passive.unit_moment(x, r, rng, physio_right.end_ratios, law=law)
+            assert np.allclose(got, expected, rtol=1e-12, atol=1e-14)
+            assert np.all(got * x <= 0.0)  # a restoring moment
+
+
 def test_hands_stored_with_the_staircase_springs_keep_them():
     """A physiological model stored before the cubic springs (its record has no spring law)
     keeps the springs it was sampled with: its lookup is its own statics' relaxed pose."""

@@ -255,7 +255,22 @@ def build_springs(rest, k0, ranges, end_ratios, coupling, partner, law=DEFAULT_L
 def unit_moment(x, rest, ranges, end_ratios, law=DEFAULT_LAW):
     """The realised law's moment (N m) per unit K0 at stretch x, per DOF (23,): what
     :func:`build_springs` realises, divided by K0 (it is linear in K0)."""
+    x = np.asarray(x, dtype=float)
+    if law == "cubic":
+        # The springs of build_springs in closed form: the tuning's root finds evaluate it
+        # hundreds of times, and building the springs each time was a third of a tuning.
+        r = np.asarray(rest, dtype=float)
+        rng = np.asarray(ranges, dtype=float)
+        a, b = exponents(r, rng, end_ratios)
+        span_hi, span_lo = rng[:, 1] - r, r - rng[:, 0]
+        p_hi, q_hi = _cubic_side(b, a, span_hi)
+        p_lo, q_lo = _cubic_side(a, b, span_lo)
+        y_hi = np.maximum(x - CUBIC_START * span_hi, 0.0) / span_hi
+        y_lo = np.maximum(-x - CUBIC_START * span_lo, 0.0) / span_lo
+        # stiffness p t + q t^2 in t = stretch / span integrates to span (p t^2 / 2 + q t^3 / 3)
+        return -(x + span_hi * y_hi**2 * (p_hi / 2.0 + q_hi * y_hi / 3.0)
+                 - span_lo * y_lo**2 * (p_lo / 2.0 + q_lo * y_lo / 3.0))
     springs = build_springs(rest, np.ones(N_DOF), ranges, end_ratios, np.zeros(N_DOF), np.zeros(N_DOF, dtype=int),
                             law=law)
-    q = np.asarray(rest, dtype=float) + np.asarray(x, dtype=float)
+    q = np.asarray(rest, dtype=float) + x
     return springs.torques(q[None])[0]
