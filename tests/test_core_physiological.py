@@ -401,3 +401,77 @@ def test_a_cancelled_build_leaves_no_simulation_running():
     with pytest.raises(Stop):
         core.build(core.default_hand(), rotation_step_deg=10, progress=progress)
     assert not [t for t in threading.enumerate() if t.name == "relaxed_hand damping fit"]
+
+
+def test_the_grids_unconfirmed_newton_steps_stay_on_the_converged_grid(physio_right):
+    # The sampler ends most poses with one Newton step that no evaluation confirms
+    # (physics/relaxed.GRID_STEP_LIMIT): against every pose solved to the solver's tolerance.
+    from relaxed_hand_addon.core.lookup.grid import grid_axes
+    from relaxed_hand_addon.core.physics import relaxed
+
+    inc, rot = grid_axes(2.0)
+    rot = rot[::15]  # 12 columns: every row, a fraction of the work
+    exact, ok_exact = relaxed.climb_rows(physio_right, inc, rot, step_limit=None)
+    quick, ok_quick = relaxed.climb_rows(physio_right, inc, rot)
+    assert ok_exact and ok_quick
+    assert np.degrees(np.max(np.abs(quick - exact))) < 0.005
+    assert not np.array_equal(quick, exact)  # the shortcut was taken
+
+
+def test_newton_polish_takes_only_small_safe_steps(physio_right):
+    from relaxed_hand_addon.core.physics.statics import newton_polish
+
+    args, kwargs = physio_right.statics_args()
+    # Orientations where no joint rests on a limit (a pose nudged off one is refused: its
+    # Newton step would cross the limit, which takes a line search).
+    Gs = gravity_vectors(np.array([-0.4, 0.5, 0.9]), np.array([0.3, 2.5, 1.4])) * G
+    q_eq, ok, _ = equilibrium(physio_right.tree, Gs, *args, **kwargs)
+    lo, hi = np.asarray(physio_right.ranges).T
+    assert ok.all() and np.all((q_eq > lo + 1e-3) & (q_eq < hi - 1e-3))
+    near = q_eq + 2e-4
+    far = q_eq + 0.01  # above the limit, within ten times it
+    q, accepted, starts = newton_polish(physio_right.tree, np.vstack([Gs, Gs]), *args,
+                                        q0=np.vstack([near, far]), step_limit=3e-3, **kwargs)
+    assert accepted.tolist() == [True] * 3 + [False] * 3
+    assert np.degrees(np.max(np.abs(q[:3] - q_eq))) < 1e-4  # quadratic: (2e-4 rad)^2
+    assert np.array_equal(q[3:], far)  # not accepted: given back as it was
+    # ...and its suggested start is the Newton step's end, nearer than where it began.
+    assert np.all(np.max(np.abs(starts[3:] - q_eq), axis=1) < np.max(np.abs(far - q_eq), axis=1))
+
+
+def test_anderson_mixing_reaches_the_plain_iterations_constants_in_fewer_rounds(monkeypatch):
+    from relaxed_hand_addon.core.tuning import anderson, physiological
+
+    geometry = core.default_hand("right")
+    mixed = core.tune(geometry)
+    monkeypatch.setattr(physiological, "Anderson", lambda: anderson.Anderson(depth=0))  # depth 0: plain rounds
+    plain = core.tune(geometry)
+    assert mixed.report["stiffness_iterations"] <= plain.report["stiffness_iterations"] // 2
+    assert np.max(np.abs(mixed.springs.coupling - plain.springs.coupling)) < 1e-6
+    assert np.max(np.abs(mixed.springs.lower - plain.springs.lower)) < 1e-6
+    scale = np.abs(plain.springs.coefficients).max()
+    assert np.max(np.abs(mixed.springs.coefficients - plain.springs.coefficients)) < 1e-6 * scale
+
+
+def test_anderson_solves_a_linear_contraction_fast():
+    from relaxed_hand_addon.core.tuning.anderson import Anderson
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
+    b = rng.normal(size=6)
+    fixed = np.linalg.solve(np.eye(6) - A, b)
+
+    def rounds(mixer):
+        x = np.zeros(6)
+        for n in range(1, 500):
+            fx = A @ x + b
+            if np.max(np.abs(fx - x)) < 1e-10:
+                return n, fx
+            x = mixer.next(x, fx)
+        raise AssertionError("did not converge")
+
+    n_plain, x_plain = rounds(Anderson(depth=0))
+    n_mixed, x_mixed = rounds(Anderson(depth=6))
+    assert np.allclose(x_plain, fixed, atol=1e-8) and np.allclose(x_mixed, fixed, atol=1e-8)
+    assert n_mixed <= 10 < n_plain

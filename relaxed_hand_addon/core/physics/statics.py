@@ -299,3 +299,58 @@ def _newton_step(H, g, hint):
         w = np.maximum(np.abs(w), floor)
         step[bad] = -np.matmul(V, (np.matmul(g[bad][:, None, :], V)[:, 0] / w)[:, :, None])[:, :, 0]
     return step, pd
+
+
+
+def newton_polish(tree, gravity, set_points, stiffness, ranges, limit_mode="mujoco", limit_stiffness=None,
+                  q0=None, springs=None, step_limit=1e-3):
+    """One Newton step on V from poses ``q0`` (N,23) near their equilibria, taken without a
+    line search where it is safe: (q (N,23), accepted (N,) bool, starts (N,23)).
+
+    A member is accepted where its Hessian is positive definite, its step below ``step_limit``
+    (rad), no free joint would reach a limit and every joint pressed onto a hard limit stays
+    pressed by the quadratic model.  There Newton's method converges quadratically: the pose
+    after the step is within about ``step_limit`` squared (times the Hessian's relative change
+    per radian) of the equilibrium, and the evaluation that would confirm it, half a solve's
+    work, is saved.  For the members not accepted, ``starts`` are where :func:`equilibrium`
+    best starts: after the step (clipped to the ranges) where the Hessian is positive definite
+    and the step below ten times the limit, else where they were.
+    """
+    q = np.atleast_2d(np.asarray(q0, dtype=float)).copy()
+    N = q.shape[0]
+    G = np.broadcast_to(np.atleast_2d(np.asarray(gravity, dtype=float)), (N, 3))
+    qd = np.asarray(set_points, dtype=float)
+    rng = np.asarray(ranges, dtype=float)
+    lo, hi = rng[:, 0], rng[:, 1]
+    hard = limit_mode == "mujoco"
+    k_lim = np.zeros(N_DOF) if limit_stiffness is None else np.asarray(limit_stiffness, dtype=float)
+    if springs is not None:
+        statics, ks = with_springs(tree, springs), np.zeros(N_DOF)
+    else:
+        statics, ks = tree.statics, np.asarray(stiffness, dtype=float)
+    if hard:
+        q = np.clip(q, lo, hi)
+    tau, J, _ = statics(q, G)
+    g, active = _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, np.zeros(N_DOF, dtype=bool))
+    free = ~active
+    # A free joint must start and end strictly inside its range (on a limit it would be
+    # free to leave it, or the penalty's piecewise terms would change under the step).
+    inside = np.all(~free | ((q > lo) & (q < hi)), axis=1)
+    Hf = _free_hessian(J, ks, active, hard, q, lo, hi, k_lim)
+    step, pd = _newton_step(Hf, g, np.ones(N, dtype=bool))
+    step = np.where(active, 0.0, step)
+    trial = q + step
+    inside &= np.all(~free | ((trial > lo) & (trial < hi)), axis=1)
+    accepted = pd & inside & (np.max(np.abs(step), axis=1) < step_limit)
+    if active.any():
+        # The model's gradient on each pressed joint after the step must still press it.
+        full = -tau + ks * (q - qd)
+        H = -J
+        H[:, np.arange(N_DOF), np.arange(N_DOF)] += ks
+        after = full + np.matmul(H, step[:, :, None])[:, :, 0]
+        pressing = np.where(q <= lo + 1e-12, after > 0.0, after < 0.0)
+        accepted &= np.all(free | pressing, axis=1)
+    nearby = pd & (np.max(np.abs(step), axis=1) < 10.0 * step_limit)
+    starts = np.where(nearby[:, None], np.clip(trial, lo, hi) if hard else trial, q)
+    q[accepted] = trial[accepted]
+    return q, accepted, starts

@@ -59,6 +59,7 @@ from ..hand.dofs import DOF_INDEX, DOF_NAMES, FINGERS, N_DOF, default_rest_angle
 from ..physics import passive
 from ..physics.statics import equilibrium
 from ..physics.tree import Tree
+from .anderson import Anderson
 from .calibration import (MIN_TORQUE_FRACTION, calibration_gravity, cannot_produce, max_gravity_torque,
                           untuned_stiffness)
 from .tuned_hand import TENODESIS_PARTNER
@@ -67,6 +68,7 @@ WRIST_END_RATIO = 2.0
 REST_TOLERANCE = 1e-10  # rad: a solved rest angle
 COUPLING_PROBE = math.radians(5.0)  # the wrist's excursion either side of its sag that measures a slope
 FIXED_POINT_TOLERANCE = 1e-7
+MAX_ROUNDS = 100
 
 
 @functools.lru_cache(maxsize=1)
@@ -150,10 +152,11 @@ def physiological_law(tree, qd, dev, observed, members, ranges, tenodesis, side,
     k0 = np.where(has_k, k_meas, k0)
     orientations = {key: calibration_gravity(key, side) for key in members}
     coupling = slopes.copy()
-    # Each orientation's held pose, warm-starting the next iteration's solve there.
+    # Each orientation's held pose, warm-starting the next round's solve there.
     last = {key: np.where(members[key], observed, r) for key in members}
-    iterations = 0
-    for iterations in range(1, 101):
+
+    def calibrate(k0, r, coupling):
+        """One round: the constants that hold every observation with these springs."""
         springs = passive.build_springs(r, k0, ranges, ratios, coupling, partner)
         new_k, new_r = k0.copy(), r.copy()
         for key, G in orientations.items():
@@ -185,11 +188,36 @@ def physiological_law(tree, qd, dev, observed, members, ranges, tenodesis, side,
         new_c = coupling
         if tenodesis:
             new_c = _fit_coupling(tree, springs, r, k0, coupling, slopes, observed, ranges, limit_mode, side)
+        return new_k, new_r, new_c
+
+    # Rounds start where Anderson's mixing of the last ones points (stiffness by its
+    # logarithm, so it stays positive); a round that fails from a mixed start is taken
+    # again from the last round's own result, unmixed.
+    margin = math.radians(0.5)
+    r_lo, r_hi = np.asarray(ranges, dtype=float).T + np.array([[margin], [-margin]])
+    mixer = Anderson()
+    state, plain = (k0, r, coupling), None
+    iterations = 0
+    for iterations in range(1, MAX_ROUNDS + 1):
+        try:
+            new = calibrate(*state)
+        except TuningError:
+            if plain is None or state is plain:
+                raise
+            mixer.reset()
+            state = plain
+            new = calibrate(*state)
+        k0, r, coupling = state
+        new_k, new_r, new_c = new
         change = max(float(np.max(np.abs(new_k - k0) / k0)), float(np.max(np.abs(new_r - r))),
                      float(np.max(np.abs(new_c - coupling))))
-        k0, r, coupling = new_k, new_r, new_c
+        plain = new
         if change < FIXED_POINT_TOLERANCE:
+            k0, r, coupling = new
             break
+        v = mixer.next(np.concatenate([np.log(k0), r, coupling]), np.concatenate([np.log(new_k), new_r, new_c]))
+        state = (np.exp(v[:N_DOF]), np.where(fit_r, np.clip(v[N_DOF:2 * N_DOF], r_lo, r_hi), new_r),
+                 v[2 * N_DOF:])
     else:
         raise TuningError("The passive model's tuning did not converge; check the set points and deviations.")
     if not np.all(np.isfinite(k0)) or np.any(k0 <= 0) or not np.all(np.isfinite(r)):
