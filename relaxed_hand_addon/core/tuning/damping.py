@@ -135,7 +135,16 @@ def fit_damping_factors(hand, targets, tolerance=0.002, stop=None):
                 trial[group] = f
                 return timed(trial, test, duration=max(3.0, 4 * target))
 
-            f_lo, f_hi, s_lo, s_hi = _bracket(settle, target, test)
+            if _pass == 0:
+                f_lo, f_hi, s_lo, s_hi = _bracket(settle, target, test)
+            else:
+                # The second pass starts from the first's factor, which the others' changes
+                # move only a little: often already within the tolerance, else bracketed
+                # in 10 % steps from there.
+                s = settle(factors[group])
+                if abs(s - target) < tolerance:
+                    continue
+                f_lo, f_hi, s_lo, s_hi = _bracket(settle, target, test, (factors[group], s), step=1.1)
             # Illinois regula falsi on the monotone bracket.
             side = 0
             f, s = f_lo, s_lo
@@ -159,14 +168,21 @@ def fit_damping_factors(hand, targets, tolerance=0.002, stop=None):
     return factors, measured
 
 
-def _bracket(settle, target, test):
-    """(f_lo, f_hi, s_lo, s_hi) with settle(f_lo) < target < settle(f_hi), on the overdamped side."""
-    f = max(target / 2.0, 1e-3)
-    s = settle(f)
+def _bracket(settle, target, test, start=None, step=None):
+    """(f_lo, f_hi, s_lo, s_hi) with settle(f_lo) < target < settle(f_hi), on the overdamped side.
+
+    ``start``: (factor, its settling time) to search from (default: half the target, in steps
+    of 2 up or 1.5 down); ``step``: the factor between trials both ways."""
+    up, down = (2.0, 1.5) if step is None else (step, step)
+    if start is None:
+        f = max(target / 2.0, 1e-3)
+        s = settle(f)
+    else:
+        f, s = start
     if s < target:
         while s < target:
             f_prev, s_prev = f, s
-            f *= 2.0
+            f *= up
             s = settle(f)
             if f > 1e3:
                 raise TuningError(f"Could not fit the {test.replace('_', ' ')} damping to {target:.2f} s.")
@@ -175,7 +191,7 @@ def _bracket(settle, target, test):
     # again (under-damped ringing), in which case the target is out of reach.
     while True:
         f_prev, s_prev = f, s
-        f /= 1.5
+        f /= down
         s = settle(f)
         if s < target:
             return f, f_prev, s, s_prev
@@ -184,5 +200,3 @@ def _bracket(settle, target, test):
                 f"The {test.replace('_', ' ')} cannot relax as fast as {target:.2f} s with this hand "
                 f"(fastest about {min(s, s_prev):.2f} s)."
             )
-
-
