@@ -301,7 +301,6 @@ def _newton_step(H, g, hint):
     return step, pd
 
 
-
 def newton_polish(tree, gravity, set_points, stiffness, ranges, limit_mode="mujoco", limit_stiffness=None,
                   q0=None, springs=None, step_limit=1e-3):
     """One Newton step on V from poses ``q0`` (N,23) near their equilibria, taken without a
@@ -345,8 +344,7 @@ def newton_polish(tree, gravity, set_points, stiffness, ranges, limit_mode="mujo
     if active.any():
         # The model's gradient on each pressed joint after the step must still press it.
         full = -tau + ks * (q - qd)
-        H = -J
-        H[:, np.arange(N_DOF), np.arange(N_DOF)] += ks
+        H = _free_hessian(J, ks, np.zeros_like(active), hard, q, lo, hi, k_lim)
         after = full + np.matmul(H, step[:, :, None])[:, :, 0]
         pressing = np.where(q <= lo + 1e-12, after > 0.0, after < 0.0)
         accepted &= np.all(free | pressing, axis=1)

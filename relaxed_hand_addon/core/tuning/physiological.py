@@ -68,6 +68,7 @@ WRIST_END_RATIO = 2.0
 REST_TOLERANCE = 1e-10  # rad: a solved rest angle
 COUPLING_PROBE = math.radians(5.0)  # the wrist's excursion either side of its sag that measures a slope
 FIXED_POINT_TOLERANCE = 1e-7
+REST_MARGIN = math.radians(0.5)  # a solved rest angle stays this far inside its range
 MAX_ROUNDS = 100
 
 
@@ -193,8 +194,7 @@ def physiological_law(tree, qd, dev, observed, members, ranges, tenodesis, side,
     # Rounds start where Anderson's mixing of the last ones points (stiffness by its
     # logarithm, so it stays positive); a round that fails from a mixed start is taken
     # again from the last round's own result, unmixed.
-    margin = math.radians(0.5)
-    r_lo, r_hi = np.asarray(ranges, dtype=float).T + np.array([[margin], [-margin]])
+    r_lo, r_hi = np.asarray(ranges, dtype=float).T + np.array([[REST_MARGIN], [-REST_MARGIN]])
     mixer = Anderson()
     state, plain = (k0, r, coupling), None
     iterations = 0
@@ -256,9 +256,8 @@ def _solve_rest(k0, r, observed, shift, need, solve, ranges, ratios, key, tau_g)
     """Rest angles of the DOFs in ``solve`` at which their own springs hold ``need`` at the
     observed angle (the moment grows with the rest angle)."""
     rng = np.asarray(ranges, dtype=float)
-    margin = math.radians(0.5)
-    lo = np.where(solve, rng[:, 0] + margin, r)
-    hi = np.where(solve, rng[:, 1] - margin, r)
+    lo = np.where(solve, rng[:, 0] + REST_MARGIN, r)
+    hi = np.where(solve, rng[:, 1] - REST_MARGIN, r)
 
     def moment(rest):
         rr = np.where(solve, rest, r)
