@@ -256,7 +256,7 @@ def hand_figures(obj, hand, build_seconds=None):
         "passive_model": tuned.passive,
         "tenodesis": bool(tuned.tenodesis),
         "passive_law": rep.get("passive_law"),
-        "model_bytes": len(hand.model_data) * 3 // 4,
+        "model_bytes": len(hand.model_data),
         "grid": list(km.shape),
         "grid_step_deg": km.step_deg,
         "built": build_seconds is not None,

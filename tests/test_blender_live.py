@@ -240,13 +240,13 @@ def test_models_live_in_hidden_texts_not_on_the_rig(scene):
     obj = scene
 
     def sizes(idprops):
-        return sum(len(v) if isinstance(v, str) else sizes(v) if hasattr(v, "keys") else 0
+        return sum(len(v) if isinstance(v, (str, bytes)) else sizes(v) if hasattr(v, "keys") else 0
                    for v in (idprops[k] for k in idprops.keys()))
 
     texts = {h.side: h.model_text for h in obj.relaxed_hand.hands}
     assert all(t is not None and t.name.startswith(".") and t.users >= 1 for t in texts.values())
     assert sizes(obj) < 100_000 and sizes(obj.data) < 100_000
-    assert len(texts["left"].as_string()) > 100_000
+    assert len(texts["left"]["relaxed_hand_model"]) > 100_000 and len(texts["left"].as_string()) < 1000
     _, hand = hand_of(obj, "left")
     before = {t.name for t in bpy.data.texts}
     hand.stiffness_wrist = 1.5

@@ -1,6 +1,7 @@
 """The passive model in Blender: per-hand settings, the command line's --passive and info,
 models stored before the physiological model; detection on a MakeHuman character."""
 
+import hashlib
 import json
 import math
 import os
@@ -88,6 +89,34 @@ def test_models_stored_before_the_physiological_model_and_its_cubic_springs_stil
     km = hand_cache.hand_state(obj, hand)[0]
     assert km.hand.spring_law == "staircase"
     assert "staircase springs (rebuild for the cubic ones)" in building.model_label(km.hand)
+
+
+def test_models_stored_as_base64_text_by_earlier_versions_still_load_and_a_rebuild_stores_bytes(built_file):
+    import base64
+
+    obj = reopen(built_file)
+    hand = hand_of(obj, "right")
+    raw = hand.model_data
+    assert isinstance(raw, bytes) and hand.model_text[model_store.MODEL_PROPERTY] == raw
+    expected = hand_cache.hand_state(obj, hand)[0]
+    # The text as earlier versions wrote it: base64 in lines of 4096 characters, no property.
+    text = base64.b64encode(raw).decode()
+    legacy = bpy.data.texts.new(model_store.TEXT_PREFIX + "legacy")
+    legacy.use_fake_user = False  # kept by the hand, as those versions made it
+    legacy.from_string("\n".join(text[k:k + 4096] for k in range(0, len(text), 4096)))
+    old_key = hashlib.sha1(text.encode()).hexdigest()
+    hand.model_data = b""
+    hand.model_text, hand.model_id = legacy, old_key
+    hand_cache.clear()
+    assert hand.model_data == raw
+    km = hand_cache.hand_state(obj, hand)[0]
+    inc, rot = np.radians([-60.0, 10.0, 45.0]), np.radians([0.0, 90.0, -150.0])
+    assert np.array_equal(km.lookup_many(inc, rot), expected.lookup_many(inc, rot))
+    # Storing the model again replaces the text by the binary form and removes the old one.
+    legacy_name = legacy.name
+    hand.model_data = raw
+    assert hand.model_text.name != legacy_name and hand.model_text.get(model_store.MODEL_PROPERTY) == raw
+    assert legacy_name not in bpy.data.texts and hand.model_id == hashlib.sha1(raw).hexdigest()
 
 
 @pytest.mark.skipif(not MAKEHUMAN.exists(), reason="the shared MakeHuman rig is not beside the checkout")

@@ -107,6 +107,23 @@ def test_batched_statics_match_mujoco():
         assert np.allclose(J[0], fd, atol=1e-8)
 
 
+@pytest.mark.parametrize("side,scale", [("right", 1.0), ("left", 1.0), ("right", 0.6), ("left", 1.3)])
+def test_tree_from_the_layout_is_the_compiled_models_tree(side, scale):
+    # The tree a kinematic bake uses without compiling MuJoCo is the compiled model's to rounding.
+    from relaxed_hand_addon.core.hand.geometry import scaled
+
+    g = scaled(core.default_hand(side), scale)
+    compiled_tree = Tree.from_model(compiled(g))
+    tree = Tree.from_layout(g)
+    assert tree.body_names == compiled_tree.body_names and tree.body_joints == compiled_tree.body_joints
+    for name in ("parent", "ancestor", "subtree"):
+        assert np.array_equal(getattr(tree, name), getattr(compiled_tree, name)), name
+    for name in ("body_R0", "body_p0", "body_com", "joint_axis"):
+        assert np.allclose(getattr(tree, name), getattr(compiled_tree, name), rtol=0, atol=1e-15), name
+    assert np.allclose(tree.body_mass, compiled_tree.body_mass, rtol=1e-14, atol=0)
+    assert compiled_tree.body_mass.sum() > 0.1 * scale ** 3  # the masses are there, not zeros on both sides
+
+
 @pytest.mark.parametrize("key", list(paper_data.CALIBRATION_ORIENTATIONS_DEG))
 def test_model_steps_one_second_without_warnings(right_hand, key):
     inc, rot = (math.radians(x) for x in paper_data.CALIBRATION_ORIENTATIONS_DEG[key])

@@ -102,8 +102,6 @@ def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path, mon
     assert forced.hands["right"]["build_seconds"] == forced.built["right"]
     # The build left its model decoded from what it stored, and compiled: the bake right after
     # decodes and compiles nothing, and uses the file's model (float32 grid) exactly.
-    import base64
-
     from relaxed_hand_addon.blender import model_store
     from relaxed_hand_addon.core.hand import mjcf
 
@@ -116,7 +114,7 @@ def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path, mon
     assert work == []
     hand = hand_of(obj, "right")
     primed = model_store.decode(model_store.read_blob(hand), hand.model_id)
-    stored = real_decode(base64.b64decode(model_store.read_blob(hand)))
+    stored = real_decode(model_store.read_blob(hand))
     inc, rot = np.radians([-60.0, 10.0, 45.0]), np.radians([0.0, 90.0, -150.0])
     assert np.array_equal(primed.lookup_many(inc, rot), stored.lookup_many(inc, rot))
     api.restore(obj)

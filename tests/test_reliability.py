@@ -247,31 +247,50 @@ def test_influence_outside_0_1_from_a_script_is_clamped(built_file):
 # --- bad stored data ---------------------------------------------------------------------------
 
 
-def _future(text):
-    import base64
+def _future(hand):
     import io
     import zipfile
 
-    raw = io.BytesIO(base64.b64decode(text))
-    arrays = dict(np.load(raw, allow_pickle=False))
+    arrays = dict(np.load(io.BytesIO(hand.model_data), allow_pickle=False))
     meta = json.loads(str(arrays.pop("metadata")))
     meta["format_version"] += 1
     out = io.BytesIO()
     np.savez(out, metadata=np.array(json.dumps(meta)), **arrays)
     assert zipfile.is_zipfile(io.BytesIO(out.getvalue()))
-    return base64.b64encode(out.getvalue()).decode()
+    hand.model_data = out.getvalue()
 
 
-def _truncated(text):
+def _truncated(hand):
+    raw = hand.model_data
+    hand.model_data = raw[: len(raw) // 2]
+
+
+def _flipped(hand):
+    raw = bytearray(hand.model_data)
+    raw[len(raw) // 2] ^= 0xFF  # one byte of the angles: only the checksum can tell
+    hand.model_data = bytes(raw)
+
+
+def _legacy_not_base64(hand):
+    # A text as earlier versions stored it (base64 lines in its body), damaged.
     import base64
 
-    raw = base64.b64decode(text)
-    return base64.b64encode(raw[: len(raw) // 2]).decode()
+    text = base64.b64encode(hand.model_data).decode()
+    hand.model_data = b""
+    stored = bpy.data.texts.new(model_store.TEXT_PREFIX + "legacy")
+    stored.from_string(text[:1000] + "!!" + text[1002:])
+    hand.model_text = stored
+
+
+def _not_bytes(hand):
+    hand.model_text[model_store.MODEL_PROPERTY] = "a string someone typed"
 
 
 STORED = {
-    "not base64": (lambda t: t[:1000] + "!!" + t[1002:], "corrupted"),
+    "legacy not base64": (_legacy_not_base64, "corrupted"),
+    "not binary": (_not_bytes, "not binary data"),
     "truncated": (_truncated, "truncated|corrupt"),
+    "one byte changed": (_flipped, "corrupt"),
     "future version": (_future, "newer"),
 }
 
@@ -284,8 +303,11 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
     scene.frame_set(80)
     keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in obj.pose.bones}
     edit, message = STORED[case]
-    hand.model_data = edit(hand.model_data)
-    hand.model_id = model_store._key(hand.model_data)
+    edit(hand)
+    try:
+        hand.model_id = model_store._key(hand.model_data)
+    except core.ModelFileError:  # not even readable as bytes: any key marks the hand built
+        hand.model_id = "0" * 40
     hand_cache.clear()
     hand.enabled = True
     assert re_search(message, hand.last_error), hand.last_error

@@ -1,14 +1,15 @@
 """Keeping a hand's model in the .blend: encode, decode, check it still fits the rig.
 
-The model file's bytes live base64-encoded in a hidden text datablock
-(".relaxed_hand <key>") that the hand points to, and the hand keeps its
-SHA-1 (``model_id``).  Not in a property of the rig: Blender copies an
-object's properties (and its armature's) into the evaluated copy every time
-a pose bone changes, which with megabytes of model made every posed frame
-cost milliseconds.  Through the pointer the model travels with the rig
-through save/reload, append and link.  Decoding is cached per stored blob:
-the cache holds derived data only (rebuilt on demand from the text) and is
-emptied on file load and on unregister.
+The model file's bytes live in a custom property (``MODEL_PROPERTY``, raw bytes) of a
+hidden text datablock (".relaxed_hand <key>") that the hand points to, and the hand keeps
+their SHA-1 (``model_id``).  Not in a property of the rig: Blender copies an object's
+properties (and its armature's) into the evaluated copy every time a pose bone changes,
+which with megabytes of model made every posed frame cost milliseconds.  Through the
+pointer the model travels with the rig through save/reload, append and link.  Raw bytes,
+not text: reading them is a copy (1.4 ms for a 2-degree grid), where the base64 lines
+earlier versions wrote into the text's body took 20 ms to join and decode; such texts
+are still read (and replaced by the binary form on the next build).  Decoding is cached per stored blob: the cache holds derived data
+only (rebuilt on demand from the text) and is emptied on file load and on unregister.
 """
 
 import base64
@@ -19,31 +20,49 @@ import json
 from .. import core
 from ..core.errors import ModelFileError
 
-_CACHE = {}  # sha1 of the blob -> (KinematicModel, RigHand-independent data)
+_CACHE = {}  # sha1 of the blob -> KinematicModel
 
 
 TEXT_PREFIX = ".relaxed_hand "  # the leading dot keeps it out of most ID menus
-LINE = 4096  # characters per text line (Blender's text datablock is built of lines)
+MODEL_PROPERTY = "relaxed_hand_model"  # the text's custom property holding the model file's bytes
+NOTE = ("Relaxed Hand: the stored model of a hand of {rig} ({size:.1f} MB), in this text's custom property "
+        "'" + MODEL_PROPERTY + "'. Rebuild the hand to change it; do not edit or delete this text.\n")
 
 
 def read_blob(hand):
-    """The stored model text of a hand's property group ("" when none)."""
+    """The stored model file's bytes of a hand's property group (b"" when none); a text of
+    base64 lines (earlier versions) is decoded, ModelFileError if it is not valid base64."""
     text = hand.model_text
-    return text.as_string().replace("\n", "") if text is not None else ""
+    if text is None:
+        return b""
+    raw = text.get(MODEL_PROPERTY)
+    if raw is not None:
+        if not isinstance(raw, bytes):
+            raise ModelFileError(f"The stored model in the text {text.name!r} is not binary data; rebuild the hand.")
+        return raw
+    legacy = text.as_string().replace("\n", "")
+    if not legacy:
+        return b""
+    try:
+        return base64.b64decode(legacy.encode("ascii"), validate=True)
+    except (binascii.Error, ValueError, UnicodeEncodeError):
+        raise ModelFileError("The stored model is corrupted (not valid base64); rebuild it.") from None
 
 
 def write_blob(hand, blob):
-    """Store ``blob`` as the hand's model ("" removes it); sets the hand's model_id."""
+    """Store ``blob`` (a model file's bytes; b"" removes it); sets the hand's model_id."""
     import bpy
 
     old = hand.model_text
     key = _key(blob) if blob else ""
-    if old is not None and key and hand.model_id == key and read_blob(hand) == blob:
+    if old is not None and key and hand.model_id == key and old.get(MODEL_PROPERTY) == blob:
         return  # the same model, stored intact
     if blob:
         text = bpy.data.texts.new(TEXT_PREFIX + key[:12])
         text.use_fake_user = False  # kept by the hand that points to it, removed with it
-        text.from_string("\n".join(blob[k:k + LINE] for k in range(0, len(blob), LINE)))
+        rig = hand.id_data.name if hand.id_data is not None else "an armature"
+        text.from_string(NOTE.format(rig=rig, size=len(blob) / 1e6))
+        text[MODEL_PROPERTY] = blob
         hand.model_text = text
     else:
         hand.model_text = None
@@ -53,44 +72,41 @@ def write_blob(hand, blob):
 
 
 def encode(km):
-    return base64.b64encode(km.to_bytes()).decode("ascii")
+    """The bytes a hand stores for ``km`` (its model file)."""
+    return km.to_bytes()
 
 
-def _key(text):
-    return hashlib.sha1(text.encode("ascii", "replace")).hexdigest()
+def _key(blob):
+    return hashlib.sha1(blob).hexdigest()
 
 
-def decode(text, key=None):
-    """The KinematicModel stored in a property; ModelFileError if it is broken.
+def decode(blob, key=None):
+    """The KinematicModel of a stored model's bytes; ModelFileError if it is broken.
 
     ``key`` (the stored model_id) avoids hashing megabytes every frame; a
     stale or forged key only costs a re-decode, since the cache is checked
     against the hash of what it decoded.
     """
-    if not text:
+    if not blob:
         raise ModelFileError("This hand has no model yet; build it first.")
     km = _CACHE.get(key) if key else None
     if km is None:
-        key = _key(text)
+        key = _key(blob)
         km = _CACHE.get(key)
     if km is None:
-        try:
-            raw = base64.b64decode(text.encode("ascii"), validate=True)
-        except (binascii.Error, ValueError, UnicodeEncodeError):
-            raise ModelFileError("The stored model is corrupted (not valid base64); rebuild it.") from None
-        km = core.model_from_bytes(raw, source="The stored model")
+        km = core.model_from_bytes(blob, source="The stored model")
         if len(_CACHE) > 16:
             _CACHE.clear()
         _CACHE[key] = km
     return km
 
 
-def prime(text, key):
-    """Decode a model just stored (``text``, its ``key``) into the cache and set up what its
+def prime(blob, key):
+    """Decode a model just stored (``blob``, its ``key``) into the cache and set up what its
     bakes and previews use (the statics tree, the driven MuJoCo model): the first bake or
     preview after a build then starts at once, with the very objects a decode after reopening
     the file would make (the file's model, not the build's, whose grid is not yet float32)."""
-    km = decode(text, key)
+    km = decode(blob, key)
     km.hand.tree  # noqa: B018 - built on first use
     km.hand.compiled("free")
     return km

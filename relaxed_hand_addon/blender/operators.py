@@ -244,7 +244,7 @@ class RELAXEDHAND_OT_clear(_OneHandOperator, bpy.types.Operator):
 
     def apply(self, hand):
         hand.enabled = False
-        hand.model_data = ""  # removes its text and clears model_id
+        hand.model_data = b""  # removes its text and clears model_id
         hand.model_fingerprint = ""
         hand.status = "Not built"
         hand_cache.clear()
@@ -260,7 +260,7 @@ class RELAXEDHAND_OT_remove_hand(_OneHandOperator, bpy.types.Operator):
         obj = hand.id_data
         if hand.enabled:
             hand.enabled = False  # puts the animator's pose back
-        hand.model_data = ""  # removes its text
+        hand.model_data = b""  # removes its text
         settings = obj.relaxed_hand
         index = next(i for i, h in enumerate(settings.hands) if h == hand)
         settings.hands.remove(index)

@@ -112,7 +112,7 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
     # Bone mapping: filled by detection, editable (a manual mapping overrides detection).
     manual_mapping: BoolProperty(name="Manual mapping", default=False,
                                  description="Use the bones below instead of detecting them")
-    # The stored model (base64 of the core's model file in a hidden text; see model_data below),
+    # The stored model (the core's model file, in a hidden text; see model_data below),
     # its key and what it was built from.
     model_text: PointerProperty(type=bpy.types.Text, options={"HIDDEN"}, override={"LIBRARY_OVERRIDABLE"})
     model_fingerprint: StringProperty(options={"HIDDEN"})
@@ -123,16 +123,16 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
 
     @property
     def model_data(self):
-        """The stored model's text ("" before a build); see :mod:`model_store`."""
+        """The stored model file's bytes (b"" before a build); see :mod:`model_store`."""
         from . import model_store
 
         return model_store.read_blob(self)
 
     @model_data.setter
-    def model_data(self, text):
+    def model_data(self, blob):
         from . import model_store
 
-        model_store.write_blob(self, text)
+        model_store.write_blob(self, blob)
 
 
 for _field in MAPPING_FIELDS:

@@ -9,6 +9,8 @@ of polynomial tendon springs instead (see physics/passive.py).  Self-contact is 
 paper's model has none and the joint limits keep fingers apart.
 """
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
@@ -85,6 +87,62 @@ def joint_axes(side):
     return axes
 
 
+def _rounded(v):
+    """``v`` as the MJCF writes it (9 significant digits), so that what is read off the layout
+    is what MuJoCo compiles."""
+    return tuple(float(f"{float(x):.9g}") for x in np.ravel(v))
+
+
+@dataclass(frozen=True)
+class Body:
+    """One body of the hand's tree, with its numbers as the MJCF writes them."""
+
+    name: str
+    parent: int  # index of the parent in the layout, -1 for the forearm (on the world)
+    pos: tuple  # (3,) in the parent's frame
+    quat: tuple  # (4,) w x y z in the parent's frame (as written, before MuJoCo normalises it), or None
+    joints: tuple  # its DOF names, in the order MuJoCo applies them
+    geom: tuple  # ("capsule", length, radius) along +x, ("box", centre, half sizes), or None
+    tip: float = None  # x of the fingertip site (distal segments)
+
+
+def body_layout(g):
+    """The hand's bodies in MuJoCo's order (the MJCF's, depth first): the forearm, the palm,
+    fingers 2-5 and the thumb.  One description for :func:`build_mjcf` and for the statics tree
+    (:meth:`..physics.tree.Tree.from_layout`, which needs no compiled model)."""
+    dorsal = np.array([0.0, 0.0, 1.0])
+    s = g.thumb_sign
+    bodies = [Body("forearm", -1, (0.0, 0.0, 0.0), None, (), None)]
+    ys = [g.fingers[f].mcp[1] for f in FINGERS]
+    palm_center = (g.palm_length / 2, (max(ys) + min(ys)) / 2, 0.0)
+    palm_half = (g.palm_length / 2, g.palm_breadth / 2, g.palm_thickness / 2)
+    bodies.append(Body("palm", 0, (0.0, 0.0, 0.0), None, BODY_JOINTS["palm"],
+                       ("box", _rounded(palm_center), _rounded(palm_half))))
+
+    def chain(names, base_pos, base_quat, second_quat, lengths, radii):
+        parent = 1
+        for k, name in enumerate(names):
+            pos = _rounded(base_pos) if k == 0 else (_rounded([lengths[k - 1]])[0], 0.0, 0.0)
+            quat = _rounded(base_quat) if k == 0 else (_rounded(second_quat) if k == 1 and second_quat is not None
+                                                        else None)
+            L, r = _rounded([lengths[k], radii[k]])
+            bodies.append(Body(name, parent, pos, quat, BODY_JOINTS[name], ("capsule", L, r),
+                               tip=L if k == len(names) - 1 else None))
+            parent = len(bodies) - 1
+
+    # Thumb: the phalanges turn about their axis by the nail angle, so their
+    # flexion (+y of their frames) curls across the palm.
+    tg = g.thumb
+    frames = [orthonormal_frame(g.fingers[f].direction, dorsal) for f in FINGERS]
+    frames += [orthonormal_frame(tg.direction, dorsal), axis_angle_matrix((1, 0, 0), -s * tg.nail_angle)]
+    quats = matrix_to_quat(np.array(frames))  # in one call: numpy's per-call cost is most of one
+    for f, quat in zip(FINGERS, quats):
+        fg = g.fingers[f]
+        chain((f"{f}_proximal", f"{f}_middle", f"{f}_distal"), fg.mcp, quat, None, fg.lengths, fg.radii)
+    chain(("thumb_metacarpal", "thumb_proximal", "thumb_distal"), tg.cmc, quats[-2], quats[-1], tg.lengths, tg.radii)
+    return bodies
+
+
 def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None,
                springs=None):
     """MJCF text of the hand.
@@ -109,10 +167,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         raise ValueError("stiffness and damping must be non-negative")
     ranges = joint_ranges() if ranges is None else ranges
     g = geometry
-    s = g.thumb_sign
     axes = joint_axes(g.side)
     idx = {n: i for i, n in enumerate(DOF_NAMES)}
-    dorsal = np.array([0.0, 0.0, 1.0])
 
     joint_stiffness, joint_ref = (stiffness, set_points) if springs is None else springs.joint_springs()
     # The passive law's joint springs at full precision, as its tendons: its statics equal MuJoCo's
@@ -128,75 +184,51 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             f'stiffness="{spring(joint_stiffness[i])}" springref="{spring(joint_ref[i])}" damping="{damping[i]:.9g}"/>'
         )
 
-    def capsule(name, length, radius):
-        return f'<geom name="{name}" class="segment" fromto="0 0 0 {length:.9g} 0 0" size="{radius:.9g}"/>'
+    bodies = body_layout(g)
+    children = {}
+    for i, b in enumerate(bodies):
+        children.setdefault(b.parent, []).append(i)
 
-    lines = []
-    # Fingers 2-5.
-    for f in FINGERS:
-        fg = g.fingers[f]
-        frame = orthonormal_frame(fg.direction, dorsal)
-        quat = matrix_to_quat(frame)
-        L, r = fg.lengths, fg.radii
-        lines += [
-            f'<body name="{f}_proximal" pos="{_fmt(fg.mcp)}" quat="{_fmt(quat)}">',
-            *[joint(n) for n in BODY_JOINTS[f"{f}_proximal"]],
-            capsule(f"{f}_proximal", L[0], r[0]),
-            f'<body name="{f}_middle" pos="{L[0]:.9g} 0 0">',
-            *[joint(n) for n in BODY_JOINTS[f"{f}_middle"]],
-            capsule(f"{f}_middle", L[1], r[1]),
-            f'<body name="{f}_distal" pos="{L[1]:.9g} 0 0">',
-            *[joint(n) for n in BODY_JOINTS[f"{f}_distal"]],
-            capsule(f"{f}_distal", L[2], r[2]),
-            f'<site name="{f}_tip" pos="{L[2]:.9g} 0 0"/>',
-            "</body></body></body>",
+    def geom(b):
+        if b.geom is None:
+            return []
+        kind, *size = b.geom
+        if kind == "capsule":
+            length, radius = size
+            return [f'<geom name="{b.name}" class="segment" fromto="0 0 0 {length:.9g} 0 0" size="{radius:.9g}"/>']
+        centre, half = size
+        return [f'<geom name="{b.name}" class="segment" type="box" pos="{_fmt(centre)}" size="{_fmt(half)}"/>']
+
+    def body(i, extra=()):
+        b = bodies[i]
+        quat = f' quat="{_fmt(b.quat)}"' if b.quat is not None else ""
+        gravcomp = ' gravcomp="1"' if extra else ""
+        return [
+            f'<body name="{b.name}" pos="{_fmt(b.pos)}"{quat}{gravcomp}>',
+            *extra,
+            *[joint(n) for n in b.joints],
+            *geom(b),
+            *([f'<site name="{b.name.split("_")[0]}_tip" pos="{b.tip:.9g} 0 0"/>'] if b.tip is not None else []),
+            *[line for c in children.get(i, ()) for line in body(c)],
+            "</body>",
         ]
-    # Thumb: the phalanges turn about their axis by the nail angle, so their
-    # flexion (+y of their frames) curls across the palm.
-    tg = g.thumb
-    tframe = orthonormal_frame(tg.direction, dorsal)
-    nail = matrix_to_quat(axis_angle_matrix((1, 0, 0), -s * tg.nail_angle))
-    L, r = tg.lengths, tg.radii
-    lines += [
-        f'<body name="thumb_metacarpal" pos="{_fmt(tg.cmc)}" quat="{_fmt(matrix_to_quat(tframe))}">',
-        *[joint(n) for n in BODY_JOINTS["thumb_metacarpal"]],
-        capsule("thumb_metacarpal", L[0], r[0]),
-        f'<body name="thumb_proximal" pos="{L[0]:.9g} 0 0" quat="{_fmt(nail)}">',
-        *[joint(n) for n in BODY_JOINTS["thumb_proximal"]],
-        capsule("thumb_proximal", L[1], r[1]),
-        f'<body name="thumb_distal" pos="{L[1]:.9g} 0 0">',
-        *[joint(n) for n in BODY_JOINTS["thumb_distal"]],
-        capsule("thumb_distal", L[2], r[2]),
-        f'<site name="thumb_tip" pos="{L[2]:.9g} 0 0"/>',
-        "</body></body></body>",
-    ]
-    ys = [g.fingers[f].mcp[1] for f in FINGERS]
-    palm_center = (g.palm_length / 2, (max(ys) + min(ys)) / 2, 0.0)
-    palm_half = (g.palm_length / 2, g.palm_breadth / 2, g.palm_thickness / 2)
-    palm = [
-        '<body name="palm" pos="0 0 0">',
-        *[joint(n) for n in BODY_JOINTS["palm"]],
-        f'<geom name="palm" class="segment" type="box" pos="{_fmt(palm_center)}" size="{_fmt(palm_half)}"/>',
-        *lines,
-        "</body>",
-    ]
+
     if forearm == "fixed":
-        world = ['<body name="forearm" pos="0 0 0">', *palm, "</body>"]
+        world = body(0)
     elif forearm == "free":
         world = [
-            '<body name="forearm" pos="0 0 0" gravcomp="1">',
-            # A free joint's six degrees of freedom as three slides along the world axes and a
-            # ball (the same qpos and qvel layout), so translation and rotation each get the
-            # drive servos' velocity feedback as joint damping of their own (see _drive_actuators).
-            *(f'<joint name="forearm_drive_{a}" type="slide" axis="{v}" limited="false" '
-              f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_MASS:.9g}"/>'
-              for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))),
-            f'<joint name="forearm_drive_turn" type="ball" limited="false" '
-            f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_INERTIA:.9g}"/>',
-            f'<inertial pos="0 0 0" mass="{DRIVE_MASS:.9g}" diaginertia="{_fmt([DRIVE_INERTIA] * 3)}"/>',
-            '<site name="drive" pos="0 0 0"/>',
-            *palm,
-            "</body>",
+            *body(0, extra=[
+                # A free joint's six degrees of freedom as three slides along the world axes and a
+                # ball (the same qpos and qvel layout), so translation and rotation each get the
+                # drive servos' velocity feedback as joint damping of their own (see _drive_actuators).
+                *(f'<joint name="forearm_drive_{a}" type="slide" axis="{v}" limited="false" '
+                  f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_MASS:.9g}"/>'
+                  for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))),
+                f'<joint name="forearm_drive_turn" type="ball" limited="false" '
+                f'damping="{2.0 * DRIVE_BANDWIDTH * DRIVE_INERTIA:.9g}"/>',
+                f'<inertial pos="0 0 0" mass="{DRIVE_MASS:.9g}" diaginertia="{_fmt([DRIVE_INERTIA] * 3)}"/>',
+                '<site name="drive" pos="0 0 0"/>',
+            ]),
             # Where the forearm should be, moved every step: the servos pull the drive to it.
             '<body name="drive_target" mocap="true"><site name="drive_target"/></body>',
         ]

@@ -73,8 +73,13 @@ class KinematicModel:
         rot = nominal + np.remainder(self.rotations - nominal + math.pi, TWO_PI) - math.pi
         rot_x = np.concatenate([rot, rot[:, :1] + TWO_PI], axis=1)
         inc_x = np.concatenate([self.inclinations, self.inclinations[:, :1]], axis=1)
-        ang_x = np.concatenate([self.angles, self.angles[:, :1]], axis=1)
+        # One float64 copy of the angles (a stored float32 grid converts on the way), and
+        # ``angles`` a view of it: megabytes copied twice were a fifth of a decode.
+        ang_x = np.empty((n_i, n_r + 1, N_DOF))
+        ang_x[:, :n_r] = self.angles
+        ang_x[:, n_r] = self.angles[:, 0]
         put = object.__setattr__
+        put(self, "angles", ang_x[:, :n_r])
         fine = FoldColumns.empty() if self.fine is None else self.fine
         fine.check(n_i, n_r)
         put(self, "fine", fine)
@@ -211,15 +216,15 @@ STORED_FLOAT = np.float32
 
 def _stored(a):
     a = np.asarray(a)
-    return np.ascontiguousarray(a.astype(STORED_FLOAT) if a.dtype.kind == "f" else a.astype(np.int64))
+    return np.ascontiguousarray(a.astype(STORED_FLOAT if a.dtype.kind == "f" else np.int64, copy=False))
 
 
 def _checksum(*arrays):
     h = hashlib.sha256()
     for a in arrays:
-        a = _stored(a)
+        a = _stored(a)  # no copy for arrays as read from a file
         h.update(str(a.shape).encode())
-        h.update(a.tobytes())
+        h.update(a.data)
     return h.hexdigest()
 
 
@@ -231,7 +236,7 @@ def model_from_bytes(data, source="The model data"):
             missing = [k for k in _ARRAYS + ("metadata",) if k not in names]
             if missing:
                 raise ModelFileError(f"{source} is not a Relaxed Hand model (missing {', '.join(missing)}).")
-            arrays = {k: np.array(z[k]) for k in _ARRAYS}
+            arrays = {k: z[k] for k in _ARRAYS}  # each read into an array of its own
             meta_text = str(z["metadata"])
     except ModelFileError:
         raise
@@ -292,7 +297,7 @@ def model_from_bytes(data, source="The model data"):
             hand=hand,
             inclinations=I.astype(float),
             rotations=R.astype(float),
-            angles=A.astype(float),
+            angles=A,  # converted to float64 once, by __post_init__
             fine=FoldColumns(**{
                 k: arrays[_FINE_PREFIX + k].astype(np.intp if _FINE_PREFIX + k in integer else float)
                 for k in FoldColumns.ARRAYS

@@ -73,8 +73,62 @@ class Tree:
             js = [dof_of_joint[j] for j in range(model.njnt) if model.jnt_bodyid[j] == b and j in dof_of_joint]
             js.sort(key=lambda k: jid[k])
             body_joints.append(tuple(js))
-        B = len(bodies)
-        # Ancestry, following bodies and the joint order inside each body.
+        return Tree._assemble(
+            parent, body_joints,
+            body_R0=quat_to_matrix(model.body_quat[bodies]),
+            body_p0=np.array(model.body_pos[bodies]),
+            body_com=np.array(model.body_ipos[bodies]),
+            body_mass=np.array(model.body_mass[bodies]),
+            body_names=tuple(model.body(b).name for b in bodies),
+            joint_axis=np.array([model.jnt_axis[j] for j in jid]),
+        )
+
+    @staticmethod
+    def from_layout(geometry):
+        """The tree of a hand geometry without compiling a MuJoCo model: the bodies as the MJCF
+        writes them (:func:`..hand.mjcf.body_layout`), masses and centres of mass by MuJoCo's
+        rules for its geoms (a capsule's mass is density x (pi r^2 L + 4/3 pi r^3), at its
+        middle; a box's density x its volume, at its centre).  Equal to :meth:`from_model` of
+        the compiled fixed-forearm model to rounding (a test checks it); a kinematic bake
+        right after opening a file needs the tree and no compiled model (3-4 ms saved)."""
+        from ..hand.mjcf import body_layout, joint_axes
+
+        layout = body_layout(geometry)
+        density = geometry.density
+        dof = {n: k for k, n in enumerate(DOF_NAMES)}
+        B = len(layout)
+        com, mass = np.zeros((B, 3)), np.zeros(B)
+        quats = np.array([b.quat if b.quat is not None else (1.0, 0.0, 0.0, 0.0) for b in layout])
+        quats /= np.linalg.norm(quats, axis=1, keepdims=True)  # as MuJoCo normalises them
+        for i, b in enumerate(layout):
+            if b.geom is None:
+                continue
+            kind, *size = b.geom
+            if kind == "capsule":
+                length, r = size
+                mass[i] = density * (np.pi * r * r * length + 4.0 / 3.0 * np.pi * r ** 3)
+                com[i] = (0.5 * length, 0.0, 0.0)
+            else:
+                centre, half = size
+                mass[i] = density * 8.0 * half[0] * half[1] * half[2]
+                com[i] = centre
+        axes = joint_axes(geometry.side)
+        return Tree._assemble(
+            np.array([b.parent for b in layout]), [tuple(dof[n] for n in b.joints) for b in layout],
+            body_R0=quat_to_matrix(quats),
+            body_p0=np.array([b.pos for b in layout], dtype=float),
+            body_com=com,
+            body_mass=mass,
+            body_names=tuple(b.name for b in layout),
+            joint_axis=np.array([axes[n] for n in DOF_NAMES], dtype=float),
+        )
+
+    @staticmethod
+    def _assemble(parent, body_joints, **arrays):
+        """A Tree from its bodies' parents and joints (DOF indices in application order) and
+        its arrays, with the ancestry worked out (following bodies and the joint order
+        inside each body)."""
+        B = len(parent)
         chain = {}
         for i in range(B):
             up = list(chain[parent[i]]) if parent[i] >= 0 else []
@@ -89,18 +143,7 @@ class Tree:
                 ancestor[k, up + list(body_joints[i][: pos + 1])] = True
             for k in chain[i]:
                 subtree[k, i] = True
-        return Tree(
-            parent=parent,
-            body_R0=quat_to_matrix(model.body_quat[bodies]),
-            body_p0=np.array(model.body_pos[bodies]),
-            body_com=np.array(model.body_ipos[bodies]),
-            body_mass=np.array(model.body_mass[bodies]),
-            body_joints=tuple(body_joints),
-            body_names=tuple(model.body(b).name for b in bodies),
-            joint_axis=np.array([model.jnt_axis[j] for j in jid]),
-            ancestor=ancestor,
-            subtree=subtree,
-        )
+        return Tree(parent=parent, body_joints=tuple(body_joints), ancestor=ancestor, subtree=subtree, **arrays)
 
     def forward(self, q, with_frames=False):
         """World joint axes (N,23,3), anchors (N,23,3) and body COMs (N,B,3) for q (N,23)."""

@@ -54,7 +54,7 @@ import math
 import numpy as np
 
 from ..errors import TuningError
-from ..hand import mjcf, paper_data
+from ..hand import paper_data
 from ..hand.dofs import DOF_INDEX, DOF_NAMES, FINGERS, N_DOF, default_rest_angles
 from ..physics import passive
 from ..physics.statics import equilibrium
@@ -119,8 +119,7 @@ def _reference_torque(side):
     from ..hand.geometry import default_hand
 
     qd = np.asarray(default_rest_angles())
-    xml = mjcf.build_mjcf(default_hand(side=side), qd, np.ones(N_DOF), np.zeros(N_DOF))
-    return max_gravity_torque(Tree.from_model(mjcf.compile_model(xml)), qd)[0]
+    return max_gravity_torque(Tree.from_layout(default_hand(side=side)), qd)[0]
 
 
 def size_scale(tree, side):

@@ -115,7 +115,7 @@ class TunedHand:
         """Batched statics tree (cached on the instance)."""
         t = self.__dict__.get("_tree")
         if t is None:
-            t = Tree.from_model(self.compiled("fixed"))
+            t = Tree.from_layout(self.geometry)
             object.__setattr__(self, "_tree", t)
         return t
 
