@@ -41,7 +41,7 @@ except ImportError:
 import bpy  # noqa: E402
 
 MODULE = "bl_ext.user_default.relaxed_hand"
-HANDLERS = ("frame_change_post", "load_post", "save_pre", "save_post")
+HANDLERS = ("frame_change_pre", "frame_change_post", "load_post", "save_pre", "save_post")
 
 
 def ours(handlers):

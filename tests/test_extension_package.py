@@ -15,7 +15,7 @@ import build_extension  # noqa: E402
 
 LINE = f"{sys.version_info.major}.{sys.version_info.minor}"
 PLATFORM = "linux-x64"
-HANDLERS = ("frame_change_post", "load_post", "save_pre", "save_post")
+HANDLERS = ("frame_change_pre", "frame_change_post", "load_post", "save_pre", "save_post")
 
 
 @pytest.fixture(scope="module")

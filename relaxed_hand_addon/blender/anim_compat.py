@@ -36,6 +36,13 @@ def find_object_fcurve(obj, data_path, index=0):
         slot = getattr(ad, "action_slot", None)
         for layer in action.layers:
             for strip in layer.strips:
+                if slot is not None and hasattr(strip, "channelbag"):
+                    # The slot's own channelbag, asked for directly (the live handler asks every frame).
+                    bag = strip.channelbag(slot)
+                    fc = bag.fcurves.find(data_path, index=index) if bag is not None else None
+                    if fc is not None:
+                        return fc
+                    continue
                 for bag in getattr(strip, "channelbags", ()):
                     if slot is not None and getattr(bag, "slot", None) is not None and bag.slot != slot:
                         continue

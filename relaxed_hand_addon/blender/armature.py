@@ -208,11 +208,12 @@ class PosePlan:
         """(wrist position (3,) in metres, forearm rotation (3,3)), world, as numpy, from evaluated
         data: what the dynamic simulation follows (``unit``: the scene's metres per unit).  The
         live preview and the bakes' sub-frames read it here, so both read the same numbers."""
-        R = np.array(self.forearm_frame(obj_eval), dtype=float)
-        p = np.array(obj_eval.matrix_world @ obj_eval.pose.bones[self.hand].head, dtype=float) * unit
-        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+        m = self.forearm_frame(obj_eval)
+        # Through plain floats: numpy reads a mathutils matrix element by element, ten times slower.
+        values = [*m[0], *m[1], *m[2], *(obj_eval.matrix_world @ obj_eval.pose.bones[self.hand].head)]
+        if not all(map(math.isfinite, values)):
             raise GeometryError(f"The forearm bone {self.forearm!r} has a non-finite pose.")
-        return p, R
+        return np.array(values[9:]) * unit, np.array(values[:9]).reshape(3, 3)
 
     def orientation(self, obj_eval):
         """(inclination, rotation) of the forearm from evaluated data: core.orientation of
@@ -424,9 +425,10 @@ def _basis_values(pb, quat):
     return "rotation_euler", tuple(quat.to_euler(mode, pb.rotation_euler))
 
 
-def write_bases(obj, bases):
-    """Write {bone: Quaternion} local rotations into ``obj``'s pose bones (as :func:`set_basis`
-    does each) and tag the armature once.
+def write_bases(obj, bases, tag=True):
+    """Write {bone: rotation} local rotations (Quaternions, or (w, x, y, z) sequences) into
+    ``obj``'s pose bones (as :func:`set_basis` does each) and tag the armature once (``tag``);
+    returns {bone: (property, values written)}.
 
     Setting a pose bone's rotation through RNA tags the object and queues a
     notifier at every write; the live handler writes a whole hand each frame,
@@ -439,18 +441,61 @@ def write_bases(obj, bases):
     reads the same frame's evaluated pose and deformed mesh).
     """
     bones = obj.pose.bones
+    written = {}
     for name, quat in bases.items():
         pb = bones[name]
         if pb.rotation_mode == "QUATERNION":
             # The raw array read and written in place (no mathutils wrapper per bone: half the
             # cost of a hand's write), the sign kept continuous with what is there.
             raw = pb.path_resolve("rotation_quaternion", False)
-            raw.foreach_set(_continuous(quat, raw))
+            w, x, y, z = quat
+            a, b, c, d = raw[:]
+            values = (-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z)
+            raw.foreach_set(values)
+            written[name] = ("rotation_quaternion", values)
             continue
-        prop, values = _basis_values(pb, quat)
+        prop, values = _basis_values(pb, quat if isinstance(quat, Quaternion) else Quaternion(quat))
         pb.path_resolve(prop, False).foreach_set(values)
-    if bases:
+        written[name] = (prop, tuple(values))
+    if bases and tag:
         obj.update_tag(refresh={"OBJECT"})
+    return written
+
+
+def write_prepared(obj, obj_eval, bases):
+    """Write {bone: (w, x, y, z)} local rotations into ``obj``'s pose bones and into the same
+    bones of its evaluated copy ``obj_eval``, tagging nothing: before a frame is evaluated, the
+    evaluated armature is then posed with them without being copied again from the original
+    (see :mod:`.preposed`), and a later copy (an edit tags the rig) copies the same values.
+    Bone by bone, as :func:`write_bases`: a collection's ``foreach_set`` over every bone
+    would be fewer calls, but it updates the armature as RNA does (measured: a copy and a second
+    evaluation of the frame).  Returns {bone: (property, values as the evaluated bone holds
+    them)}, for :func:`held_prepared`."""
+    bones, eval_bones = obj.pose.bones, obj_eval.pose.bones
+    held = {}
+    for name, quat in bases.items():
+        pb = bones[name]
+        if pb.rotation_mode == "QUATERNION":
+            prop = "rotation_quaternion"
+            raw = pb.path_resolve(prop, False)
+            w, x, y, z = quat
+            a, b, c, d = raw[:]
+            values = (-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z)
+        else:
+            prop, values = _basis_values(pb, Quaternion(quat))
+            raw = pb.path_resolve(prop, False)
+        raw.foreach_set(values)
+        target = eval_bones[name].path_resolve(prop, False)
+        target.foreach_set(values)
+        held[name] = (prop, target[:])
+    return held
+
+
+def held_prepared(obj_eval, held):
+    """Whether the evaluated bones hold exactly what :func:`write_prepared` wrote (a keyed
+    bone's F-curve, or a copy from an original something else changed, shows here)."""
+    eval_bones = obj_eval.pose.bones
+    return all(getattr(eval_bones[name], prop)[:] == values for name, (prop, values) in held.items())
 
 
 def bone_angles(obj_eval, rig_hand):

@@ -19,10 +19,11 @@ def ours(handler):
 
 @contextlib.contextmanager
 def frame_handlers_paused():
-    """Inside the block the add-on's ``frame_change_post`` and ``depsgraph_update_post``
-    handlers are out (the bake's own frame changes are no edits for the live caches); they are
-    put back afterwards, in their place, also after an error."""
-    lists = (bpy.app.handlers.frame_change_post, bpy.app.handlers.depsgraph_update_post)
+    """Inside the block the add-on's ``frame_change_pre``, ``frame_change_post`` and
+    ``depsgraph_update_post`` handlers are out (the bake's own frame changes are no edits for
+    the live caches); they are put back afterwards, in their place, also after an error."""
+    h = bpy.app.handlers
+    lists = (h.frame_change_pre, h.frame_change_post, h.depsgraph_update_post)
     taken = [[(i, h) for i, h in enumerate(handlers) if ours(h)] for handlers in lists]
     for handlers, mine in zip(lists, taken):
         for _, h in reversed(mine):

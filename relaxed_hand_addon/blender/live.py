@@ -11,12 +11,13 @@ import atexit
 import functools
 import json
 import math
+import threading
 
 import bpy
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import armature, hand_cache, sim_cache
+from . import armature, hand_cache, preposed, sim_cache
 from .hand_cache import hand_state
 from .hand_props import mapping_from_props
 from .anim_compat import (
@@ -60,6 +61,7 @@ def restore(obj, hand):
 
 def on_toggle(hand, context):
     obj = hand.id_data
+    preposed.clear(obj.name, hand.side)
     if hand.enabled:
         try:
             _, rig_hand, _ = hand_state(obj, hand)
@@ -88,6 +90,7 @@ def _influence(obj, index, hand, frame):
 def on_mode_change(hand, context):
     obj = hand.id_data
     sim_cache.clear(obj.name, hand.side)
+    preposed.clear(obj.name, hand.side)
     if hand.enabled and context.scene:
         apply_scene(context.scene, context.evaluated_depsgraph_get())
 
@@ -261,8 +264,9 @@ def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES
     sim_cache.simulate_ahead(cache, frames, points, ends, pose)
 
 
-def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
-    """The live dynamic hand's DOF angles at ``frame`` (see :mod:`.sim_cache`): a cached frame
+def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
+    """The live dynamic hand's simulated state at ``frame`` (its ``q``: the DOF angles; see
+    :mod:`.sim_cache`): a cached frame
     as it is (and, played on, the frames after the cached ones started in the background, see
     :func:`_simulate_ahead`); the next frame simulated from the one before (with the frames after it, up to
     READ_AHEAD_FRAMES, where the F-curves give them); a frame up to NEAR_FRAMES past the
@@ -298,7 +302,7 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
         else:
             if can_read and not rendering:
                 _simulate_ahead(cache, F, read_direct, end)
-            return state.q
+            return state
     sim_cache.collect(cache)  # what a run ahead has done counts before this thread simulates
 
     def read_scene(frames):
@@ -345,21 +349,71 @@ def dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, 
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
             _simulate_ahead(cache, F, read_direct, end, count=sim_cache.READ_AHEAD_FRAMES)
-    return state.q
+    return state
+
+
+class _Simulated:
+    """A dynamic hand's cached frames as :func:`.preposed.prepare` asks for them: those of the
+    current frame's run."""
+
+    def __init__(self, cache, frame):
+        self.cache = cache
+        self.run = cache.run_start.get(int(frame))
+
+    def version(self):
+        """What invalidating or replacing the cache changes (a prepared frame older than it may
+        be stale)."""
+        return (self.cache.serial, self.cache.generation, self.run)
+
+    def holds(self, frame, state):
+        """Whether ``state`` is still the cached state of ``frame``."""
+        return self.cache.states.get(frame) is state
+
+    def ready(self, first, last):
+        """The last frame of first..last up to which every frame is simulated in this run."""
+        states, run_start = self.cache.states, self.cache.run_start
+        f = first
+        while f <= last and f in states and run_start.get(f) == self.run:
+            f += 1
+        return f - 1
+
+    def states(self, frames):
+        """The cached states of the leading ``frames`` simulated in this run."""
+        out = []
+        for f in frames:
+            state = self.cache.states.get(f)
+            if state is None or self.cache.run_start.get(f) != self.run:
+                break
+            out.append(state)
+        return out
 
 
 def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=None, can_read=False):
     """Pose one hand for the current frame.  ``keyed()``: the names of the bones whose
     rotation the active action keys (asked only when the animator's pose is blended in)."""
     km, rig_hand, plan = hand_state(obj, hand)
+    rendering = depsgraph is not None and getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
+    state = None
     if hand.live_mode == "DYNAMIC" and depsgraph is not None:
-        rendering = getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
-        q = dynamic_q(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering)
+        state = dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering)
         obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
-    else:
+    weight = _influence(obj, index, hand, frame)
+    prepared = not rendering and preposed.verified(obj, obj_eval, hand, plan, frame, state, weight)
+    if not prepared:
+        _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, state.q if state is not None else None)
+    if can_read and not rendering and scene is not None:
+        cache = sim_cache.existing(obj, hand) if state is not None else None
+        preposed.prepare(scene, obj, obj_eval, index, hand, km, plan, frame,
+                         _Simulated(cache, frame) if cache is not None else None)
+
+
+def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
+    """Write the hand's pose at the evaluated frame: its relaxed pose at the angles ``q`` (None:
+    the lookup's at the evaluated forearm), blended with the animator's by ``weight`` (and
+    added to it, for an additive hand)."""
+    if q is None:
         q = km.lookup(*plan.orientation(obj_eval))
     relaxed = plan.bases(obj, obj_eval, q)
-    weight = _influence(obj, index, hand, frame)
     if weight >= 1.0 and not hand.additive:
         # The relaxed pose itself is finite (a finite forearm, a checked model).
         armature.write_bases(obj, relaxed)
@@ -489,6 +543,37 @@ def frame_change_post(scene, depsgraph):
     apply_scene(scene, depsgraph)
 
 
+@persistent
+def frame_change_pre(scene, _depsgraph=None):
+    """Write the live hands' prepared poses for the frame about to be evaluated (see
+    :mod:`.preposed`); the post handler checks them once the frame is evaluated.  Blender
+    passes no depsgraph here: the context's is the one about to evaluate the frame, for the
+    context's scene, on the main thread (a UI render's thread never touches it)."""
+    if (_READING or scene.frame_subframe != 0.0 or threading.current_thread() is not threading.main_thread()
+            or scene != bpy.context.scene):
+        return
+    armatures = list(_live_armatures(scene))
+    if not armatures or not preposed.has_any():
+        return
+    depsgraph = bpy.context.evaluated_depsgraph_get()  # evaluated already: the frame's time is not yet set
+    frame = scene.frame_current
+    for obj in armatures:
+        obj_eval = obj.evaluated_get(depsgraph)
+        for hand in obj.relaxed_hand.hands:
+            if not hand.enabled:
+                continue
+            token = None
+            if hand.live_mode == "DYNAMIC":
+                cache = sim_cache.existing(obj, hand)
+                token = cache.states.get(frame) if cache is not None else None
+                if token is None:
+                    continue
+            try:
+                preposed.write_frame(obj, obj_eval, hand, frame, token)
+            except Exception:  # never in the way of the frame: the post handler poses the hand
+                preposed.clear(obj.name, hand.side)
+
+
 def _hand_bones(obj):
     return {name for hand in obj.relaxed_hand.hands for name in mapping_from_props(hand).bones()[1:]}
 
@@ -524,11 +609,18 @@ def check_caches(scene, objects, full):
 def depsgraph_update_post(scene, depsgraph):
     if _READING:
         return
-    cached = [o for o in scene.objects if o.type == "ARMATURE" and sim_cache.caches_of(o.name)]
-    if not cached:
+    armatures = [o for o in scene.objects if o.type == "ARMATURE"]
+    cached = [o for o in armatures if sim_cache.caches_of(o.name)]
+    prepared = [o for o in armatures if preposed.has(o.name)]
+    if not cached and not prepared:
         return
     ids = [u.id.original for u in depsgraph.updates]
     actions = {i for i in ids if isinstance(i, bpy.types.Action)}
+    for o in prepared:
+        if o.animation_data is not None and o.animation_data.action in actions:
+            preposed.clear(o.name)  # keys edited: the frames prepared from them are stale
+    if not cached:
+        return
     objects = {i for i in ids if isinstance(i, bpy.types.Object)}
     keys = [o for o in cached if o.animation_data is not None and o.animation_data.action in actions]
     if keys:
@@ -586,6 +678,7 @@ def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
     hand_cache.clear()
     sim_cache.clear()
+    preposed.clear()
     scene = bpy.context.scene
     if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())
@@ -600,7 +693,8 @@ def _ours(handler, fn):
 
 def _handlers():
     h = bpy.app.handlers
-    return ((h.frame_change_post, frame_change_post), (h.depsgraph_update_post, depsgraph_update_post),
+    return ((h.frame_change_pre, frame_change_pre), (h.frame_change_post, frame_change_post),
+            (h.depsgraph_update_post, depsgraph_update_post),
             (h.load_post, load_post), (h.save_pre, save_pre),
             (h.save_post, save_post), (h.render_complete, render_done), (h.render_cancel, render_done))
 
@@ -624,6 +718,7 @@ def unregister():
     atexit.unregister(sim_cache.join_runs)
     hand_cache.clear()
     sim_cache.clear()
+    preposed.clear()
 
 
 __all__ = ["apply_scene", "frame_change_post", "on_toggle", "restore"]

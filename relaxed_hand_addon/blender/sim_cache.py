@@ -10,6 +10,7 @@ at the scene's first frame, or restarts after a jump too far ahead to resimulate
 """
 
 import hashlib
+import itertools
 import math
 import threading
 from dataclasses import dataclass, field
@@ -50,6 +51,9 @@ POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
 
 
+_SERIALS = itertools.count()
+
+
 @dataclass
 class HandCache:
     """The simulated frames of one hand (one model, one frame rate)."""
@@ -69,6 +73,7 @@ class HandCache:
     # before was collected), never the main thread's: made once, so a run sets up no MuJoCo data.
     ahead_sim: object = None
     ahead_margin: int = AHEAD_MARGIN  # a run ahead starts once fewer frames than this are left
+    serial: int = field(default_factory=lambda: next(_SERIALS))  # tells caches apart (ids recur)
 
     def time(self, frame):
         return frame / self.fps

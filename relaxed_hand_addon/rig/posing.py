@@ -87,11 +87,13 @@ def basis_matrices(location, rotation, scale):
 def rest_offsets(parent, rest, names):
     """{bone: (4,4) rest matrix relative to its parent's} (``inv(parent rest) @ rest``; a root
     bone's is its rest matrix) for the bones ``names``."""
-    out = {}
-    for name in names:
-        p = parent[name]
-        r = np.asarray(rest[name], dtype=float)
-        out[name] = r if p is None else np.linalg.inv(np.asarray(rest[p], dtype=float)) @ r
+    out = {name: np.asarray(rest[name], dtype=float) for name in names if parent[name] is None}
+    children = [name for name in names if parent[name] is not None]
+    if children:
+        # One inverse and one product for all of them: numpy's per-call cost is most of a 4x4's.
+        parents = np.linalg.inv(np.array([rest[parent[name]] for name in children], dtype=float))
+        local = parents @ np.array([rest[name] for name in children], dtype=float)
+        out.update(zip(children, local))
     return out
 
 

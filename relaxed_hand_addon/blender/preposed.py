@@ -1,0 +1,269 @@
+"""Poses prepared ahead: the live hands' rotations for the frames to come, written before
+Blender evaluates each frame, so that it evaluates the frame once.
+
+The live handler runs in ``frame_change_post``, after Blender has evaluated the frame; what it
+writes there must be tagged, and the tag makes Blender copy the whole armature into its
+evaluated copy and evaluate it again (its pose and every mesh it deforms).  On the sample
+scene that copy and second pass cost 2.4 M instructions a frame (callgrind), more than both
+hands' Python (2.1 M); the copy alone is half of it, so writing before the evaluation and
+tagging there would save only the other half.  Where the armature's bones follow its action
+alone (see :mod:`.direct_pose`), the forearm and the few bones a pose depends on are read from
+the F-curves for the frames ahead, and the hand's pose at each is computed in one batch: the
+lookup (kinematic) or the cached simulated angles (dynamic), then
+:meth:`.armature.PosePlan.bases_many`.  ``frame_change_pre`` writes the frame's prepared
+rotations into the original bones and into the evaluated armature's, tagging nothing
+(:func:`.armature.write_prepared`): the frame's one evaluation poses the evaluated armature
+with them (its unanimated channels are not reset by a frame change), and should anything tag
+the rig meanwhile, the copy it makes holds the same values.
+
+Nothing is taken on trust: ``frame_change_post`` compares the frame's evaluated data with
+what its prepared pose was computed from (the forearm's world frame, the bones the pose
+depends on, to :data:`.direct_pose.CHECK_TOLERANCE`) and the written rotations with what the
+bones hold (a keyed bone's F-curve overrides what was written before evaluation).  Only where
+all agree does the handler leave the pose as evaluated; otherwise it computes and writes the
+pose as it does without preparation (a second evaluation: a changed rig costs time, never a
+wrong pose), forgets the hand's prepared frames and prepares none for COOLDOWN_FRAMES.
+Blended hands (influence under 1, additive) are never prepared.  The frames are plain data
+(no Blender pointers), per hand, emptied on file load, on unregister, when a hand is turned
+off or changes mode or model, and when the armature or its action is edited.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import armature, direct_pose
+from .anim_compat import find_object_fcurve, keyed_rotation_bones
+
+# Frames prepared in one batch (one F-curve reader, one bases_many): about 3 ms a hand for
+# 48 frames on this project's test machine, a third of it fixed (making the reader, numpy's
+# per-call cost), so a batch of 96 costs a frame about 50 us.
+BATCH_FRAMES = 96
+# A batch is prepared once fewer than this many frames after the current one are.
+MARGIN_FRAMES = 24
+# The left hand prepares its batches this many frames sooner than the right, so that no frame
+# pays for both hands' batches.
+STAGGER = {"left": 12, "right": 0}
+# A dynamic hand prepares only once at least this many simulated frames are ready ahead (its
+# simulation runs ahead in the background, AHEAD_FRAMES at a time): a batch costs its reader
+# and numpy's per-call cost whatever its length.
+MIN_FRAMES = 24
+# After a prepared frame failed its check, no preparation for this many frames.
+COOLDOWN_FRAMES = 48
+
+
+@dataclass
+class Frame:
+    """One frame's prepared pose and what it was computed from."""
+
+    written: dict  # bone -> (w, x, y, z)
+    forearm: tuple  # the forearm's world frame, 9 floats (row-major)
+    ev: dict  # bone -> 9 floats: its armature-space rotation (bones the pose depends on, not its own)
+    ba: dict  # bone -> 9 floats: its basis rotation
+    token: object  # the dynamic cache's state the angles came from (None: the lookup)
+
+
+@dataclass
+class HandFrames:
+    """The prepared frames of one hand (one model, one live mode)."""
+
+    key: tuple  # (model_id, live_mode)
+    frames: dict = field(default_factory=dict)  # frame -> Frame
+    written: tuple = None  # (frame, {bone: (property, values)}) written by frame_change_pre
+    cooldown_until: float = -math.inf
+    # Every frame of ready_from..ready_until was prepared (and, dynamic, from the cache version
+    # ready_for): a frame inside needs no look at the frames (see :func:`prepare`).
+    ready_from: int = None
+    ready_until: int = None
+    ready_for: object = None
+    used: int = 0  # frames shown as prepared (counts, for tests and benchmarks)
+    failed: int = 0  # prepared frames that failed their check
+
+
+_HANDS = {}  # (armature object name, side) -> HandFrames
+_MAX_FRAMES = 2400  # kept per hand (100 s at 24 fps, about 5 MB; past that the latest)
+
+
+def clear(obj_name=None, side=None):
+    """Forget the prepared frames of one hand, one armature, or all."""
+    for key in [k for k in _HANDS if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
+        del _HANDS[key]
+
+
+def has(obj_name):
+    """Whether any hand of this armature has prepared frames."""
+    return any(k[0] == obj_name and e.frames for k, e in _HANDS.items())
+
+
+def has_any():
+    """Whether any hand has prepared frames."""
+    return any(e.frames for e in _HANDS.values())
+
+
+def state(obj, hand):
+    """The hand's prepared frames (None when there are none): for tests and benchmarks."""
+    return _HANDS.get((obj.name, hand.side))
+
+
+def _entry(obj, hand):
+    key = (hand.model_id, hand.live_mode)
+    entry = _HANDS.get((obj.name, hand.side))
+    if entry is None or entry.key != key:
+        entry = _HANDS[(obj.name, hand.side)] = HandFrames(key)
+    return entry
+
+
+def write_frame(obj, obj_eval, hand, frame, token=None):
+    """In ``frame_change_pre``: write the hand's prepared pose for ``frame`` (an integer frame)
+    into ``obj`` and its evaluated copy ``obj_eval`` if it has one (and, dynamic, ``token`` is
+    still the cached state it was made from); returns whether it wrote."""
+    entry = _HANDS.get((obj.name, hand.side))
+    if entry is None:
+        return False
+    entry.written = None
+    prepared = entry.frames.get(frame)
+    if prepared is None or entry.key != (hand.model_id, hand.live_mode) or prepared.token is not token:
+        return False
+    entry.written = (frame, armature.write_prepared(obj, obj_eval, prepared.written))
+    return True
+
+
+def _close(a, b, tol):
+    for x, y in zip(a, b):
+        if abs(x - y) > tol:
+            return False
+    return True
+
+
+def _flat(m):
+    """A 3x3 mathutils matrix as 9 floats, row-major."""
+    return (*m[0], *m[1], *m[2])
+
+
+def verified(obj, obj_eval, hand, plan, frame, token, weight, forearm=None):
+    """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
+    in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
+    module doc); a failed check forgets the hand's prepared frames for a while.  ``forearm``:
+    the forearm's evaluated world frame (3,3) when the caller has read it."""
+    entry = _HANDS.get((obj.name, hand.side))
+    if entry is None or entry.written is None:
+        return False
+    written_frame, written = entry.written
+    entry.written = None
+    prepared = entry.frames.get(written_frame)
+    if written_frame != frame or prepared is None or prepared.token is not token:
+        return False
+    tol = direct_pose.CHECK_TOLERANCE
+    seen = forearm.ravel().tolist() if forearm is not None else _flat(plan.forearm_frame(obj_eval))
+    ok = weight >= 1.0 and not hand.additive and _close(seen, prepared.forearm, tol)
+    if ok:
+        eval_bones = obj_eval.pose.bones
+        # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
+        # from an original something else changed, would show here), to the bit.
+        ok = (armature.held_prepared(obj_eval, written)
+              and all(_close(_flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.ev.items())
+              and all(_close(_flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
+                      for n, v in prepared.ba.items()))
+    if ok:
+        entry.used += 1
+        return True
+    entry.frames.clear()
+    entry.ready_from = entry.ready_until = None
+    entry.failed += 1
+    entry.cooldown_until = frame + COOLDOWN_FRAMES
+    return False
+
+
+def eligible(obj, index, hand):
+    """Whether the hand's pose at a frame is its relaxed pose alone (influence 1, unanimated,
+    not additive): the only poses prepared."""
+    if hand.additive or hand.influence < 1.0:
+        return False
+    return find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is None
+
+
+def prepare(scene, obj, obj_eval, index, hand, km, plan, frame, simulated=None):
+    """In ``frame_change_post``, after the frame's pose: once fewer than MARGIN_FRAMES frames
+    after ``frame`` are prepared, prepare up to BATCH_FRAMES more, where the F-curves alone
+    move the arm (checked against this frame's evaluated scene).  ``simulated``: for a dynamic
+    hand, the cache's simulated frames (``ready``, ``holds``, ``states``: see
+    :class:`.live._Simulated`), else the angles are the lookup's.  A dynamic frame's forearm
+    pose is not compared with the one it was simulated with here: when the frame is shown,
+    the dynamic cache checks the evaluated pose against that one, and :func:`verified`
+    against this reading's."""
+    entry = _entry(obj, hand)
+    F = int(frame)
+    if frame != F or frame < entry.cooldown_until:
+        return
+    margin = MARGIN_FRAMES + STAGGER.get(hand.side, 0)
+    version = simulated.version() if simulated is not None else None
+    if (entry.ready_from is not None and entry.ready_for == version
+            and entry.ready_from - 1 <= F < entry.ready_until - margin):
+        return  # enough prepared ahead, nothing invalidated since (most frames: no lookups)
+    first = F + 1
+    while first - F <= margin and first in entry.frames and (
+            simulated is None or simulated.holds(first, entry.frames[first].token)):
+        first += 1
+    if first - F > margin:
+        entry.ready_from, entry.ready_until, entry.ready_for = F + 1, first - 1, version
+        return
+    last = min(first + BATCH_FRAMES - 1, scene.frame_end)
+    if first - F <= margin and first <= last and simulated is not None:
+        last = simulated.ready(first, last)
+        if last - first + 1 < min(MIN_FRAMES, scene.frame_end - first + 1):
+            return
+    if first > last or not eligible(obj, index, hand):
+        return
+    if keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}:
+        entry.cooldown_until = frame + COOLDOWN_FRAMES  # keyed bones: their F-curves decide
+        return
+    pose_bones, basis_bones = plan.direct_bones()
+    reader, _ = direct_pose.reader(scene, obj, pose_bones, basis_bones)
+    if reader is None:
+        entry.cooldown_until = frame + COOLDOWN_FRAMES
+        return
+    frames = [F, *range(first, last + 1)]
+    poses, basis = reader.read(frames)
+    R, heads, stacked = plan.from_poses(reader.world, poses, basis)
+    # The reading must give this frame's evaluated scene, as a bake's reading must: what the
+    # pose is computed from, not the hand's own bones (just written, not yet evaluated).
+    mapped = {name for name, _ in plan.mapped}
+    ev, ba = plan.capture(obj, obj_eval)
+    tol = direct_pose.CHECK_TOLERANCE
+    if not (_close(_flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), tol)
+            and all(_close(_flat(m), stacked.ev[n][0].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
+            and all(_close(_flat(m), stacked.ba[n][0].ravel().tolist(), tol) for n, m in ba.items())):
+        entry.cooldown_until = frame + COOLDOWN_FRAMES
+        return
+    ahead = slice(1, None)
+    R, heads = R[ahead], heads[ahead]
+    if simulated is not None:
+        tokens = simulated.states(frames[1:])
+        if not tokens:
+            return
+        Q = np.array([t.q for t in tokens])
+    else:
+        from .. import core
+
+        Q = km.lookup_many(*core.orientation(R))
+        tokens = [None] * len(Q)
+    n = len(Q)
+    capture = armature.StackedCapture({k: v[1:n + 1] for k, v in stacked.ev.items()},
+                                      {k: v[1:n + 1] for k, v in stacked.ba.items()}, n)
+    quats = {name: q.tolist() for name, q in plan.bases_many(capture, Q).items()}
+    forearms = R[:n].reshape(n, 9).tolist()
+    evs = {k: v.reshape(n, 9).tolist() for k, v in capture.ev.items() if k not in mapped}
+    bas = {k: v.reshape(n, 9).tolist() for k, v in capture.ba.items()}
+    for j in range(n):
+        entry.frames[frames[1 + j]] = Frame({name: q[j] for name, q in quats.items()}, tuple(forearms[j]),
+                                            {k: v[j] for k, v in evs.items()}, {k: v[j] for k, v in bas.items()},
+                                            tokens[j])
+    # Frames F+1..first-1 were found prepared above, first.. are now.
+    entry.ready_from, entry.ready_until, entry.ready_for = F + 1, frames[n], version
+    if len(entry.frames) > _MAX_FRAMES:
+        for f in sorted(entry.frames)[:len(entry.frames) - _MAX_FRAMES]:
+            del entry.frames[f]
+
+
+__all__ = ["BATCH_FRAMES", "clear", "eligible", "has", "has_any", "prepare", "state", "verified", "write_frame"]
