@@ -39,8 +39,9 @@ def play(obj, mode, frames=FRAMES, prepared=True, monkeypatch=None, edit=None):
     """{frame: evaluated()} playing ``frames`` with both hands live in ``mode``; ``edit(f)``
     runs before each frame is set (a script changing the scene between frames)."""
     scene = bpy.context.scene
-    if not prepared:
+    if not prepared:  # nothing prepared: a kinematic hand's batches, a dynamic hand's runs
         monkeypatch.setattr(preposed, "prepare", lambda *a, **k: None)
+        monkeypatch.setattr(preposed, "store", lambda *a, **k: None)
     for h in obj.relaxed_hand.hands:
         h.live_mode = mode
         h.enabled = True

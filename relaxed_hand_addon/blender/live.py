@@ -120,26 +120,40 @@ def _read_frames(scene, obj, plan, frames, back_to):
     return out
 
 
-def _direct_reader(scene, obj, plan, at):
+def _direct_reader(scene, obj, plan, at, captured=None):
     """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
     :mod:`.direct_pose`), or None where that does not apply or disagrees with ``at`` = (frame,
     position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
-    evaluation)."""
+    evaluation).  With ``captured`` (what :meth:`.armature.PosePlan.capture` gives at the current
+    frame), it reads the bones a pose depends on too, and ``read.last()`` gives the last call's
+    (frames, forearm rotations (T,3,3), StackedCapture), or None where the reading of those bones
+    disagrees with ``captured`` (then nothing is prepared from it, see :mod:`.preposed`)."""
     from . import direct_pose
 
-    reader, _ = direct_pose.reader(scene, obj, [plan.forearm, plan.hand])
+    pose_bones, basis_bones = plan.direct_bones() if captured is not None else ([plan.forearm, plan.hand], [])
+    reader, _ = direct_pose.reader(scene, obj, pose_bones, basis_bones)
     if reader is None:
         return None
     unit = scene.unit_settings.scale_length or 1.0
+    last = [None]
 
     def read(frames):
-        R, heads = plan.forearm_poses(reader.world, reader.read(frames)[0])
+        poses, basis = reader.read(frames)
+        if captured is not None:
+            R, heads, stacked = plan.from_poses(reader.world, poses, basis)
+            last[0] = (list(frames), R, stacked)
+        else:
+            R, heads = plan.forearm_poses(reader.world, poses)
         heads = heads * unit
         return [(heads[i], R[i]) for i in range(len(frames))]
 
     frame, position, rotation = at
     (seen_position, seen_rotation), = read([frame])
-    return read if direct_pose.agrees(seen_rotation, seen_position, rotation, position) else None
+    if not direct_pose.agrees(seen_rotation, seen_position, rotation, position):
+        return None
+    agrees = captured is not None and preposed.capture_agrees(plan, captured, last[0][2], 0)
+    read.last = lambda: last[0] if agrees else None
+    return read
 
 
 def _plan_frames(cache, first, poses, read, end, after=None):
@@ -236,13 +250,15 @@ def _step_frames(cache, first, poses, read, end, after=None):
     return out
 
 
-def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES):
+def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES, prepare=None):
     """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
     after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
     the next ``count`` (AHEAD_FRAMES) in the background
     (:func:`.sim_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
     the sub-frames the motion wants); never across a cut, which is left to the frame handler
-    when it gets there."""
+    when it gets there.  ``prepare(frames, rotations, capture)``: where the hand's poses may be
+    prepared (see :mod:`.preposed`), the function the run calls with its frames' angles once
+    simulated, in its thread, to prepare their poses."""
     if cache.ahead is not None:
         return
     run, last = cache.run_start.get(frame), frame
@@ -256,12 +272,14 @@ def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES
     if poses is None:
         return
     frames = list(range(last + 1, stop + 1))
+    reading = read_direct.last() if prepare is not None else None
+    finish = prepare(frames, reading[1][:len(frames)], reading[2]) if reading is not None else None
     pose, _, cuts, between = _plan_frames(cache, frames[0], poses[:len(frames)], read_direct, end,
                                           poses[len(frames)] if len(poses) > len(frames) else None)
     if cuts:
         return
     points, ends = _points(cache, frames, pose, between)
-    sim_cache.simulate_ahead(cache, frames, points, ends, pose)
+    sim_cache.simulate_ahead(cache, frames, points, ends, pose, finish)
 
 
 def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
@@ -283,15 +301,30 @@ def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_re
     start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
+    def preparing():
+        """Whether the runs ahead prepare their frames' poses (see :mod:`.preposed`): asked
+        when a reader is made, not every frame (it scans the action's keys)."""
+        index = next(i for i, h in enumerate(obj.relaxed_hand.hands) if h == hand)
+        return (can_read and not rendering and preposed.eligible(obj, index, hand)
+                and not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped})
 
     def read_direct(frames):
         if not direct:
-            direct.append(_direct_reader(scene, obj, plan, (frame, position, rotation)))
+            captured = plan.capture(obj, obj.evaluated_get(depsgraph)) if preparing() else None
+            direct.append(_direct_reader(scene, obj, plan, (frame, position, rotation), captured))
         return direct[0](frames) if direct[0] is not None else None
+
+    read_direct.last = lambda: direct[0].last() if direct and direct[0] is not None else None
+
+    def prepare(frames, rotations, capture):
+        return preposed.finisher(plan, frames, rotations, capture)
+
+    def stored(frames, states, prepared):
+        preposed.store(obj, hand, frames, states, prepared)
 
     # Frames simulated ahead in the background: stored once done (waited for when this frame
     # is among them).
-    sim_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames)
+    sim_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames, stored=stored)
     state = cache.states.get(F)
     if state is not None:
         if not cache.matches(F, position, rotation):
@@ -301,9 +334,9 @@ def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_re
             cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
         else:
             if can_read and not rendering:
-                _simulate_ahead(cache, F, read_direct, end)
+                _simulate_ahead(cache, F, read_direct, end, prepare=prepare)
             return state
-    sim_cache.collect(cache)  # what a run ahead has done counts before this thread simulates
+    sim_cache.collect(cache, stored=stored)  # what a run ahead has done counts before this thread simulates
 
     def read_scene(frames):
         poses = read_direct(frames)
@@ -348,44 +381,8 @@ def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_re
         if can_read and not rendering:
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
-            _simulate_ahead(cache, F, read_direct, end, count=sim_cache.READ_AHEAD_FRAMES)
+            _simulate_ahead(cache, F, read_direct, end, count=sim_cache.READ_AHEAD_FRAMES, prepare=prepare)
     return state
-
-
-class _Simulated:
-    """A dynamic hand's cached frames as :func:`.preposed.prepare` asks for them: those of the
-    current frame's run."""
-
-    def __init__(self, cache, frame):
-        self.cache = cache
-        self.run = cache.run_start.get(int(frame))
-
-    def version(self):
-        """What invalidating or replacing the cache changes (a prepared frame older than it may
-        be stale)."""
-        return (self.cache.serial, self.cache.generation, self.run)
-
-    def holds(self, frame, state):
-        """Whether ``state`` is still the cached state of ``frame``."""
-        return self.cache.states.get(frame) is state
-
-    def ready(self, first, last):
-        """The last frame of first..last up to which every frame is simulated in this run."""
-        states, run_start = self.cache.states, self.cache.run_start
-        f = first
-        while f <= last and f in states and run_start.get(f) == self.run:
-            f += 1
-        return f - 1
-
-    def states(self, frames):
-        """The cached states of the leading ``frames`` simulated in this run."""
-        out = []
-        for f in frames:
-            state = self.cache.states.get(f)
-            if state is None or self.cache.run_start.get(f) != self.run:
-                break
-            out.append(state)
-        return out
 
 
 def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=None, can_read=False):
@@ -401,10 +398,9 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
     prepared = not rendering and preposed.verified(obj, obj_eval, hand, plan, frame, state, weight)
     if not prepared:
         _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, state.q if state is not None else None)
-    if can_read and not rendering and scene is not None:
-        cache = sim_cache.existing(obj, hand) if state is not None else None
-        preposed.prepare(scene, obj, obj_eval, index, hand, km, plan, frame,
-                         _Simulated(cache, frame) if cache is not None else None)
+    if can_read and not rendering and scene is not None and state is None:
+        # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
+        preposed.prepare(scene, obj, obj_eval, index, hand, km, plan, frame)
 
 
 def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):

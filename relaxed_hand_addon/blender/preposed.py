@@ -45,10 +45,6 @@ MARGIN_FRAMES = 24
 # The left hand prepares its batches this many frames sooner than the right, so that no frame
 # pays for both hands' batches.
 STAGGER = {"left": 12, "right": 0}
-# A dynamic hand prepares only once at least this many simulated frames are ready ahead (its
-# simulation runs ahead in the background, AHEAD_FRAMES at a time): a batch costs its reader
-# and numpy's per-call cost whatever its length.
-MIN_FRAMES = 24
 # After a prepared frame failed its check, no preparation for this many frames.
 COOLDOWN_FRAMES = 48
 
@@ -72,11 +68,10 @@ class HandFrames:
     frames: dict = field(default_factory=dict)  # frame -> Frame
     written: tuple = None  # (frame, {bone: (property, values)}) written by frame_change_pre
     cooldown_until: float = -math.inf
-    # Every frame of ready_from..ready_until was prepared (and, dynamic, from the cache version
-    # ready_for): a frame inside needs no look at the frames (see :func:`prepare`).
+    # Every frame of ready_from..ready_until was prepared (kinematic): a frame inside needs no
+    # look at the frames (see :func:`prepare`).
     ready_from: int = None
     ready_until: int = None
-    ready_for: object = None
     used: int = 0  # frames shown as prepared (counts, for tests and benchmarks)
     failed: int = 0  # prepared frames that failed their check
 
@@ -183,36 +178,77 @@ def eligible(obj, index, hand):
     return find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is None
 
 
-def prepare(scene, obj, obj_eval, index, hand, km, plan, frame, simulated=None):
-    """In ``frame_change_post``, after the frame's pose: once fewer than MARGIN_FRAMES frames
-    after ``frame`` are prepared, prepare up to BATCH_FRAMES more, where the F-curves alone
-    move the arm (checked against this frame's evaluated scene).  ``simulated``: for a dynamic
-    hand, the cache's simulated frames (``ready``, ``holds``, ``states``: see
-    :class:`.live._Simulated`), else the angles are the lookup's.  A dynamic frame's forearm
-    pose is not compared with the one it was simulated with here: when the frame is shown,
-    the dynamic cache checks the evaluated pose against that one, and :func:`verified`
-    against this reading's."""
+def capture_agrees(plan, captured, stacked, row):
+    """Whether an F-curve reading's bones (a StackedCapture, at ``row``) are what ``captured``
+    (:meth:`.armature.PosePlan.capture` of the evaluated frame) holds, as a bake's reading must
+    be: what the pose is computed from, not the hand's own bones (just written, maybe not yet
+    evaluated)."""
+    mapped = {name for name, _ in plan.mapped}
+    ev, ba = captured
+    tol = direct_pose.CHECK_TOLERANCE
+    return (all(_close(_flat(m), stacked.ev[n][row].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
+            and all(_close(_flat(m), stacked.ba[n][row].ravel().tolist(), tol) for n, m in ba.items()))
+
+
+def _frames(plan, rotations, capture, Q):
+    """The prepared poses (as plain data, see :class:`Frame`) of frames whose forearm rotations
+    (T,3,3), StackedCapture and angles Q (T,23) are given: numpy only, no Blender data (a
+    dynamic hand's run calls it in its thread)."""
+    n = len(Q)
+    mapped = {name for name, _ in plan.mapped}
+    quats = {name: q.tolist() for name, q in plan.bases_many(capture, Q).items()}
+    forearms = np.asarray(rotations)[:n].reshape(n, 9).tolist()
+    evs = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.ev.items() if k not in mapped}
+    bas = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.ba.items()}
+    return [({name: q[j] for name, q in quats.items()}, tuple(forearms[j]),
+             {k: v[j] for k, v in evs.items()}, {k: v[j] for k, v in bas.items()}) for j in range(n)]
+
+
+def finisher(plan, frames, rotations, capture):
+    """For a dynamic hand's run ahead over ``frames`` (their forearm rotations and the
+    StackedCapture of the run's reading, from :func:`.live._direct_reader`): the function its
+    thread calls with the simulated angles, making the frames' prepared poses
+    (:func:`store` keeps them once the run is collected)."""
+    n = len(frames)
+    capture = armature.StackedCapture({k: v[:n] for k, v in capture.ev.items()},
+                                      {k: v[:n] for k, v in capture.ba.items()}, n)
+    return lambda Q: _frames(plan, rotations, capture, Q)
+
+
+def store(obj, hand, frames, states, prepared):
+    """Keep a dynamic hand's run's prepared poses, each with the cached state it was made from."""
+    entry = _entry(obj, hand)
+    for f, state, (written, forearm, ev, ba) in zip(frames, states, prepared):
+        if f >= entry.cooldown_until:
+            entry.frames[f] = Frame(written, forearm, ev, ba, state)
+    _trim(entry)
+
+
+def _trim(entry):
+    if len(entry.frames) > _MAX_FRAMES:
+        for f in sorted(entry.frames)[:len(entry.frames) - _MAX_FRAMES]:
+            del entry.frames[f]
+
+
+def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
+    """In ``frame_change_post``, after a kinematic hand's frame: once fewer than MARGIN_FRAMES
+    frames after ``frame`` are prepared, prepare the next BATCH_FRAMES, where the F-curves alone
+    move the arm (the reading checked against this frame's evaluated scene).  (A dynamic hand's
+    runs ahead prepare their frames: :func:`finisher`.)"""
     entry = _entry(obj, hand)
     F = int(frame)
     if frame != F or frame < entry.cooldown_until:
         return
     margin = MARGIN_FRAMES + STAGGER.get(hand.side, 0)
-    version = simulated.version() if simulated is not None else None
-    if (entry.ready_from is not None and entry.ready_for == version
-            and entry.ready_from - 1 <= F < entry.ready_until - margin):
-        return  # enough prepared ahead, nothing invalidated since (most frames: no lookups)
+    if entry.ready_from is not None and entry.ready_from - 1 <= F < entry.ready_until - margin:
+        return  # enough prepared ahead (most frames: no lookups)
     first = F + 1
-    while first - F <= margin and first in entry.frames and (
-            simulated is None or simulated.holds(first, entry.frames[first].token)):
+    while first - F <= margin and first in entry.frames:
         first += 1
     if first - F > margin:
-        entry.ready_from, entry.ready_until, entry.ready_for = F + 1, first - 1, version
+        entry.ready_from, entry.ready_until = F + 1, first - 1
         return
     last = min(first + BATCH_FRAMES - 1, scene.frame_end)
-    if first - F <= margin and first <= last and simulated is not None:
-        last = simulated.ready(first, last)
-        if last - first + 1 < min(MIN_FRAMES, scene.frame_end - first + 1):
-            return
     if first > last or not eligible(obj, index, hand):
         return
     if keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}:
@@ -226,44 +262,23 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame, simulated=None):
     frames = [F, *range(first, last + 1)]
     poses, basis = reader.read(frames)
     R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-    # The reading must give this frame's evaluated scene, as a bake's reading must: what the
-    # pose is computed from, not the hand's own bones (just written, not yet evaluated).
-    mapped = {name for name, _ in plan.mapped}
-    ev, ba = plan.capture(obj, obj_eval)
-    tol = direct_pose.CHECK_TOLERANCE
-    if not (_close(_flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), tol)
-            and all(_close(_flat(m), stacked.ev[n][0].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
-            and all(_close(_flat(m), stacked.ba[n][0].ravel().tolist(), tol) for n, m in ba.items())):
+    # The reading must give this frame's evaluated scene, as a bake's reading must.
+    if not (_close(_flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), direct_pose.CHECK_TOLERANCE)
+            and capture_agrees(plan, plan.capture(obj, obj_eval), stacked, 0)):
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
-    ahead = slice(1, None)
-    R, heads = R[ahead], heads[ahead]
-    if simulated is not None:
-        tokens = simulated.states(frames[1:])
-        if not tokens:
-            return
-        Q = np.array([t.q for t in tokens])
-    else:
-        from .. import core
+    from .. import core
 
-        Q = km.lookup_many(*core.orientation(R))
-        tokens = [None] * len(Q)
-    n = len(Q)
-    capture = armature.StackedCapture({k: v[1:n + 1] for k, v in stacked.ev.items()},
-                                      {k: v[1:n + 1] for k, v in stacked.ba.items()}, n)
-    quats = {name: q.tolist() for name, q in plan.bases_many(capture, Q).items()}
-    forearms = R[:n].reshape(n, 9).tolist()
-    evs = {k: v.reshape(n, 9).tolist() for k, v in capture.ev.items() if k not in mapped}
-    bas = {k: v.reshape(n, 9).tolist() for k, v in capture.ba.items()}
-    for j in range(n):
-        entry.frames[frames[1 + j]] = Frame({name: q[j] for name, q in quats.items()}, tuple(forearms[j]),
-                                            {k: v[j] for k, v in evs.items()}, {k: v[j] for k, v in bas.items()},
-                                            tokens[j])
-    # Frames F+1..first-1 were found prepared above, first.. are now.
-    entry.ready_from, entry.ready_until, entry.ready_for = F + 1, frames[n], version
-    if len(entry.frames) > _MAX_FRAMES:
-        for f in sorted(entry.frames)[:len(entry.frames) - _MAX_FRAMES]:
-            del entry.frames[f]
+    R = R[1:]
+    capture = armature.StackedCapture({k: v[1:] for k, v in stacked.ev.items()},
+                                      {k: v[1:] for k, v in stacked.ba.items()}, len(R))
+    for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(plan, R, capture,
+                                                                 km.lookup_many(*core.orientation(R)))):
+        entry.frames[f] = Frame(written, forearm, ev, ba, None)
+    # Frames F+1..first-1 were found prepared above, first..last are now.
+    entry.ready_from, entry.ready_until = F + 1, last
+    _trim(entry)
 
 
-__all__ = ["BATCH_FRAMES", "clear", "eligible", "has", "has_any", "prepare", "state", "verified", "write_frame"]
+__all__ = ["BATCH_FRAMES", "capture_agrees", "clear", "eligible", "finisher", "has", "has_any", "prepare", "state",
+           "store", "verified", "write_frame"]

@@ -134,7 +134,7 @@ class Ahead:
     outcome: dict = field(default_factory=dict)  # "states" or "error"
 
 
-def simulate_ahead(cache, frames, points, ends, poses):
+def simulate_ahead(cache, frames, points, ends, poses, finish=None):
     """Simulate ``frames`` (consecutive, after a cached frame, in one run and with no cut) in a
     worker thread from the cached state before them, through ``points`` ((time, position,
     rotation), sub-frame readings included; ``ends``: each frame's point).  MuJoCo leaves Python's
@@ -142,7 +142,9 @@ def simulate_ahead(cache, frames, points, ends, poses):
     simulation of its own (its own MuJoCo data, from the hand's compiled model): nothing it
     touches is the main thread's, which may go on simulating the hand meanwhile.  Successive runs
     share that simulation: where one starts from the state the one before ended with, its MuJoCo
-    data holds it already."""
+    data holds it already.  ``finish(angles)``: called in the thread with the frames' DOF angles
+    (F, 23) once simulated; what it returns goes to :func:`collect`'s ``stored`` (a failure there
+    only loses it)."""
     start = cache.states[frames[0] - 1]
     job = Ahead(list(frames), list(ends), dict(poses), cache.run_start[frames[0] - 1], start, cache.generation)
     if cache.ahead_sim is None:
@@ -154,16 +156,23 @@ def simulate_ahead(cache, frames, points, ends, poses):
             job.outcome["states"] = sim.advance_points(start, points)
         except Exception as exc:  # the main thread simulates those frames itself and reports it
             job.outcome["error"] = exc
+            return
+        if finish is not None:
+            try:
+                job.outcome["finished"] = finish(np.array([job.outcome["states"][j].q for j in job.ends]))
+            except Exception:  # only an optimisation is lost: the frames are posed when shown
+                pass
 
     job.thread = threading.Thread(target=work, daemon=True, name="relaxed_hand_live_ahead")
     cache.ahead = job
     job.thread.start()
 
 
-def collect(cache, wait=True):
+def collect(cache, wait=True, stored=None):
     """Store the frames simulated ahead once their thread is done (``wait``: wait for it).
     Dropped if the cache was invalidated meanwhile or the run failed (the frames are then
-    simulated when reached, and a failure reported then)."""
+    simulated when reached, and a failure reported then).  ``stored(frames, states, finished)``
+    is then called with what the run's ``finish`` made, if it made something."""
     job = cache.ahead
     if job is None or (not wait and job.thread.is_alive()):
         return
@@ -174,6 +183,8 @@ def collect(cache, wait=True):
         return
     for frame, j in zip(job.frames, job.ends):
         cache.store(frame, states[j], *job.poses[frame], job.run_start)
+    if stored is not None and job.outcome.get("finished") is not None:
+        stored(job.frames, [states[j] for j in job.ends], job.outcome["finished"])
 
 
 _CACHES = {}  # (armature object name, side) -> HandCache
