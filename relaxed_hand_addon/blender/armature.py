@@ -425,10 +425,9 @@ def _basis_values(pb, quat):
     return "rotation_euler", tuple(quat.to_euler(mode, pb.rotation_euler))
 
 
-def write_bases(obj, bases, tag=True):
-    """Write {bone: rotation} local rotations (Quaternions, or (w, x, y, z) sequences) into
-    ``obj``'s pose bones (as :func:`set_basis` does each) and tag the armature once (``tag``);
-    returns {bone: (property, values written)}.
+def write_bases(obj, bases):
+    """Write {bone: Quaternion} local rotations into ``obj``'s pose bones (as :func:`set_basis`
+    does each) and tag the armature once.
 
     Setting a pose bone's rotation through RNA tags the object and queues a
     notifier at every write; the live handler writes a whole hand each frame,
@@ -441,7 +440,6 @@ def write_bases(obj, bases, tag=True):
     reads the same frame's evaluated pose and deformed mesh).
     """
     bones = obj.pose.bones
-    written = {}
     for name, quat in bases.items():
         pb = bones[name]
         if pb.rotation_mode == "QUATERNION":
@@ -450,16 +448,12 @@ def write_bases(obj, bases, tag=True):
             raw = pb.path_resolve("rotation_quaternion", False)
             w, x, y, z = quat
             a, b, c, d = raw[:]
-            values = (-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z)
-            raw.foreach_set(values)
-            written[name] = ("rotation_quaternion", values)
+            raw.foreach_set((-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z))
             continue
-        prop, values = _basis_values(pb, quat if isinstance(quat, Quaternion) else Quaternion(quat))
+        prop, values = _basis_values(pb, quat)
         pb.path_resolve(prop, False).foreach_set(values)
-        written[name] = (prop, tuple(values))
-    if bases and tag:
+    if bases:
         obj.update_tag(refresh={"OBJECT"})
-    return written
 
 
 def write_prepared(obj, obj_eval, bases):

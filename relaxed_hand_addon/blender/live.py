@@ -282,7 +282,7 @@ def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES
     sim_cache.simulate_ahead(cache, frames, points, ends, pose, finish)
 
 
-def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering=False):
+def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame, can_read, rendering=False):
     """The live dynamic hand's simulated state at ``frame`` (its ``q``: the DOF angles; see
     :mod:`.sim_cache`): a cached frame
     as it is (and, played on, the frames after the cached ones started in the background, see
@@ -301,10 +301,10 @@ def dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_re
     start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
+
     def preparing():
         """Whether the runs ahead prepare their frames' poses (see :mod:`.preposed`): asked
         when a reader is made, not every frame (it scans the action's keys)."""
-        index = next(i for i, h in enumerate(obj.relaxed_hand.hands) if h == hand)
         return (can_read and not rendering and preposed.eligible(obj, index, hand)
                 and not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped})
 
@@ -392,7 +392,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
     rendering = depsgraph is not None and getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
     state = None
     if hand.live_mode == "DYNAMIC" and depsgraph is not None:
-        state = dynamic_state(scene, obj, depsgraph, hand, km, rig_hand, plan, frame, can_read, rendering)
+        state = dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame, can_read, rendering)
         obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
     weight = _influence(obj, index, hand, frame)
     prepared = not rendering and preposed.verified(obj, obj_eval, hand, plan, frame, state, weight)

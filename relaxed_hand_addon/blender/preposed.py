@@ -8,9 +8,11 @@ scene that copy and second pass cost 2.4 M instructions a frame (callgrind), mor
 hands' Python (2.1 M); the copy alone is half of it, so writing before the evaluation and
 tagging there would save only the other half.  Where the armature's bones follow its action
 alone (see :mod:`.direct_pose`), the forearm and the few bones a pose depends on are read from
-the F-curves for the frames ahead, and the hand's pose at each is computed in one batch: the
-lookup (kinematic) or the cached simulated angles (dynamic), then
-:meth:`.armature.PosePlan.bases_many`.  ``frame_change_pre`` writes the frame's prepared
+the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
+(:meth:`.armature.PosePlan.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
+lookup (:func:`prepare`), a dynamic hand's by each run ahead for its own frames, in its thread
+once they are simulated (:func:`finisher`, kept by :func:`store` with the states they came
+from).  ``frame_change_pre`` writes the frame's prepared
 rotations into the original bones and into the evaluated armature's, tagging nothing
 (:func:`.armature.write_prepared`): the frame's one evaluation poses the evaluated armature
 with them (its unanimated channels are not reset by a frame change), and should anything tag
@@ -136,11 +138,10 @@ def _flat(m):
     return (*m[0], *m[1], *m[2])
 
 
-def verified(obj, obj_eval, hand, plan, frame, token, weight, forearm=None):
+def verified(obj, obj_eval, hand, plan, frame, token, weight):
     """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
     in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
-    module doc); a failed check forgets the hand's prepared frames for a while.  ``forearm``:
-    the forearm's evaluated world frame (3,3) when the caller has read it."""
+    module doc); a failed check forgets the hand's prepared frames for a while."""
     entry = _HANDS.get((obj.name, hand.side))
     if entry is None or entry.written is None:
         return False
@@ -150,8 +151,7 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight, forearm=None):
     if written_frame != frame or prepared is None or prepared.token is not token:
         return False
     tol = direct_pose.CHECK_TOLERANCE
-    seen = forearm.ravel().tolist() if forearm is not None else _flat(plan.forearm_frame(obj_eval))
-    ok = weight >= 1.0 and not hand.additive and _close(seen, prepared.forearm, tol)
+    ok = weight >= 1.0 and not hand.additive and _close(_flat(plan.forearm_frame(obj_eval)), prepared.forearm, tol)
     if ok:
         eval_bones = obj_eval.pose.bones
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
