@@ -441,19 +441,24 @@ def write_bases(obj, bases):
     """
     bones = obj.pose.bones
     for name, quat in bases.items():
-        pb = bones[name]
-        if pb.rotation_mode == "QUATERNION":
-            # The raw array read and written in place (no mathutils wrapper per bone: half the
-            # cost of a hand's write), the sign kept continuous with what is there.
-            raw = pb.path_resolve("rotation_quaternion", False)
-            w, x, y, z = quat
-            a, b, c, d = raw[:]
-            raw.foreach_set((-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z))
-            continue
-        prop, values = _basis_values(pb, quat)
-        pb.path_resolve(prop, False).foreach_set(values)
+        _, raw, values = _raw_values(bones[name], quat)
+        raw.foreach_set(values)
     if bases:
         obj.update_tag(refresh={"OBJECT"})
+
+
+def _raw_values(pb, quat):
+    """(property, its raw array, values) that put ``quat`` (a Quaternion or (w, x, y, z)) into
+    pose bone ``pb`` in its rotation mode.  A quaternion bone's raw array is read and written in
+    place (no mathutils wrapper per bone: half the cost of a hand's write), the sign kept
+    continuous with what is there."""
+    if pb.rotation_mode == "QUATERNION":
+        raw = pb.path_resolve("rotation_quaternion", False)
+        w, x, y, z = quat
+        a, b, c, d = raw[:]
+        return "rotation_quaternion", raw, (-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z)
+    prop, values = _basis_values(pb, quat if isinstance(quat, Quaternion) else Quaternion(quat))
+    return prop, pb.path_resolve(prop, False), values
 
 
 def write_prepared(obj, obj_eval, bases):
@@ -468,16 +473,7 @@ def write_prepared(obj, obj_eval, bases):
     bones, eval_bones = obj.pose.bones, obj_eval.pose.bones
     held = {}
     for name, quat in bases.items():
-        pb = bones[name]
-        if pb.rotation_mode == "QUATERNION":
-            prop = "rotation_quaternion"
-            raw = pb.path_resolve(prop, False)
-            w, x, y, z = quat
-            a, b, c, d = raw[:]
-            values = (-w, -x, -y, -z) if w * a + x * b + y * c + z * d < 0.0 else (w, x, y, z)
-        else:
-            prop, values = _basis_values(pb, Quaternion(quat))
-            raw = pb.path_resolve(prop, False)
+        prop, raw, values = _raw_values(bones[name], quat)
         raw.foreach_set(values)
         target = eval_bones[name].path_resolve(prop, False)
         target.foreach_set(values)

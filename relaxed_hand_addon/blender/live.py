@@ -305,8 +305,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
     def preparing():
         """Whether the runs ahead prepare their frames' poses (see :mod:`.preposed`): asked
         when a reader is made, not every frame (it scans the action's keys)."""
-        return (can_read and not rendering and preposed.eligible(obj, index, hand)
-                and not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped})
+        return can_read and not rendering and preposed.eligible(obj, index, hand, plan)
 
     def read_direct(frames):
         if not direct:

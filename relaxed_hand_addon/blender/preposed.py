@@ -114,16 +114,15 @@ def _entry(obj, hand):
 def write_frame(obj, obj_eval, hand, frame, token=None):
     """In ``frame_change_pre``: write the hand's prepared pose for ``frame`` (an integer frame)
     into ``obj`` and its evaluated copy ``obj_eval`` if it has one (and, dynamic, ``token`` is
-    still the cached state it was made from); returns whether it wrote."""
+    still the cached state it was made from)."""
     entry = _HANDS.get((obj.name, hand.side))
     if entry is None:
-        return False
+        return
     entry.written = None
     prepared = entry.frames.get(frame)
     if prepared is None or entry.key != (hand.model_id, hand.live_mode) or prepared.token is not token:
-        return False
+        return
     entry.written = (frame, armature.write_prepared(obj, obj_eval, prepared.written))
-    return True
 
 
 def _close(a, b, tol):
@@ -170,12 +169,15 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight):
     return False
 
 
-def eligible(obj, index, hand):
+def eligible(obj, index, hand, plan):
     """Whether the hand's pose at a frame is its relaxed pose alone (influence 1, unanimated,
-    not additive): the only poses prepared."""
+    not additive) written over bones no F-curve of the action sets: the only poses prepared
+    (it scans the action's keys: asked once a batch or a run, not every frame)."""
     if hand.additive or hand.influence < 1.0:
         return False
-    return find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is None
+    if find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is not None:
+        return False
+    return not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}
 
 
 def capture_agrees(plan, captured, stacked, row):
@@ -249,10 +251,10 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
         entry.ready_from, entry.ready_until = F + 1, first - 1
         return
     last = min(first + BATCH_FRAMES - 1, scene.frame_end)
-    if first > last or not eligible(obj, index, hand):
+    if first > last:
         return
-    if keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}:
-        entry.cooldown_until = frame + COOLDOWN_FRAMES  # keyed bones: their F-curves decide
+    if not eligible(obj, index, hand, plan):
+        entry.cooldown_until = frame + COOLDOWN_FRAMES  # asked again after a while, not every frame
         return
     pose_bones, basis_bones = plan.direct_bones()
     reader, _ = direct_pose.reader(scene, obj, pose_bones, basis_bones)
