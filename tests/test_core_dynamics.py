@@ -99,13 +99,14 @@ def test_left_hand_mirrors_right_dynamically(right_hand, left_hand):
 
 
 def test_hands_simulated_together_equal_each_simulated_alone(right_hand, left_hand):
-    from relaxed_hand_addon.core.physics.stepping import simulate_frames_steps
+    from relaxed_hand_addon.core.pipeline import Track, simulate_track_steps
     from relaxed_hand_addon.core.rotations import quat_to_matrix
     from relaxed_hand_addon.core.steps import run_to_end, together
 
     t, pos, quat = arm_path(24, 3.0, pitch_and_stop, lambda t: 0.4 + 0 * t)
     R = quat_to_matrix(quat)
-    runs = lambda: [simulate_frames_steps(h, t, pos, R) for h in (right_hand, left_hand)]  # noqa: E731
+    track = Track(np.arange(len(t)), t, pos, R)
+    runs = lambda: [simulate_track_steps(h, track, fps=24.0) for h in (right_hand, left_hand)]  # noqa: E731
     alone = [run_to_end(g) for g in runs()]
     steps = together(runs(), workers=2)
     fractions = []
@@ -163,14 +164,14 @@ def test_a_run_split_after_violent_frames_equals_one_run(physio_right):
     simulation after them equals one continued from the saved state in a fresh simulation, as
     the live preview's runs, split otherwise than a bake's, must; no joint ends a frame more than
     0.5 degree past its range."""
-    from relaxed_hand_addon.core.physics.stepping import LiveSim
+    from relaxed_hand_addon.core.physics.stepping import HandSimulator
 
     t = np.arange(0.0, 1.5, 1.0 / 24.0)
     # Thumb up, then a 40 rad/s turn about the forearm's axis stopped dead: fingers flung at their limits.
     R = core.forearm_rotation(np.full_like(t, 0.2), np.clip((t - 0.4) * 40.0, 0.0, 6.0))
     P = 0.26 * R[:, :, 0]
     points = [(t[k], P[k], R[k]) for k in range(1, len(t))]
-    one = LiveSim(physio_right)
+    one = HandSimulator(physio_right)
     states = one.advance_points(one.start(t[0], P[0], R[0]), points)
     assert max(one._drives) > 1  # some frames were redone at a finer step
     assert one._drives[max(one._drives)].sim is one._drives[1].sim
@@ -178,7 +179,7 @@ def test_a_run_split_after_violent_frames_equals_one_run(physio_right):
     Q = np.array([s.q for s in states])
     assert np.degrees(np.max(np.maximum(lo - Q, Q - hi))) < 0.5
     k = int(np.searchsorted(t, 0.7))  # after the violent frames: the rest is calm
-    fresh = LiveSim(physio_right)
+    fresh = HandSimulator(physio_right)
     rest = np.array([s.q for s in fresh.advance_points(states[k - 1], points[k:])])
     assert np.degrees(np.max(np.abs(rest - Q[k:]))) < 1e-6
     # The last runs were at the base step: the shared model is back at its step and limits.

@@ -51,6 +51,13 @@ class Track:
     reading: str = ""  # how the scene was read: "direct" or "evaluated (the reason)"
     direct: object = None  # the checked direct reader (direct_pose.DirectPose) when "direct"
 
+    def key_track(self):
+        """The whole frames as the frame pipeline's :class:`core.pipeline.Track`."""
+        from ..core.pipeline import Track as CoreTrack
+
+        at = _at_whole_frames(self.frames)
+        return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at])
+
 
 def frame_range(scene, frames=None):
     start, end = (scene.frame_start, scene.frame_end) if frames is None else frames
@@ -60,8 +67,8 @@ def frame_range(scene, frames=None):
 
 
 def read_subframes(scene, obj, states, wanted, start, direct=None):
-    """Forearm poses at sub-frames: ``wanted`` maps a hand's index to {frame index k of its
-    track: [sub-frame numbers inside the step ending at k]}; returns the same shape with
+    """Forearm poses at sub-frames: ``wanted`` maps a hand's index to {frame: [sub-frame numbers
+    inside the step ending at it]} (a :class:`core.pipeline.FramePlan`'s); returns the same shape with
     [(time, position, rotation)].  Each sub-frame is evaluated once for all hands, or read
     straight from the F-curves with ``direct`` (a checked :class:`.direct_pose.DirectPose`)."""
     fps = scene.render.fps / scene.render.fps_base
@@ -150,23 +157,6 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     return np.array([cache.states[int(f)].q for f in track.key_frames])
 
 
-def subframes_wanted(track, fps, cut_frames=()):
-    """{k: [sub-frames inside the step to whole frame k]} where the motion changes fast there
-    (:func:`core.physics.stepping.subframes_needed`), cuts left out (a cut restarts)."""
-    from ..core.physics.stepping import subframes_needed, subframes_per_frame
-
-    n = subframes_per_frame(fps)
-    P, R, F = track.positions, track.rotations, track.key_frames
-    fast = subframes_needed(P, R)
-    out = {}
-    for k in range(2, len(F)):
-        if k in cut_frames or k - 1 in cut_frames:
-            continue
-        if fast[k - 2] and n > 1:
-            out[k] = [float(F[k - 1]) + j / n for j in range(1, n)]
-    return out
-
-
 def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
     """Read the scene at every frame (and ``substeps`` - 1 sub-frames after each): yields
     the fraction done after each frame; returns (tracks, states).  Pose data for the
@@ -230,44 +220,35 @@ def _checked_tracks(tracks):
     return tracks
 
 
-def cuts(track):
-    """Indices k into the track's whole frames where the step from frame k-1 to k is a cut
-    (:func:`core.physics.stepping.is_cut`: the live preview uses the same rule)."""
-    from ..core.physics.stepping import frame_steps, is_cut
+def plan_track(track, fps, mode):
+    """The track's :class:`core.pipeline.FramePlan` for a ``mode`` bake: a dynamic bake's cuts
+    and sub-frames, as the live preview plans them; a kinematic bake plans nothing."""
+    from ..core.pipeline import plan_frames
 
-    at_keys = _at_whole_frames(track.frames)
-    R, P = track.rotations[at_keys], track.positions[at_keys]
-    if len(R) < 2:
-        return []
-    turn, move = frame_steps(P, R)
-    steps = list(zip(turn.tolist(), move.tolist()))
-    return [k + 1 for k in range(len(steps))
-            if is_cut(steps[k], [steps[j] for j in (k - 1, k + 1) if 0 <= j < len(steps)])]
+    key = track.key_track()
+    return plan_frames(key.frames, key.positions, key.rotations, fps=fps, cuts=mode == "dynamic")
 
 
-def solve(track, km, mode, preroll=0.0, cut_frames=(), between=None):
-    """DOF angles (K,23) for a track, at its whole (key) frames.  A dynamic solve is the live
-    preview's frame-to-frame simulation (:func:`core.physics.stepping.simulate_frames`) through
-    the sub-frame readings ``between``, restarting from the relaxed pose at each index of
-    ``cut_frames`` (see :func:`cuts`)."""
-    return run_to_end(solve_steps(track, km, mode, preroll, cut_frames, between))
+def solve(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps=24.0):
+    """DOF angles (K,23) for a track, at its whole (key) frames, from the frame pipeline: the
+    lookup's (kinematic) or the simulation's through ``frame_plan`` (dynamic; see :func:`plan_track`)
+    with the sub-frame readings ``between``."""
+    return run_to_end(solve_steps(track, km, mode, preroll, frame_plan, between, fps))
 
 
-def solve_steps(track, km, mode, preroll=0.0, cut_frames=(), between=None):
+def solve_steps(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps=24.0):
     """:func:`solve` as a generator: yields the fraction done (a dynamic solve every few
     frames), returns the angles."""
-    at_keys = _at_whole_frames(track.frames)
-    if mode == "kinematic":
-        inc, rot = core.orientation(track.rotations[at_keys])
-        return km.lookup_many(inc, rot)
-    if mode == "dynamic":
-        from ..core.physics.stepping import simulate_frames_steps
+    from ..core import pipeline
 
+    key = track.key_track()
+    if mode == "kinematic":
+        return pipeline.kinematic_angles(km, key.rotations)
+    if mode == "dynamic":
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
-        return (yield from simulate_frames_steps(km.hand, track.times[at_keys], track.positions[at_keys],
-                                                 track.rotations[at_keys], between, preroll=preroll,
-                                                 restarts=set(cut_frames), guess=km.lookup))
+        return (yield from pipeline.simulate_track_steps(km.hand, key, between, fps=fps, preroll=preroll,
+                                                         plan=frame_plan, guess=km.lookup))
     raise RelaxedHandError(f"The bake mode must be 'kinematic' or 'dynamic', not {mode!r}.")
 
 
@@ -308,10 +289,10 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
         tracks, states = yield from rescaled(read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
-        cut_at = [cuts(track) if mode == "dynamic" else [] for track in tracks]
-        cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, cut_at[i]))
+        plans = [plan_track(track, fps, mode) for track in tracks]
+        cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
-        wanted = {i: subframes_wanted(track, fps, cut_at[i]) for i, track in enumerate(tracks)
+        wanted = {i: dict(plans[i].subframes) for i in range(len(tracks))
                   if i not in cached} if mode == "dynamic" else {}
         direct = tracks[0].direct if tracks else None
         between = read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
@@ -320,8 +301,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         restarts = {}
         subframes = {}
         for i, (track, (hand, *_)) in enumerate(zip(tracks, states)):
-            if cut_at[i]:
-                restarts[hand.side] = [int(track.key_frames[k]) for k in cut_at[i]]
+            if plans[i].cuts:
+                restarts[hand.side] = sorted(plans[i].cuts)
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])
         t_sim = time.perf_counter()
@@ -329,7 +310,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         # them at once, one thread each (MuJoCo's steps leave Python's lock free).
         todo = [i for i in range(len(tracks)) if i not in cached]
         solved = yield from rescaled(
-            together([solve_steps(tracks[i], states[i][1], mode, preroll, cut_at[i], between.get(i)) for i in todo],
+            together([solve_steps(tracks[i], states[i][1], mode, preroll, plans[i], between.get(i), fps)
+                      for i in todo],
                      workers=None if mode == "dynamic" else 1),
             lambda done: 0.7 + 0.2 * done)
         solved = {**dict(zip(todo, solved)), **cached}

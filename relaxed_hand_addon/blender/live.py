@@ -14,6 +14,7 @@ import math
 import threading
 
 import bpy
+import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
@@ -156,98 +157,41 @@ def _direct_reader(scene, obj, plan, at, captured=None):
     return read
 
 
-def _plan_frames(cache, first, poses, read, end, after=None):
-    """What simulating the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from
-    the cached frame before ``first`` takes, as the bake does: the poses by frame, the frame each
-    frame's run starts at, the cuts (a jump into a frame no arm makes, by the bake's rule, which
-    also looks at the step after: ``after`` is the pose after the last frame when the caller has
-    it, else it is read; none past the scene's ``end``) and the sub-frame readings where the
-    arm's motion changes fast (``read(frames)`` gives poses; None when the scene cannot be moved:
-    the frame is then interpolated).  Reads the scene only; simulates nothing."""
-    from ..core.physics.stepping import (CUT_ANGLE_DEG, CUT_DISTANCE_M, frame_step, frame_steps, is_cut,
-                                         subframes_needed, subframes_per_frame)
+def _window(cache, first, poses, read, end, after=None):
+    """The frame pipeline's plan for simulating the frames ``first``, ``first`` + 1, ... (their
+    forearm ``poses``) on from the cached frame before ``first``: (plan, track, sub-frame
+    readings).  ``after`` is the pose after the last frame when the caller has it, else it is
+    read if a cut there must see it (none past the scene's ``end``); ``read(frames)`` gives
+    poses (None: the scene cannot be moved, and nothing is read at sub-frames)."""
+    from ..core.pipeline import Track, plan_frames
 
-    last = first + len(poses) - 1
-    pose = {f: cache.poses[f] for f in (first - 2, first - 1) if f in cache.poses}
-    pose.update((first + i, p) for i, p in enumerate(poses))
-    if after is not None:
-        pose[last + 1] = after
-    # The steps between the poses and where the motion changes fast, all in one pass.
-    span = sorted(pose)  # consecutive frames
-    P, R = [pose[f][0] for f in span], [pose[f][1] for f in span]
-    turns, moves = frame_steps(P, R)
-    step_into = {g: (float(t), float(m)) for g, t, m in zip(span[1:], turns, moves)}
-    fast = dict(zip(span[2:], subframes_needed(P, R).tolist()))
-
-    def step_after(f):
-        if f + 1 not in pose and read is not None and f + 1 <= end:
-            pose[f + 1] = read([f + 1])[0]
-            step_into[f + 1] = frame_step(pose[f], pose[f + 1])
-        return step_into.get(f + 1)
-
-    # Where each run starts (a cut restarts it), and which frames want their motion read inside.
-    run = cache.run_start[first - 1]
-    runs, cuts, inside = {}, set(), {}
-    n = subframes_per_frame(cache.fps)
-    for f in range(first, last + 1):
-        step = step_into[f]
-        if step[0] > CUT_ANGLE_DEG or step[1] > CUT_DISTANCE_M:
-            around = [step_into[f - 1]] if f - 1 in step_into else []
-            following = step_after(f)
-            if following is not None:
-                around.append(following)
-            if is_cut(step, around):
-                cuts.add(f)
-                run = f
-        runs[f] = run
-        if f not in cuts and read is not None and f - 2 >= run and fast.get(f, False) and n > 1:
-            inside[f] = [f - 1 + j / n for j in range(1, n)]
-    wanted = [t for f in sorted(inside) for t in inside[f]]
-    readings = iter(read(wanted)) if wanted else iter(())
-    between = {f: [(cache.time(t), *next(readings)) for t in inside[f]] for f in sorted(inside)}
-    return pose, runs, cuts, between
-
-
-def _points(cache, frames, pose, between):
-    """The points ((time, position, rotation), sub-frame readings first) a run through
-    ``frames`` passes, and the index of each frame's own."""
-    points, ends = [], []
-    for g in frames:
-        points += between.get(g, ())
-        points.append((cache.time(g), *pose[g]))
-        ends.append(len(points) - 1)
-    return points, ends
+    frames = list(range(first, first + len(poses)))
+    last = frames[-1]
+    if after is None and read is not None:
+        after = lambda: read([last + 1])[0] if last + 1 <= end else None  # noqa: E731
+    P = np.array([p for p, _ in poses], dtype=float).reshape(-1, 3)
+    R = np.array([r for _, r in poses], dtype=float).reshape(-1, 3, 3)
+    plan = plan_frames(frames, P, R, fps=cache.fps, run_start=cache.run_start[first - 1],
+                       before=[cache.poses[f] for f in (first - 2, first - 1) if f in cache.poses], after=after)
+    wanted = plan.wanted() if read is not None else []
+    between = plan.between(read(wanted), cache.time) if wanted else {}
+    return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R), between
 
 
 def _step_frames(cache, first, poses, read, end, after=None):
     """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
-    frame before ``first`` as :func:`_plan_frames` plans it; a cut restarts the simulation there
-    from the relaxed pose, as the bake does.  The frames between cuts run in one MuJoCo call
-    (what a bake's frames cost), so frames read ahead cost their simulation and little else.
-    Returns the states."""
-    last = first + len(poses) - 1
-    pose, runs, cuts, between = _plan_frames(cache, first, poses, read, end, after)
-    out = []
-    state = cache.states[first - 1]
-    f = first
-    while f <= last:
-        if f in cuts:
-            state = cache.sim.start(cache.time(f), *pose[f])
-            cache.store(f, state, *pose[f], f)
+    frame before ``first`` as the frame pipeline plans them (:func:`_window`); a cut restarts the
+    simulation there from the relaxed pose, as the bake does.  Stores and returns the states."""
+    from ..core.pipeline import simulate_plan
+
+    plan, track, between = _window(cache, first, poses, read, end, after)
+    states = simulate_plan(cache.sim, plan, track, between, state=cache.states[first - 1])
+    for k, (f, state) in enumerate(zip(plan.frames, states)):
+        cache.store(f, state, *track.pose(k), plan.run_start[f])
+        if f in plan.cuts:
             cache.cuts.add(f)
             cache.note = f"A cut in the animation at frame {f}: the hand starts again from the relaxed pose, as the bake does."
-            out.append(state)
-            f += 1
-            continue
-        stop = min([c for c in cuts if c > f] + [last + 1])
-        points, ends = _points(cache, range(f, stop), pose, between)
-        states = cache.sim.advance_points(state, points)
-        for g, j in zip(range(f, stop), ends):
-            cache.store(g, states[j], *pose[g], runs[g])
-            out.append(states[j])
-        state = out[-1]
-        f = stop
-    return out
+    return states
 
 
 def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES, prepare=None):
@@ -274,12 +218,11 @@ def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES
     frames = list(range(last + 1, stop + 1))
     reading = read_direct.last() if prepare is not None else None
     finish = prepare(frames, reading[1][:len(frames)], reading[2]) if reading is not None else None
-    pose, _, cuts, between = _plan_frames(cache, frames[0], poses[:len(frames)], read_direct, end,
-                                          poses[len(frames)] if len(poses) > len(frames) else None)
-    if cuts:
+    plan, track, between = _window(cache, frames[0], poses[:len(frames)], read_direct, end,
+                                   poses[len(frames)] if len(poses) > len(frames) else None)
+    if plan.cuts:
         return
-    points, ends = _points(cache, frames, pose, between)
-    sim_cache.simulate_ahead(cache, frames, points, ends, pose, finish)
+    sim_cache.simulate_ahead(cache, plan, track, between, finish)
 
 
 def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame, can_read, rendering=False):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.physics.stepping import LiveSim
+from ..core.physics.stepping import HandSimulator
 
 # A jump forward to a frame at most this far past the last simulated one resimulates the frames
 # in between (reading the scene at each where it must be evaluated: about 1.5 ms a frame, and
@@ -60,8 +60,8 @@ class HandCache:
 
     model_id: str
     fps: float
-    sim: LiveSim
-    states: dict = field(default_factory=dict)  # frame -> LiveState
+    sim: HandSimulator
+    states: dict = field(default_factory=dict)  # frame -> SimState
     poses: dict = field(default_factory=dict)  # frame -> (position (3,), rotation (3,3)) simulated with
     run_start: dict = field(default_factory=dict)  # frame -> the frame its run started at
     cuts: set = field(default_factory=set)  # frames the run restarted at for a cut in the animation
@@ -124,42 +124,44 @@ class Ahead:
     """Frames simulated in a worker thread from a cached state; stored by :func:`collect`, on the
     main thread, only if nothing was invalidated meanwhile."""
 
-    frames: list  # the frames, in order
-    ends: list  # per frame, its index in the states the run returns
+    frames: list  # the frames, in order (the run returns one state each)
     poses: dict  # frame -> (position, rotation) simulated with
     run_start: int
-    start: object  # the LiveState the run starts from (the cached state of frames[0] - 1)
+    start: object  # the SimState the run starts from (the cached state of frames[0] - 1)
     generation: int
     thread: threading.Thread = None
     outcome: dict = field(default_factory=dict)  # "states" or "error"
 
 
-def simulate_ahead(cache, frames, points, ends, poses, finish=None):
-    """Simulate ``frames`` (consecutive, after a cached frame, in one run and with no cut) in a
-    worker thread from the cached state before them, through ``points`` ((time, position,
-    rotation), sub-frame readings included; ``ends``: each frame's point).  MuJoCo leaves Python's
-    lock free while it steps, so the simulation runs beside Blender's playback.  The run has a
-    simulation of its own (its own MuJoCo data, from the hand's compiled model): nothing it
-    touches is the main thread's, which may go on simulating the hand meanwhile.  Successive runs
-    share that simulation: where one starts from the state the one before ended with, its MuJoCo
-    data holds it already.  ``finish(angles)``: called in the thread with the frames' DOF angles
-    (F, 23) once simulated; what it returns goes to :func:`collect`'s ``stored`` (a failure there
-    only loses it)."""
+def simulate_ahead(cache, plan, track, between, finish=None):
+    """Simulate the window ``plan`` was made for (``track``: consecutive frames after a cached
+    frame, in one run and with no cut; ``between``: its sub-frame readings) in a worker thread
+    from the cached state before it.  MuJoCo leaves Python's lock free while it steps, so the
+    simulation runs beside Blender's playback.  The run has a simulation of its own (its own
+    MuJoCo data, from the hand's compiled model): nothing it touches is the main thread's, which
+    may go on simulating the hand meanwhile.  Successive runs share that simulation: where one
+    starts from the state the one before ended with, its MuJoCo data holds it already.
+    ``finish(angles)``: called in the thread with the frames' DOF angles (F, 23) once simulated;
+    what it returns goes to :func:`collect`'s ``stored`` (a failure there only loses it)."""
+    from ..core.pipeline import simulate_plan
+
+    frames = list(plan.frames)
     start = cache.states[frames[0] - 1]
-    job = Ahead(list(frames), list(ends), dict(poses), cache.run_start[frames[0] - 1], start, cache.generation)
+    poses = {f: track.pose(k) for k, f in enumerate(frames)}
+    job = Ahead(frames, poses, cache.run_start[frames[0] - 1], start, cache.generation)
     if cache.ahead_sim is None:
-        cache.ahead_sim = LiveSim(cache.sim.hand, cache.sim.guess)
+        cache.ahead_sim = HandSimulator(cache.sim.hand, cache.sim.guess)
     sim = cache.ahead_sim
 
     def work():
         try:
-            job.outcome["states"] = sim.advance_points(start, points)
+            job.outcome["states"] = simulate_plan(sim, plan, track, between, state=start)
         except Exception as exc:  # the main thread simulates those frames itself and reports it
             job.outcome["error"] = exc
             return
         if finish is not None:
             try:
-                job.outcome["finished"] = finish(np.array([job.outcome["states"][j].q for j in job.ends]))
+                job.outcome["finished"] = finish(np.array([s.q for s in job.outcome["states"]]))
             except Exception:  # only an optimisation is lost: the frames are posed when shown
                 pass
 
@@ -181,10 +183,10 @@ def collect(cache, wait=True, stored=None):
     states = job.outcome.get("states")
     if states is None or job.generation != cache.generation or cache.states.get(job.frames[0] - 1) is not job.start:
         return
-    for frame, j in zip(job.frames, job.ends):
-        cache.store(frame, states[j], *job.poses[frame], job.run_start)
+    for frame, state in zip(job.frames, states):
+        cache.store(frame, state, *job.poses[frame], job.run_start)
     if stored is not None and job.outcome.get("finished") is not None:
-        stored(job.frames, [states[j] for j in job.ends], job.outcome["finished"])
+        stored(job.frames, states, job.outcome["finished"])
 
 
 _CACHES = {}  # (armature object name, side) -> HandCache
@@ -197,7 +199,7 @@ def cache_for(obj, hand, km, fps):
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
         if cache is not None:
             _wait(cache)  # no run outlives its cache
-        cache = HandCache(hand.model_id, float(fps), LiveSim(km.hand, km.lookup),
+        cache = HandCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup),
                           ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
         if key in _CACHES:
             cache.note = "The model or the frame rate changed: simulating again."

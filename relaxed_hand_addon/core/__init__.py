@@ -18,7 +18,7 @@ import numpy as np
 
 from .blas_threads import one_blas_thread
 from .hand.dofs import DOF_NAMES, FINGERS, GROUPS, N_DOF, joint_range, joint_ranges
-from .physics.stepping import simulate
+from .pipeline.solving import simulate
 from .errors import GeometryError, ModelFileError, RelaxedHandError, SimulationError, TrajectoryError, TuningError
 from .hand.geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_hand, mirrored
 from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
@@ -39,7 +39,7 @@ def steady_state(model, inclination, rotation):
     forearm, palm up), the one reached along the paper's sweep: from hanging,
     raising the forearm at this rotation (folds/branches.relaxed_poses).
 
-    ``inclination``/``rotation`` in radians as in DESIGN.md 1 (rotation 0 = palm
+    ``inclination``/``rotation`` in radians (docs/conventions.md; rotation 0 = palm
     down at a horizontal forearm, positive right-handed about the distal axis).
     """
     return steady_states(model, [inclination], [rotation])[0]

@@ -1,27 +1,15 @@
-"""The forearm-driven simulation advanced one animation frame at a time: the live preview and
-the Blender bakes, one code path, so a preview played from the first frame is the bake.
+"""The forearm-driven simulation advanced through given forearm poses: what the frame pipeline
+(:mod:`..pipeline`) runs for the bakes and the live preview alike.
 
-A frame's state is advanced to the next with the forearm's motion between the two frames
-interpolated, on the driven model of :class:`.dynamics.ForearmDrive`, at the fixed internal
-step.  The interpolation is a cubic Hermite segment per frame, in position and in the
-quaternion's components (normalised): it starts with the velocity the previous segment ended
-with, so the drive's targets are continuous in position and velocity from frame to frame (no
-kick at frame boundaries), and it ends with the velocity of the parabola through the last three
-frames (a second-order estimate that needs no future frame).
-
-What no interpolation knows is the motion inside a frame.  Measured on the sample scene's
-flick (the forearm at 660 degrees/s), interpolating every frame puts the forearm up to 1.1
-degrees off its true path and a finger DOF 4.7 degrees off a run that reads the scene at 120 Hz
-(as the bakes used to).  So where the arm's motion changes fast (:func:`needs_subframes`: the
-turn or the wrist's travel from one frame to the next changes by more than SUBFRAME_TURN_DEG or
-SUBFRAME_MOVE_M), the caller reads the scene at sub-frames (120 Hz) inside that frame and the
-state is advanced through them: 16 frames of the sample's 250, and the hand within 0.75 degree
-of the 120 Hz run everywhere.  Where the motion is smooth the interpolation's error is far
-below that.
-
-A jump no arm can make (a cut, :func:`is_cut`) is not simulated as a swing: the bakes and the
-live preview restart there from the relaxed pose, by this one rule.  :func:`simulate` (the core
-API) runs the same stepping over given samples.
+A state is advanced to the next pose with the forearm's motion between the two interpolated,
+on the driven model of :class:`.dynamics.ForearmDrive`, at the fixed internal step.  The
+interpolation is a cubic Hermite segment per pose, in position and in the quaternion's
+components (normalised): it starts with the velocity the previous segment ended with, so the
+drive's targets are continuous in position and velocity from frame to frame (no kick at frame
+boundaries), and it ends with the velocity of the parabola through the last three poses (a
+second-order estimate that needs no future frame).  What no interpolation knows is the motion
+inside a frame: where it changes fast, the pipeline's plan asks for sub-frame readings, and the
+state is advanced through them too.
 """
 
 import math
@@ -31,29 +19,12 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
-from ..rotations import matrix_to_quat, quat_to_matrix, rotation_log
+from ..rotations import matrix_to_quat
 from ..steps import run_to_end
-from .dynamics import (LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, row_overshoots,
-                       validate_trajectory)
+from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, row_overshoots
 
-# Where the forearm's motion changes faster than this from one frame to the next, its path
-# inside the frame is read at sub-frames (see the module's doc for the measurement).
-SUBFRAME_TURN_DEG = 2.0
-SUBFRAME_MOVE_M = 0.01
-SUBFRAME_RATE_HZ = 120.0
-# A long simulation tells its progress (and may be stopped) every this many frames.
-PROGRESS_EVERY = 10
 # At most this many segments run in one MuJoCo call (their states are kept per step meanwhile).
 RUN_SEGMENTS = 48
-
-
-# A cut (or a teleport) in the animation: the forearm turns more than CUT_ANGLE_DEG, or the
-# wrist moves more than CUT_DISTANCE_M, from one frame to the next, and CUT_RATIO times more
-# than in the frame before and the frame after (a fast gesture builds up and slows down; a cut
-# jumps between two calm frames).  The simulation restarts there from the relaxed pose.
-CUT_ANGLE_DEG = 35.0
-CUT_DISTANCE_M = 0.3
-CUT_RATIO = 3.0
 
 
 def finer_substeps(substeps, overshoot):
@@ -67,59 +38,8 @@ def finer_substeps(substeps, overshoot):
     return int(min(MAX_SUBSTEPS, substeps * 2 ** math.ceil(math.log2(ratio) - 1e-9)))
 
 
-def is_cut(step, around):
-    """Whether the frame-to-frame ``step`` (turn in degrees, wrist travel in metres) is a cut,
-    given the steps ``around`` it (the one before and the one after, where there are)."""
-    turn, move = step
-    big_turn = turn > CUT_ANGLE_DEG and all(turn > CUT_RATIO * t for t, _ in around)
-    big_move = move > CUT_DISTANCE_M and all(move > CUT_RATIO * m for _, m in around)
-    return big_turn or big_move
-
-
-def frame_steps(positions, rotations):
-    """(turn in degrees (N-1,), wrist travel in metres (N-1,)) from each of N consecutive poses
-    (positions (N,3), rotations (N,3,3)) to the next, in one pass."""
-    P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
-    turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=-1))
-    return turn, np.linalg.norm(np.diff(P, axis=0), axis=-1)
-
-
-def frame_step(a, b):
-    """(turn in degrees, wrist travel in metres) from pose ``a`` to pose ``b`` (each (position,
-    rotation))."""
-    turn, move = frame_steps([a[0], b[0]], [a[1], b[1]])
-    return float(turn[0]), float(move[0])
-
-
-def subframes_per_frame(fps):
-    """How many readings a frame gets where its motion changes fast (5 at 24 fps)."""
-    return max(1, int(round(SUBFRAME_RATE_HZ / fps)))
-
-
-def subframes_needed(positions, rotations):
-    """(N-2,) bools for N consecutive poses: whether the motion into pose k (k = 2..N-1) turns or
-    travels otherwise than the motion into pose k-1 by more than the thresholds (the second
-    difference: the arm accelerating or stopping hard within the frame), in one pass."""
-    P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
-    if len(P) < 3:
-        return np.zeros(0, dtype=bool)
-    w = rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2))
-    turn = np.degrees(np.linalg.norm(w[1:] - w[:-1], axis=-1))
-    travel = np.linalg.norm(P[2:] - 2 * P[1:-1] + P[:-2], axis=-1)
-    return (turn > SUBFRAME_TURN_DEG) | (travel > SUBFRAME_MOVE_M)
-
-
-def needs_subframes(before, previous, current):
-    """:func:`subframes_needed` of the step from ``previous`` to ``current`` (each (position,
-    rotation)) after the one from ``before``."""
-    if before is None or previous is None:
-        return False
-    poses = (before, previous, current)
-    return bool(subframes_needed([p for p, _ in poses], [R for _, R in poses])[0])
-
-
 @dataclass(frozen=True)
-class LiveState:
+class SimState:
     """The simulation at one frame: MuJoCo's full state and what the next segment starts from.
     Immutable (a cache keeps them per frame)."""
 
@@ -242,7 +162,7 @@ def _segments(state, points):
     return [(float(T[k]), float(T[k + 1]), P[k], P[k + 1], C[k], C[k + 1], D0[k], D[k]) for k in range(len(points))]
 
 
-class LiveSim:
+class HandSimulator:
     """Advances a tuned hand's driven simulation frame by frame; holds MuJoCo models only."""
 
     def __init__(self, hand, guess=None):
@@ -280,7 +200,7 @@ class LiveSim:
             q = equilibrium(self.hand.tree, G, *args, q0=q0, **kwargs)[0][0]
         drive.place(position, rotation, np.zeros(3), np.zeros(3), q)
         qpos, qvel = drive.state()
-        state = LiveState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
+        state = SimState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
                           np.zeros(3), np.zeros(4), None, True)
         self._last = state
         return state
@@ -347,7 +267,7 @@ class LiveSim:
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
                     (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
                                                                       (t1 - t0) / n)
-                state = LiveState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm)
+                state = SimState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm)
                 out.append(state)
                 if substeps > 1:
                     self._last = state
@@ -395,67 +315,4 @@ def _checked(position, rotation):
     return p, R
 
 
-def simulate_frames(hand, times, positions, rotations, between=None, preroll=0.0, restarts=(), guess=None):
-    """DOF angles (T, 23) at whole frames, as the live preview simulates them: from the static
-    equilibrium of the first frame (after ``preroll`` seconds holding it), frame to frame,
-    through the sub-frame readings ``between`` (frame index -> [(time, position, rotation)]
-    inside the step that ends at it), restarting from the equilibrium at each index of
-    ``restarts`` (cuts in the animation); ``guess`` as :class:`LiveSim`'s."""
-    return run_to_end(simulate_frames_steps(hand, times, positions, rotations, between, preroll, restarts, guess))
-
-
-def simulate_frames_steps(hand, times, positions, rotations, between=None, preroll=0.0, restarts=(), guess=None):
-    """:func:`simulate_frames` as a generator: yields the fraction of frames done every
-    PROGRESS_EVERY frames, returns the angles."""
-    between = between or {}
-    sim = LiveSim(hand, guess)
-    out = np.empty((len(times), len(hand.ranges)))
-    starts = sorted({0, *(int(k) for k in restarts if 0 < int(k) < len(times))})
-    for a, b in zip(starts, [*starts[1:], len(times)]):
-        if a == 0 and preroll > 0:
-            state = sim.start(times[0] - preroll, positions[0], rotations[0])
-            state = sim.advance(state, times[0], positions[0], rotations[0])
-        else:
-            state = sim.start(times[a], positions[a], rotations[a])
-        out[a] = state.q
-        points, ends = [], []
-        for k in range(a + 1, b):
-            points += between.get(k, ())
-            points.append((times[k], positions[k], rotations[k]))
-            ends.append(len(points) - 1)
-        if not points:
-            continue
-        run = sim.advance_points_steps(state, points)
-        frame_of = {j: a + 1 + i for i, j in enumerate(ends)}
-        while True:
-            try:
-                done = next(run)
-            except StopIteration as finished:
-                states = finished.value
-                break
-            k = frame_of.get(done - 1)
-            if k is not None and k % PROGRESS_EVERY == 0:
-                yield k / len(times)
-        out[a + 1:b] = [states[j].q for j in ends]
-    return out
-
-
-def simulate(model, times, forearm_positions, forearm_quaternions, preroll=0.0):
-    """Dynamic relaxed hand: DOF angles (len(times), 23) in radians.
-
-    times in seconds (strictly increasing); forearm_positions (T,3) in metres,
-    the wrist joint centre; forearm_quaternions (T,4) (w, x, y, z) of the
-    forearm frame whose columns are its distal, lateral = dorsal x distal and
-    dorsal axes in world space, Z up.  Starts from the static equilibrium of
-    the first pose, after ``preroll`` seconds holding it.  The simulation of the
-    live preview and the bakes (:func:`simulate_frames`): from sample to sample,
-    a segment whose motion flings a joint past its range redone at a finer step,
-    not the whole run.
-    """
-    t, p, qt = validate_trajectory(times, forearm_positions, forearm_quaternions)
-    return simulate_frames(model, t, p, quat_to_matrix(qt), preroll=max(float(preroll), 0.0))
-
-
-__all__ = ["CUT_ANGLE_DEG", "CUT_DISTANCE_M", "CUT_RATIO", "LiveSim", "LiveState", "frame_step", "frame_steps",
-           "is_cut", "needs_subframes", "subframes_needed", "simulate", "simulate_frames", "simulate_frames_steps",
-           "subframes_per_frame"]
+__all__ = ["HandSimulator", "SimState", "finer_substeps"]
