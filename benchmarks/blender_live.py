@@ -65,7 +65,7 @@ def live_benchmarks(frames=250, repeats=3):
     off = sorted(offs)[len(offs) // 2]
     on = off + share
     hands = len(obj.relaxed_hand.hands)
-    from relaxed_hand_addon.blender import live
+    from relaxed_hand_addon.blender.live import handlers as live
 
     spent = [0.0]
     original = live.apply_scene
@@ -101,21 +101,21 @@ def live_benchmarks(frames=250, repeats=3):
 def dynamic_live_benchmarks(obj, scene, playback, frames, repeats):
     """Live dynamic playback from the first frame, the cache emptied before every run (so
     each frame is simulated), alternating with handler-off runs as above."""
-    from relaxed_hand_addon.blender import sim_cache
+    from relaxed_hand_addon.blender.live import simulation_cache
 
     for h in obj.relaxed_hand.hands:
         h.live_mode = "DYNAMIC"
 
     def dynamic(enabled):
-        sim_cache.clear()
+        simulation_cache.clear()
         return playback(enabled, 1)
 
     offs, ons, cached = [dynamic(False)], [], {}
     for _ in range(repeats):
         ons.append(dynamic(True))
-        caches = sim_cache.caches_of(obj.name)
+        caches = simulation_cache.caches_of(obj.name)
         for c in caches.values():
-            sim_cache.collect(c)  # a run still simulating ahead at the last frame lands, then counts
+            simulation_cache.collect(c)  # a run still simulating ahead at the last frame lands, then counts
         cached = {side: len(c.states) for side, c in caches.items()}
         offs.append(dynamic(False))
     shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
@@ -134,14 +134,14 @@ def paced_playback(obj, scene, frames=120):
     (where a run simulated ahead in the background gets its time): per frame the time
     ``frame_set`` takes, mean and worst (and worst after frame 2, which simulates the first 12
     frames itself), with the handler off, both hands kinematic and both dynamic (cache emptied)."""
-    from relaxed_hand_addon.blender import sim_cache
+    from relaxed_hand_addon.blender.live import simulation_cache
 
     fps = scene.render.fps / scene.render.fps_base
 
     def run(enabled, mode):
         for h in obj.relaxed_hand.hands:
             h.enabled, h.live_mode = enabled, mode
-        sim_cache.clear()
+        simulation_cache.clear()
         scene.frame_set(1)
         spent = []
         due = time.perf_counter()
@@ -157,7 +157,7 @@ def paced_playback(obj, scene, frames=120):
            "kinematic": run(True, "KINEMATIC"), "dynamic": run(True, "DYNAMIC")}
     for h in obj.relaxed_hand.hands:
         h.enabled, h.live_mode = False, "KINEMATIC"
-    sim_cache.clear()
+    simulation_cache.clear()
     return out
 
 
@@ -166,11 +166,12 @@ def _conventional_bake(scene, obj, hand, start, end):
     per frame, evaluate the scene, look the pose up, set the bones, keyframe_insert each."""
     import bpy
 
-    from relaxed_hand_addon.blender import armature, hand_cache
-    from relaxed_hand_addon.blender.handler_pause import frame_handlers_paused
+    from relaxed_hand_addon.blender.common import armature
+    from relaxed_hand_addon.blender.common import built_hands
+    from relaxed_hand_addon.blender.common.handlers import frame_handlers_paused
     from relaxed_hand_addon import core
 
-    km, rig_hand, plan = hand_cache.hand_state(obj, hand)
+    km, rig_hand, plan = built_hands.hand_state(obj, hand)
     with frame_handlers_paused():
         ad = obj.animation_data
         saved = ad.action
@@ -217,11 +218,13 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
     import numpy as np
 
     from relaxed_hand_addon import core
-    from relaxed_hand_addon.blender import baking, hand_cache, sim_cache
+    from relaxed_hand_addon.blender.bake import baking
+    from relaxed_hand_addon.blender.common import built_hands
+    from relaxed_hand_addon.blender.live import simulation_cache
     from relaxed_hand_addon.core.rotations import matrix_to_quat
 
     hand = [h for h in obj.relaxed_hand.hands if h.side == "right"]
-    sim_cache.clear()
+    simulation_cache.clear()
 
     def best_of(runs=3):
         best = None
@@ -243,7 +246,7 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
             tracks, _ = done.value
             break
     read_120 = time.perf_counter() - t
-    km = hand_cache.hand_state(obj, hand[0])[0]
+    km = built_hands.hand_state(obj, hand[0])[0]
     tr = tracks[0]
     t = time.perf_counter()
     old = core.simulate(km.hand, tr.times, tr.positions, matrix_to_quat(tr.rotations))
@@ -271,7 +274,7 @@ def bake_benchmarks():
     """Bakes on the sample scene (after live_benchmarks built its hands in this session)."""
     import bpy
 
-    from relaxed_hand_addon.blender import baking
+    from relaxed_hand_addon.blender.bake import baking
 
     scene = bpy.context.scene
     obj = bpy.data.objects["metarig"]
@@ -295,7 +298,7 @@ def bake_benchmarks():
     rep = baking.bake(scene, obj, hands=hand, mode="kinematic", frames=(1, 1000))
     bulk = time.perf_counter() - t
     baked = obj.animation_data.action
-    from relaxed_hand_addon.blender.anim_compat import action_fcurves
+    from relaxed_hand_addon.blender.common.anim_compat import action_fcurves
 
     curves = {}
     for fc in action_fcurves(baked):

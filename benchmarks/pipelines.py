@@ -35,7 +35,7 @@ def fresh_kinematic_bake(built, frames=240, repeats=3):
     import bpy
 
     from relaxed_hand_addon import api
-    from relaxed_hand_addon.blender import baking
+    from relaxed_hand_addon.blender.bake import baking
 
     from blender_live import scene_evaluated
 

@@ -26,7 +26,7 @@ SPEED_UP = 3.0
 
 def _fast_copy(action, factor):
     """A copy of ``action`` with every key ``factor`` times sooner (handles included)."""
-    from relaxed_hand_addon.blender.anim_compat import action_fcurves
+    from relaxed_hand_addon.blender.common.anim_compat import action_fcurves
 
     fast = action.copy()
     fast.name = f"{action.name} x{factor:g}"
@@ -69,8 +69,8 @@ def real_character_benchmarks(rounds=5):
     import bpy
 
     from relaxed_hand_addon import api
-    from relaxed_hand_addon.blender import baking
-    from relaxed_hand_addon.blender.anim_compat import assign_action
+    from relaxed_hand_addon.blender.bake import baking
+    from relaxed_hand_addon.blender.common.anim_compat import assign_action
 
     tmp = tempfile.mkdtemp(prefix="relaxed_hand_bench_chars_")
     try:

@@ -124,7 +124,7 @@ def armature_object(armature):
 
 def _hands_of(obj, sides):
     """The requested hands' property groups (detecting first when the armature has none)."""
-    from .blender import building
+    from .blender.build import building
 
     if not len(obj.relaxed_hand.hands):
         building.detect_into(obj)
@@ -139,7 +139,7 @@ def _hands_of(obj, sides):
 def detect(armature):
     """Find the armature's hands (keeping the settings of sides it already has); returns the
     sides found."""
-    from .blender import building
+    from .blender.build import building
 
     obj = armature_object(armature)
     return [m.side for m in building.detect_into(obj)]
@@ -148,12 +148,13 @@ def detect(armature):
 def stale_reason(obj, hand, grid_step=None):
     """Why a hand's stored model cannot be used as it is ("" when it can): none, corrupted,
     no longer fitting the rig, or built with other passive-model settings or grid."""
-    from .blender import building, hand_cache
+    from .blender.build import building
+    from .blender.common import built_hands
 
     if not hand.model_id:
         return "not built yet"
     try:
-        km = hand_cache.hand_state(obj, hand)[0]
+        km = built_hands.hand_state(obj, hand)[0]
     except RelaxedHandError as exc:
         return str(exc).rstrip(".")
     differ = building.settings_differ(hand, km.hand)
@@ -178,7 +179,8 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
     models (see :mod:`.core.build_cache`): a hand built before from the same inputs (rig, settings,
     add-on version) is loaded from there, and a new build is added to it.
     """
-    from .blender import building, hand_cache
+    from .blender.build import building
+    from .blender.common import built_hands
 
     t0 = time.perf_counter()
     obj = armature_object(armature)
@@ -218,7 +220,7 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
             result.failed[hand.side] = str(exc)
             continue
         finally:
-            hand_cache.clear(obj)  # a rebuilt hand gets a new key; drop decoded copies of the old one
+            built_hands.clear(obj)  # a rebuilt hand gets a new key; drop decoded copies of the old one
         if job.from_cache:
             result.from_cache.append(hand.side)
         else:
@@ -239,9 +241,9 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
 def hand_figures(obj, hand, build_seconds=None):
     """The figures of one built hand (the report entry the README documents).  ``build_seconds``
     is there only for a hand built in this run (None otherwise)."""
-    from .blender import hand_cache
+    from .blender.common import built_hands
 
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.hand_state(obj, hand)
     tuned = km.hand
     rep = tuned.report
     return {
@@ -275,7 +277,7 @@ def bake(armature, hands="both", mode="kinematic", frames=None, preroll=0, passi
     """
     import bpy
 
-    from .blender import baking
+    from .blender.bake import baking
 
     t0 = time.perf_counter()
     obj = armature_object(armature)
@@ -324,7 +326,7 @@ def _frame_pair(frames):
 def restore(armature):
     """Make the animator's original action active again (the baked one stays in the file);
     returns the original action (None when the bake had none)."""
-    from .blender import baking
+    from .blender.bake import baking
 
     return baking.restore_original(armature_object(armature))
 
@@ -341,7 +343,7 @@ def live(armature, hands="both", on=True, mode=None):
         raise RelaxedHandError(f"The live mode {mode!r} is unknown: use 'kinematic' or 'dynamic'.")
     if on:
         build(obj, sides)
-    from .blender import hand_cache
+    from .blender.common import built_hands
 
     switched = []
     for hand in obj.relaxed_hand.hands:
@@ -349,7 +351,7 @@ def live(armature, hands="both", on=True, mode=None):
             hand.live_mode = mode.upper()
         if hand.side in sides and bool(hand.enabled) != bool(on):
             if on:
-                hand_cache.hand_state(obj, hand)  # a model that cannot be used says why here
+                built_hands.hand_state(obj, hand)  # a model that cannot be used says why here
             hand.enabled = bool(on)  # the property's update snapshots or restores the pose
             switched.append(hand.side)
     scene = bpy.context.scene

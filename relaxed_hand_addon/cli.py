@@ -247,7 +247,7 @@ def _print_failed(failed, what):
 
 def run_bake(args, log=print):
     from . import api
-    from .blender import baking
+    from .blender.bake import baking
     from .progress import Progress
 
     frames = _parse_frames(args.frames)
@@ -399,8 +399,8 @@ def _parse_preroll(text):
 def _warn_ik(obj, hands):
     """One line on stderr per hand whose arm is in IK mode: its keys go onto FK controls that
     do not show until the arm is switched to FK."""
-    from .blender import building
-    from .blender.hand_props import mapping_from_props
+    from .blender.build import building
+    from .blender.common.hand_props import mapping_from_props
 
     for hand in hands:
         warning = building.ik_warning(obj, mapping_from_props(hand))
@@ -409,7 +409,7 @@ def _warn_ik(obj, hands):
 
 
 def _has_hands(obj):
-    from .blender import armature
+    from .blender.common import armature
 
     if len(obj.relaxed_hand.hands):
         return True
@@ -422,7 +422,9 @@ def _has_hands(obj):
 def run_info(args, log=print):
     import bpy
 
-    from .blender import armature, building, hand_cache
+    from .blender.common import armature
+    from .blender.build import building
+    from .blender.common import built_hands
 
     _open(args.input)
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -446,7 +448,7 @@ def run_info(args, log=print):
         for hand in obj.relaxed_hand.hands:
             if hand.model_id:
                 try:
-                    km = hand_cache.hand_state(obj, hand)[0]
+                    km = built_hands.hand_state(obj, hand)[0]
                     log(f"  stored model, {hand.side}: {hand.status}")
                     log(f"    passive model: {building.model_label(km.hand)}")
                 except Exception as exc:
@@ -460,17 +462,20 @@ def _demo_picture(scene, obj, original, physiological, out, log):
     paper's hand is built after the file was written, so the file keeps the default."""
     import bpy
 
-    from .blender import baking, building, demo_render, hand_cache
-    from .blender.hand_props import mapping_from_props
+    from .blender.bake import baking
+    from .blender.build import building
+    from .demo import render
+    from .blender.common import built_hands
+    from .blender.common.hand_props import mapping_from_props
 
     left = next(h for h in obj.relaxed_hand.hands if h.side == "left")
     left.passive_model = "paper"
     building.build_now(obj, left)
-    hand_cache.clear()
+    built_hands.clear()
     log(f"{obj.name} left: {left.status}")
     paper = baking.bake(scene, obj, [left], "kinematic")
     rows = [("rest", original), ("paper", bpy.data.actions[paper["action"]]), ("physiological", physiological)]
-    return demo_render.model_rows_picture(scene, obj, rows, mapping_from_props(left),
+    return render.model_rows_picture(scene, obj, rows, mapping_from_props(left),
                                           os.path.join(out, "passive_models.png"), log=log)
 
 
@@ -479,7 +484,7 @@ def run_demo(args, log=print):
     import bpy
 
     from . import api
-    from .blender import baking
+    from .blender.bake import baking
 
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)

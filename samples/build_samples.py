@@ -19,7 +19,7 @@ import bpy  # noqa: E402,F401  (imported first: the pip module sets up mathutils
 import build_gesture  # noqa: E402
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.blender.grid_plot import grid_picture, save_png
+from relaxed_hand_addon.demo.grid_plot import grid_picture, save_png
 
 
 def main():

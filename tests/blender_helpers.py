@@ -82,7 +82,7 @@ def measured_angles(obj, rig_hand):
     """Bone angles (23,) read off the evaluated pose."""
     import bpy
 
-    from relaxed_hand_addon.blender import armature
+    from relaxed_hand_addon.blender.common import armature
 
     ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     return armature.bone_angles(ev, rig_hand)
@@ -137,7 +137,7 @@ def file_state():
     the add-on's settings (its status and message lines excepted)."""
     import bpy
 
-    from relaxed_hand_addon.blender.anim_compat import action_fcurves
+    from relaxed_hand_addon.blender.common.anim_compat import action_fcurves
 
     def r(v):  # NaN as a string, so that an unchanged NaN compares equal
         return tuple(round(float(x), 7) if math.isfinite(float(x)) else repr(float(x)) for x in v)

@@ -15,9 +15,11 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import ROOT, activate, pose_forearm, register_addon, reopen, tiny_cycles  # noqa: E402
 
-from relaxed_hand_addon.blender import armature, baking, hand_cache
+from relaxed_hand_addon.blender.common import armature
+from relaxed_hand_addon.blender.bake import baking
+from relaxed_hand_addon.blender.common import built_hands
 from relaxed_hand_addon import cli, core
-from relaxed_hand_addon.blender.anim_compat import action_fcurves, assign_action, object_fcurves
+from relaxed_hand_addon.blender.common.anim_compat import action_fcurves, assign_action, object_fcurves
 
 pytestmark = pytest.mark.blender
 
@@ -135,7 +137,7 @@ def test_a_dynamic_bake_of_both_hands_equals_each_hand_baked_alone(built_file):
     for hand in list(obj.relaxed_hand.hands):
         baking.restore_original(obj)
         baking.bake(sc, obj, hands=[hand], mode="dynamic", frames=(1, 90))
-        bones = {n for n, _ in hand_cache.hand_state(obj, hand)[2].mapped}
+        bones = {n for n, _ in built_hands.hand_state(obj, hand)[2].mapped}
         alone = {k: v for k, v in keys_of(object_fcurves(obj)).items()
                  if k[0].split('"')[1] in bones}
         assert len(alone) == 16 * 4 and all(both[k] == v for k, v in alone.items())
@@ -353,7 +355,7 @@ def test_dynamic_bake_settles_after_the_arm_stops(built_file):
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     hand = [h for h in obj.relaxed_hand.hands if h.side == "right"][0]
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.hand_state(obj, hand)
     assign_action(obj, bpy.data.actions.new("raise and hold"))
     stop = 7
     end = stop + int(2 * fps)

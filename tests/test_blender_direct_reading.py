@@ -11,8 +11,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import reopen  # noqa: E402
 
-from relaxed_hand_addon.blender import baking, direct_pose  # noqa: E402
-from relaxed_hand_addon.blender.anim_compat import action_fcurves  # noqa: E402
+from relaxed_hand_addon.blender.bake import baking
+from relaxed_hand_addon.blender.common import scene_reading  # noqa: E402
+from relaxed_hand_addon.blender.common.anim_compat import action_fcurves  # noqa: E402
 from relaxed_hand_addon.rig import posing  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -170,7 +171,7 @@ def test_a_reading_that_disagrees_with_the_scene_is_not_used(built_file, monkeyp
         out = real(*args, **kwargs)
         return {n: m + 1e-3 for n, m in out.items()}
 
-    monkeypatch.setattr(direct_pose.posing, "pose_matrices", off_by_a_little)
+    monkeypatch.setattr(scene_reading.posing, "pose_matrices", off_by_a_little)
     rep, keys = bake_keys(obj, "kinematic", (1, 40))
     assert rep["scene_reading"] == "evaluated (reading the F-curves disagreed with the scene at frame 1)"
     assert max(np.max(np.abs(keys[k] - evaluated[k])) for k in keys) < 1e-6

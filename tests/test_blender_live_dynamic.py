@@ -11,9 +11,11 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import reopen, tiny_cycles  # noqa: E402
 
 from relaxed_hand_addon import api  # noqa: E402
-from relaxed_hand_addon.blender import baking, live, sim_cache  # noqa: E402
-from relaxed_hand_addon.blender.anim_compat import action_fcurves  # noqa: E402
-from relaxed_hand_addon.blender.hand_props import mapping_from_props  # noqa: E402
+from relaxed_hand_addon.blender.bake import baking
+from relaxed_hand_addon.blender.live import handlers as live
+from relaxed_hand_addon.blender.live import simulation_cache  # noqa: E402
+from relaxed_hand_addon.blender.common.anim_compat import action_fcurves  # noqa: E402
+from relaxed_hand_addon.blender.common.hand_props import mapping_from_props  # noqa: E402
 
 pytestmark = pytest.mark.blender
 END = 200  # the sample's flick (frames 135-150) and its settling included
@@ -59,11 +61,11 @@ def test_played_from_the_first_frame_it_is_the_dynamic_bake(built_file):
     for f in range(scene.frame_start, END + 1):
         scene.frame_set(f)
         shown[f] = hand_pose(obj, hand)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     assert cache.ranges() == [(1, END)] and cache.complete(1, END)
     # An independent dynamic bake (the cache forgotten first, so it simulates on its own).
     api.live(obj, "right", False)
-    sim_cache.clear()
+    simulation_cache.clear()
     report = api.bake(obj, "right", "dynamic").bake
     assert report["from_live_cache"] == [] and report["subframe_frames"]["right"] > 0
     action = obj.animation_data.action
@@ -88,13 +90,13 @@ def test_jumps_show_cached_frames_resimulate_near_ones_and_restart_far_ones(buil
     for f in range(1, 41):
         scene.frame_set(f)
         shown[f] = hand_pose(obj, hand)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     played = {f: cache.states[f].q.copy() for f in (20, 40)}
     # Played on, the next frames were read from the F-curves and simulated ahead (the last run
     # in the background: waited for here).
-    sim_cache.collect(cache)
+    simulation_cache.collect(cache)
     K = max(cache.states)
-    assert 40 < K <= 40 + cache.ahead_margin + sim_cache.AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
+    assert 40 < K <= 40 + cache.ahead_margin + simulation_cache.AHEAD_FRAMES and set(range(1, K + 1)) == set(cache.states)
     # Back to a cached frame: shown at once, nothing simulated again.
     before = dict(cache.states)
     scene.frame_set(20)
@@ -105,14 +107,14 @@ def test_jumps_show_cached_frames_resimulate_near_ones_and_restart_far_ones(buil
     scene.frame_set(target)
     assert set(range(K + 1, target + 1)) <= set(cache.states) and f"Simulated frames {K + 1}-{target - 1}" in cache.note
     reference = cache.states[target].q.copy()
-    sim_cache.clear()
+    simulation_cache.clear()
     for f in range(1, target + 1):
         scene.frame_set(f)
-    assert np.allclose(sim_cache.existing(obj, hand).states[target].q, reference, atol=1e-9)
-    np.testing.assert_allclose(sim_cache.existing(obj, hand).states[40].q, played[40], atol=1e-9)
+    assert np.allclose(simulation_cache.existing(obj, hand).states[target].q, reference, atol=1e-9)
+    np.testing.assert_allclose(simulation_cache.existing(obj, hand).states[40].q, played[40], atol=1e-9)
     # A jump far ahead restarts from the relaxed pose there, and says so.
-    cache = sim_cache.existing(obj, hand)
-    far = max(cache.states) + sim_cache.NEAR_FRAMES + 30
+    cache = simulation_cache.existing(obj, hand)
+    far = max(cache.states) + simulation_cache.NEAR_FRAMES + 30
     scene.frame_set(far)
     assert not cache.complete(1, far)
 
@@ -121,7 +123,7 @@ def test_edits_invalidate_from_the_first_frame_they_reach_and_loading_clears(bui
     obj, scene, hand = dynamic_scene(built_file)
     for f in range(1, 61):
         scene.frame_set(f)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     last = max(cache.states)  # 60 and the frames read ahead from it
     assert cache.ranges() == [(1, last)] and last >= 60
     fc = next(f for f in action_fcurves(obj.animation_data.action) if 'forearm.R"].rotation' in f.data_path)
@@ -151,19 +153,19 @@ def test_edits_invalidate_from_the_first_frame_they_reach_and_loading_clears(bui
     # A frame whose forearm reads otherwise than it was simulated with is simulated again.
     scene.frame_set(1)
     scene.frame_set(2)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     cache.poses[2] = (cache.poses[2][0] + 0.01, cache.poses[2][1])
     scene.frame_set(2)
     assert "moves otherwise at frame 2" in cache.note
     # Saved files hold no cache, and opening a file empties it.
     for f in range(3, 31):
         scene.frame_set(f)
-    old = sim_cache.existing(obj, hand)
+    old = simulation_cache.existing(obj, hand)
     path = tmp_path / "with_cache.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
     obj = reopen(path)
-    new = sim_cache.existing(obj, right_hand(obj))
-    assert new is not old and (new is None or max(new.states) < bpy.context.scene.frame_current + sim_cache.READ_AHEAD_FRAMES)
+    new = simulation_cache.existing(obj, right_hand(obj))
+    assert new is not old and (new is None or max(new.states) < bpy.context.scene.frame_current + simulation_cache.READ_AHEAD_FRAMES)
 
 
 def test_clear_cache_operator_and_mode_switch(built_file):
@@ -172,31 +174,31 @@ def test_clear_cache_operator_and_mode_switch(built_file):
         scene.frame_set(f)
     index = list(obj.relaxed_hand.hands).index(hand)
     assert bpy.ops.relaxed_hand.clear_cache(hand_index=index) == {"FINISHED"}
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     # Shown again: frame 10 simulated from the scene's start, and the frames after it read ahead.
-    assert cache.states and 10 <= max(cache.states) < 10 + sim_cache.READ_AHEAD_FRAMES
+    assert cache.states and 10 <= max(cache.states) < 10 + simulation_cache.READ_AHEAD_FRAMES
     assert "from the scene's start" in cache.note
     hand.live_mode = "KINEMATIC"
-    assert sim_cache.existing(obj, hand) is None
+    assert simulation_cache.existing(obj, hand) is None
     scene.frame_set(12)
     km = live.hand_state(obj, hand)[0]
-    assert km is not None and sim_cache.existing(obj, hand) is None  # the lookup, no simulation
+    assert km is not None and simulation_cache.existing(obj, hand) is None  # the lookup, no simulation
 
 
 def test_a_render_of_one_frame_simulates_its_lead_in_and_renders_the_bake(built_file, tmp_path):
     obj, scene, hand = dynamic_scene(built_file)
     r = tiny_cycles(scene, 96, 54)
-    sim_cache.clear()
+    simulation_cache.clear()
     scene.frame_current = 144  # no frame change in the viewport: the render alone poses the hand
     r.filepath = str(tmp_path / "live.png")
     assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     assert cache.complete(1, 144) and "from the scene's start" in cache.note
     live_image = _pixels(tmp_path / "live.png")
     # In order, as an animation render goes: frames 143-144 from that same lead-in.
     scene.frame_start, scene.frame_end = 1, END
     api.live(obj, "right", False)
-    sim_cache.clear()
+    simulation_cache.clear()
     api.bake(obj, "right", "dynamic")
     scene.frame_set(144)
     r.filepath = str(tmp_path / "baked.png")
@@ -250,7 +252,7 @@ def test_panel_draws_with_property_split_and_every_property_has_a_tooltip(built_
             assert all(entry[3] for entry in props if entry[1][1] not in ("enabled",)), cls.__name__
         if cls is panel.VIEW3D_PT_relaxed_hand_live:
             labels = [entry[2].get("text", "") for entry in log if entry[0] == "label"]
-            last = max(sim_cache.existing(obj, hand).states)  # frame 2 and the frames read ahead from it
+            last = max(simulation_cache.existing(obj, hand).states)  # frame 2 and the frames read ahead from it
             assert last > 2 and any(t.startswith(f"Cached frames 1-{last}") for t in labels), labels
             assert ("operator", ("relaxed_hand.clear_cache",)) in [(e[0], e[1]) for e in log]
     for cls in (properties.RelaxedHandHand, properties.RelaxedHandSettings):
@@ -267,7 +269,7 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
 
     obj, scene, hand = dynamic_scene(built_file)
     km = live.hand_state(obj, hand)[0]
-    cache = sim_cache.cache_for(obj, hand, km, 24.0)
+    cache = simulation_cache.cache_for(obj, hand, km, 24.0)
     cache.invalidate_from(-10**9)
     p = np.zeros(3)
     # 28 degrees in a frame after 2: fast (sub-frames wanted), but under the cut rule's 35
@@ -284,14 +286,16 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
 def test_sub_frames_are_read_from_the_f_curves_where_nothing_else_moves_the_arm(built_file, monkeypatch):
     obj, scene, hand = dynamic_scene(built_file)
     calls = []
-    real = live._read_frames
-    monkeypatch.setattr(live, "_read_frames", lambda *a: calls.append(a[3]) or real(*a))
+    from relaxed_hand_addon.blender.common import scene_reading
+
+    real = scene_reading.evaluated_forearms
+    monkeypatch.setattr(scene_reading, "evaluated_forearms", lambda *a: calls.append(a[3]) or real(*a))
 
     def play():
-        sim_cache.clear()
+        simulation_cache.clear()
         for f in range(1, 160):  # through the flick, whose frames are read at sub-frames
             scene.frame_set(f)
-        return {f: s.q.copy() for f, s in sim_cache.existing(obj, hand).states.items()}
+        return {f: s.q.copy() for f, s in simulation_cache.existing(obj, hand).states.items()}
 
     direct = play()
     assert calls == []  # no nested frame changes: the sample's arm is read from its F-curves
@@ -315,18 +319,18 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
 
     obj, scene, hand = dynamic_scene(built_file)
     scene.frame_set(1)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     # A (re)start sets the next READ_AHEAD_FRAMES simulating in a thread of their own at once.
     assert cache.ranges() == [(1, 1)]
-    first = list(range(2, 2 + sim_cache.READ_AHEAD_FRAMES))
+    first = list(range(2, 2 + simulation_cache.READ_AHEAD_FRAMES))
     assert cache.ahead is not None and cache.ahead.frames == first
     # Frame 2 is among them: waited for, then shown from the cache; at a simulated frame with
     # fewer than the margin (AHEAD_MARGIN) simulated after it, the next AHEAD_FRAMES run in the
     # background while the animation plays on.
     scene.frame_set(2)
-    ahead = list(range(first[-1] + 1, first[-1] + 1 + sim_cache.AHEAD_FRAMES))
+    ahead = list(range(first[-1] + 1, first[-1] + 1 + simulation_cache.AHEAD_FRAMES))
     assert cache.ranges() == [(1, first[-1])] and cache.ahead is not None and cache.ahead.frames == ahead
-    sim_cache.collect(cache)
+    simulation_cache.collect(cache)
     assert cache.ahead is None and cache.ranges() == [(1, ahead[-1])]
     # An edit that reaches frames being simulated ahead drops them with the stale cached ones.
     scene.frame_set(ahead[-1] - cache.ahead_margin + 1)
@@ -344,18 +348,18 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
 
     nudge(0.1)
     bpy.context.view_layer.update()
-    sim_cache.collect(cache)
+    simulation_cache.collect(cache)
     assert not [f for f in cache.states if f > ahead[-1]] and max(cache.states, default=0) < key_frame
     # What the background gives is what the frame handler simulating every frame itself gives.
-    sim_cache.clear()
+    simulation_cache.clear()
     nudge(-0.1)
 
     def played():
-        sim_cache.clear()
+        simulation_cache.clear()
         for f in range(1, 121):
             scene.frame_set(f)
-        c = sim_cache.existing(obj, hand)
-        sim_cache.collect(c)
+        c = simulation_cache.existing(obj, hand)
+        simulation_cache.collect(c)
         return {f: c.states[f].q.copy() for f in range(1, 121)}
 
     background = played()
@@ -363,7 +367,7 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
     itself = played()
     worst = max(float(np.max(np.abs(background[f] - itself[f]))) for f in itself)
     assert math.degrees(worst) < 1e-9  # runs split otherwise, and each continues the one before exactly
-    sim_cache.clear()
+    simulation_cache.clear()
     assert not [t for t in threading.enumerate() if t.name == "relaxed_hand_live_ahead" and t.is_alive()]
 
 
@@ -374,13 +378,13 @@ def test_the_two_hands_start_their_runs_ahead_on_different_frames(built_file):
     obj, scene, _ = dynamic_scene(built_file)
     for h in obj.relaxed_hand.hands:
         h.enabled, h.live_mode = True, "DYNAMIC"
-    sim_cache.clear()
+    simulation_cache.clear()
     started = {}
     last = {}
     for f in range(1, 121):
         scene.frame_set(f)
         for h in obj.relaxed_hand.hands:
-            cache = sim_cache.existing(obj, h)
+            cache = simulation_cache.existing(obj, h)
             job = cache.ahead if cache is not None else None
             if job is not None and last.get(h.side) is not job:
                 started.setdefault(h.side, []).append(f)
@@ -392,5 +396,5 @@ def test_the_two_hands_start_their_runs_ahead_on_different_frames(built_file):
     later = {side: frames[2:] for side, frames in started.items()}
     assert len(later["left"]) >= 2 and len(later["right"]) >= 2
     assert not set(later["left"]) & set(later["right"]), started
-    margins = {h.side: sim_cache.existing(obj, h).ahead_margin for h in obj.relaxed_hand.hands}
-    assert margins["left"] - margins["right"] == sim_cache.AHEAD_STAGGER["left"] > 0
+    margins = {h.side: simulation_cache.existing(obj, h).ahead_margin for h in obj.relaxed_hand.hands}
+    assert margins["left"] - margins["right"] == simulation_cache.AHEAD_STAGGER["left"] > 0

@@ -14,7 +14,10 @@ bpy = pytest.importorskip("bpy")
 from blender_helpers import ROOT, activate, measured_angles, open_sample, pose_forearm, register_addon, reopen  # noqa: E402
 
 from relaxed_hand_addon import cli, core  # noqa: E402
-from relaxed_hand_addon.blender import armature, building, hand_cache, model_store  # noqa: E402
+from relaxed_hand_addon.blender.common import armature
+from relaxed_hand_addon.blender.build import building
+from relaxed_hand_addon.blender.common import built_hands
+from relaxed_hand_addon.blender.common import model_store  # noqa: E402
 from relaxed_hand_addon.core.hand import paper_data  # noqa: E402
 from relaxed_hand_addon.core.hand.dofs import DOF_INDEX  # noqa: E402
 
@@ -29,7 +32,7 @@ def hand_of(obj, side):
 def test_hands_build_physiological_by_default_and_the_paper_on_request(built_file):
     obj = reopen(built_file)
     right, left = hand_of(obj, "right"), hand_of(obj, "left")
-    km = hand_cache.hand_state(obj, right)[0]
+    km = built_hands.hand_state(obj, right)[0]
     assert right.passive_model == "physiological" and right.tenodesis
     assert km.hand.passive == "physiological" and km.hand.tenodesis
     assert "physiological, tenodesis" in right.status
@@ -37,11 +40,11 @@ def test_hands_build_physiological_by_default_and_the_paper_on_request(built_fil
     left.tenodesis = False
     activate(obj)
     assert bpy.ops.relaxed_hand.build(hand_index=[h.side for h in obj.relaxed_hand.hands].index("left")) == {"FINISHED"}
-    km_left = hand_cache.hand_state(obj, left)[0]
+    km_left = built_hands.hand_state(obj, left)[0]
     assert km_left.hand.passive == "paper" and "paper 2006" in left.status
     # Table 2 holds in both: the hanging fingers at their observed angles.
     for hand in (right, left):
-        rig_hand = hand_cache.hand_state(obj, hand)[1]
+        rig_hand = built_hands.hand_state(obj, hand)[1]
         pose_forearm(obj, rig_hand, -math.pi / 2, 0.0)
         hand.enabled = True
         bpy.context.scene.frame_set(1)
@@ -78,15 +81,15 @@ def test_models_stored_before_the_physiological_model_and_its_cubic_springs_stil
     old = core.load_model(str(ROOT / "samples" / "paper_right_format2.rhand"))
     data = model_store.encode(old)
     hand.model_data = data
-    hand_cache.clear()
-    km = hand_cache.hand_state(obj, hand)[0]
+    built_hands.clear()
+    km = built_hands.hand_state(obj, hand)[0]
     assert km.hand.passive == "paper"
     assert "paper 2006" in building.model_label(km.hand)
     # and a physiological one from before the cubic springs keeps its staircase and says so
     old = core.load_model(str(ROOT / "samples" / "physiological_staircase_right_format3.rhand"))
     hand.model_data = model_store.encode(old)
-    hand_cache.clear()
-    km = hand_cache.hand_state(obj, hand)[0]
+    built_hands.clear()
+    km = built_hands.hand_state(obj, hand)[0]
     assert km.hand.spring_law == "staircase"
     assert "staircase springs (rebuild for the cubic ones)" in building.model_label(km.hand)
 
@@ -98,7 +101,7 @@ def test_models_stored_as_base64_text_by_earlier_versions_still_load_and_a_rebui
     hand = hand_of(obj, "right")
     raw = hand.model_data
     assert isinstance(raw, bytes) and hand.model_text[model_store.MODEL_PROPERTY] == raw
-    expected = hand_cache.hand_state(obj, hand)[0]
+    expected = built_hands.hand_state(obj, hand)[0]
     # The text as earlier versions wrote it: base64 in lines of 4096 characters, no property.
     text = base64.b64encode(raw).decode()
     legacy = bpy.data.texts.new(model_store.TEXT_PREFIX + "legacy")
@@ -107,9 +110,9 @@ def test_models_stored_as_base64_text_by_earlier_versions_still_load_and_a_rebui
     old_key = hashlib.sha1(text.encode()).hexdigest()
     hand.model_data = b""
     hand.model_text, hand.model_id = legacy, old_key
-    hand_cache.clear()
+    built_hands.clear()
     assert hand.model_data == raw
-    km = hand_cache.hand_state(obj, hand)[0]
+    km = built_hands.hand_state(obj, hand)[0]
     inc, rot = np.radians([-60.0, 10.0, 45.0]), np.radians([0.0, 90.0, -150.0])
     assert np.array_equal(km.lookup_many(inc, rot), expected.lookup_many(inc, rot))
     # Storing the model again replaces the text by the binary form and removes the old one.
@@ -185,7 +188,7 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     from the relaxed pose there, says so, and keeps every joint inside its range."""
     obj = reopen(built_file)
     hand = hand_of(obj, "left")
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.hand_state(obj, hand)
     obj.animation_data.action = bpy.data.actions.new("cut")
     pb = obj.pose.bones[rig_hand.mapping.forearm]
     pb.rotation_mode = "QUATERNION"
@@ -193,8 +196,8 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
                               (40, (0.2 - math.radians(62), 0.3))):
         pose_forearm(obj, rig_hand, inc, rot)
         pb.keyframe_insert("rotation_quaternion", frame=frame)
-    from relaxed_hand_addon.blender import baking
-    from relaxed_hand_addon.blender.anim_compat import object_fcurves
+    from relaxed_hand_addon.blender.bake import baking
+    from relaxed_hand_addon.blender.common.anim_compat import object_fcurves
 
     for fc in object_fcurves(obj):
         for kp in fc.keyframe_points:
@@ -216,7 +219,7 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     # The live dynamic preview finds the same cut by the same rule and restarts there too, so
     # played from the first frame it shows what the bake wrote.
     from relaxed_hand_addon import api
-    from relaxed_hand_addon.blender import sim_cache
+    from relaxed_hand_addon.blender.live import simulation_cache
 
     baked = {f: angles[f - 1] for f in range(1, 41)}
     api.restore(obj)
@@ -227,7 +230,7 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     for f in range(1, 41):
         bpy.context.scene.frame_set(f)
         shown[f] = measured_angles(obj, rig_hand)
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     assert cache.run_start[11] == 11 and cache.run_start[10] == 1 and cache.run_start[40] == 11
     assert "A cut in the animation at frame 11" in cache.note
     assert max(np.degrees(np.max(np.abs(shown[f] - baked[f]))) for f in baked) < 0.05
@@ -257,7 +260,7 @@ def test_a_bad_hand_does_not_stop_the_good_one(built_file, tmp_path, capsys):
     assert data["bakes"][0]["hands"] == ["right"] and data["failed"][0]["side"] == "left"
     # The right hand's keys are there, nothing for the left.
     bpy.ops.wm.open_mainfile(filepath=str(out))
-    from relaxed_hand_addon.blender.anim_compat import object_fcurves
+    from relaxed_hand_addon.blender.common.anim_compat import object_fcurves
 
     paths = {fc.data_path for fc in object_fcurves(bpy.data.objects["metarig"]) if "rotation" in fc.data_path}
     assert any('"hand.R"' in p for p in paths) and not any('"f_index.02.L"' in p for p in paths)

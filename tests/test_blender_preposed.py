@@ -1,4 +1,4 @@
-"""Poses prepared ahead (blender/preposed.py): the live hands written before each frame's
+"""Poses prepared ahead (blender/prepared_poses.py): the live hands written before each frame's
 evaluation give the frames the handler alone gives, and anything that makes a prepared pose
 wrong (keys, script edits, blending) falls back to it."""
 
@@ -9,7 +9,9 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import reopen  # noqa: E402
 
-from relaxed_hand_addon.blender import hand_cache, preposed, sim_cache  # noqa: E402
+from relaxed_hand_addon.blender.common import built_hands
+from relaxed_hand_addon.blender.live import prepared_poses
+from relaxed_hand_addon.blender.live import simulation_cache  # noqa: E402
 
 pytestmark = pytest.mark.blender
 FRAMES = range(1, 61)
@@ -18,7 +20,7 @@ FRAMES = range(1, 61)
 def unnoticed(monkeypatch):
     """Edits that reach the add-on's depsgraph handler drop the prepared frames there; with that
     notice off, only each frame's check stands between an edit and a stale pose."""
-    monkeypatch.setattr(preposed, "has", lambda obj_name: False)
+    monkeypatch.setattr(prepared_poses, "has", lambda obj_name: False)
 
 
 def hand_of(obj, side):
@@ -40,13 +42,13 @@ def play(obj, mode, frames=FRAMES, prepared=True, monkeypatch=None, edit=None):
     runs before each frame is set (a script changing the scene between frames)."""
     scene = bpy.context.scene
     if not prepared:  # nothing prepared: a kinematic hand's batches, a dynamic hand's runs
-        monkeypatch.setattr(preposed, "prepare", lambda *a, **k: None)
-        monkeypatch.setattr(preposed, "store", lambda *a, **k: None)
+        monkeypatch.setattr(prepared_poses, "prepare", lambda *a, **k: None)
+        monkeypatch.setattr(prepared_poses, "store", lambda *a, **k: None)
     for h in obj.relaxed_hand.hands:
         h.live_mode = mode
         h.enabled = True
-    sim_cache.clear()
-    preposed.clear()
+    simulation_cache.clear()
+    prepared_poses.clear()
     out = {}
     scene.frame_set(frames[0])
     for f in frames:
@@ -70,10 +72,10 @@ def worst(a, b):
 def test_prepared_frames_are_the_frames_the_handler_alone_gives(built_file, mode, monkeypatch):
     obj = reopen(built_file)
     alone = play(obj, mode, prepared=False, monkeypatch=monkeypatch)
-    assert preposed.state(obj, hand_of(obj, "right")) is None
+    assert prepared_poses.state(obj, hand_of(obj, "right")) is None
     with_prepared = play(obj, mode)
     for side in ("left", "right"):
-        state = preposed.state(obj, hand_of(obj, side))
+        state = prepared_poses.state(obj, hand_of(obj, side))
         # Most frames were shown as prepared (a dynamic hand's first ones wait for its
         # simulation ahead), none failed its check.
         assert state.used >= (len(FRAMES) - 3 if mode == "KINEMATIC" else len(FRAMES) // 2), (side, state.used)
@@ -85,7 +87,7 @@ def test_prepared_frames_are_the_frames_the_handler_alone_gives(built_file, mode
 def test_a_finger_keyed_by_a_script_between_frames_is_posed_as_the_handler_poses_it(built_file, monkeypatch):
     obj = reopen(built_file)
     hand = hand_of(obj, "right")
-    finger = hand_cache.hand_state(obj, hand)[2].mapped[5][0]
+    finger = built_hands.hand_state(obj, hand)[2].mapped[5][0]
 
     def key_finger(f):
         if f == 30:
@@ -98,7 +100,7 @@ def test_a_finger_keyed_by_a_script_between_frames_is_posed_as_the_handler_poses
     obj = reopen(built_file)
     unnoticed(monkeypatch)
     with_prepared = play(obj, "KINEMATIC", edit=key_finger)
-    state = preposed.state(obj, hand_of(obj, "right"))
+    state = prepared_poses.state(obj, hand_of(obj, "right"))
     # Frame 30 evaluated the key, not the written rotation: the check saw it; then a hand with
     # a keyed bone prepares nothing.
     assert state.failed == 1 and state.used >= 25 and not state.frames
@@ -107,7 +109,7 @@ def test_a_finger_keyed_by_a_script_between_frames_is_posed_as_the_handler_poses
 
 
 def test_arm_keys_edited_by_a_script_are_prepared_again(built_file, monkeypatch):
-    from relaxed_hand_addon.blender.anim_compat import object_fcurves
+    from relaxed_hand_addon.blender.common.anim_compat import object_fcurves
 
     def move_arm(f):
         if f == 20:  # every key of the right arm moved
@@ -122,7 +124,7 @@ def test_arm_keys_edited_by_a_script_are_prepared_again(built_file, monkeypatch)
     alone = play(reopen(built_file), "KINEMATIC", prepared=False, monkeypatch=monkeypatch, edit=move_arm)
     obj = reopen(built_file)
     with_prepared = play(obj, "KINEMATIC", edit=move_arm)
-    state = preposed.state(obj, hand_of(obj, "right"))
+    state = prepared_poses.state(obj, hand_of(obj, "right"))
     # The edited action dropped the frames prepared before; prepared again from the new keys.
     assert state.used >= len(FRAMES) - 22 and state.failed == 0
     bones, verts = worst(alone, with_prepared)
@@ -140,7 +142,7 @@ def test_a_constraint_added_by_a_script_fails_the_check_and_falls_back_to_the_ha
     obj = reopen(built_file)
     unnoticed(monkeypatch)
     with_prepared = play(obj, "KINEMATIC", edit=constrain)
-    state = preposed.state(obj, hand_of(obj, "right"))
+    state = prepared_poses.state(obj, hand_of(obj, "right"))
     assert state.failed >= 1 and not state.frames  # the check caught it; none prepared since
     bones, verts = worst(alone, with_prepared)
     assert bones < 1e-5 and verts < 1e-5, (bones, verts)
@@ -157,21 +159,21 @@ def test_a_blended_hand_is_never_prepared(built_file, monkeypatch):
     obj = blended()
     with_prepared = play(obj, "KINEMATIC")
     for side in ("left", "right"):
-        state = preposed.state(obj, hand_of(obj, side))
+        state = prepared_poses.state(obj, hand_of(obj, side))
         assert state is None or (not state.frames and state.used == 0)
     bones, verts = worst(alone, with_prepared)
     assert bones < 1e-6 and verts < 1e-6
 
 
 def test_turning_a_hand_off_forgets_its_prepared_frames_and_the_pre_handler_pauses_for_bakes(built_file):
-    from relaxed_hand_addon.blender import handler_pause
+    from relaxed_hand_addon.blender.common import handlers
 
     obj = reopen(built_file)
     play(obj, "KINEMATIC", frames=range(1, 11))
     right = hand_of(obj, "right")
-    assert preposed.state(obj, right).frames
+    assert prepared_poses.state(obj, right).frames
     right.enabled = False
-    assert preposed.state(obj, right) is None
-    with handler_pause.frame_handlers_paused():
-        assert not any(handler_pause.ours(h) for h in bpy.app.handlers.frame_change_pre)
-    assert any(handler_pause.ours(h) for h in bpy.app.handlers.frame_change_pre)
+    assert prepared_poses.state(obj, right) is None
+    with handlers.frame_handlers_paused():
+        assert not any(handlers.ours(h) for h in bpy.app.handlers.frame_change_pre)
+    assert any(handlers.ours(h) for h in bpy.app.handlers.frame_change_pre)

@@ -102,7 +102,7 @@ def test_api_uses_stored_models_and_takes_plain_values(built_file, tmp_path, mon
     assert forced.hands["right"]["build_seconds"] == forced.built["right"]
     # The build left its model decoded from what it stored, and compiled: the bake right after
     # decodes and compiles nothing, and uses the file's model (float32 grid) exactly.
-    from relaxed_hand_addon.blender import model_store
+    from relaxed_hand_addon.blender.common import model_store
     from relaxed_hand_addon.core.hand import mjcf
 
     work = []
@@ -383,20 +383,20 @@ def test_openjd_run_bakes_two_shots_and_writes_the_summary(built_file, tmp_path)
 
 
 def test_model_cache_builds_a_hand_once_for_many_shots(built_file, tmp_path):
-    from relaxed_hand_addon.blender import hand_cache
+    from relaxed_hand_addon.blender.common import built_hands
 
     cache = tmp_path / "models"
     obj = reopen(built_file)
     first = api.build(obj, hands="right", force=True, model_cache=str(cache))
     assert list(first.built) == ["right"] and first.from_cache == [] and len(list(cache.glob("*.rhand"))) == 1
     model_id = hand_of(obj, "right").model_id
-    km = hand_cache.hand_state(obj, hand_of(obj, "right"))[0]
+    km = built_hands.hand_state(obj, hand_of(obj, "right"))[0]
     # Another shot of the same character: loaded, not built, and the same model.
     obj = reopen(built_file)
     again = api.build(obj, hands="right", force=True, model_cache=str(cache))
     assert again.built == {} and again.from_cache == ["right"] and again.hands["right"]["from_cache"]
     assert "from the model cache (built in" in hand_of(obj, "right").status
-    loaded = hand_cache.hand_state(obj, hand_of(obj, "right"))[0]
+    loaded = built_hands.hand_state(obj, hand_of(obj, "right"))[0]
     assert (loaded.angles == km.angles).all() and loaded.hand.damping_factors == km.hand.damping_factors
     assert hand_of(obj, "right").model_id == model_id  # the same bytes stored in the file
     # Other settings are another model: built, and added.

@@ -16,7 +16,13 @@ bpy = pytest.importorskip("bpy")
 
 from blender_helpers import activate, file_state, open_sample, register_addon, reopen  # noqa: E402
 
-from relaxed_hand_addon.blender import anim_compat, armature, baking, building, hand_cache, live, model_store
+from relaxed_hand_addon.blender.common import anim_compat
+from relaxed_hand_addon.blender.common import armature
+from relaxed_hand_addon.blender.bake import baking
+from relaxed_hand_addon.blender.build import building
+from relaxed_hand_addon.blender.common import built_hands
+from relaxed_hand_addon.blender.live import handlers as live
+from relaxed_hand_addon.blender.common import model_store
 from relaxed_hand_addon import cli, core
 from relaxed_hand_addon.core.hand import dofs
 
@@ -41,7 +47,7 @@ def one_line_error(argv, capsys):
 
 
 def mapped_pose(obj, side):
-    rig_hand = hand_cache.hand_state(obj, hand_of(obj, side))[1]
+    rig_hand = built_hands.hand_state(obj, hand_of(obj, side))[1]
     return {n: tuple(armature.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
 
 
@@ -207,7 +213,7 @@ def test_extreme_stiffness_scales_are_clamped_and_never_give_nan(built_file, val
     hand.stiffness_wrist = hand.stiffness_thumb = hand.stiffness_fingers = value
     assert hand.stiffness_wrist == pytest.approx(stored)
     assert bpy.ops.relaxed_hand.build(hand_index=list(obj.relaxed_hand.hands).index(hand)) == {"FINISHED"}
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.hand_state(obj, hand)
     rng = np.random.default_rng(3)
     q = km.lookup_many(np.arcsin(rng.uniform(-1, 1, 500)), rng.uniform(-math.pi, math.pi, 500))
     lo, hi = np.asarray(km.hand.ranges).T
@@ -308,7 +314,7 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
         hand.model_id = model_store._key(hand.model_data)
     except core.ModelFileError:  # not even readable as bytes: any key marks the hand built
         hand.model_id = "0" * 40
-    hand_cache.clear()
+    built_hands.clear()
     hand.enabled = True
     assert re_search(message, hand.last_error), hand.last_error
     scene.frame_set(80)
@@ -340,7 +346,7 @@ def test_model_of_another_rig_is_flagged_not_used(built_file):
     bpy.ops.object.mode_set(mode="OBJECT")
     ohand = hand_of(other, "right")
     ohand.model_data, ohand.model_id, ohand.model_fingerprint = hand.model_data, hand.model_id, hand.model_fingerprint
-    hand_cache.clear()
+    built_hands.clear()
     keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones}
     ohand.enabled = True
     bpy.context.scene.frame_set(10)
@@ -386,7 +392,7 @@ def test_linked_refused_override_works_append_keeps_the_model(built_file):
     appended = _from_library(built_file, link=False)
     assert appended.library is None and all(h.model_data for h in appended.relaxed_hand.hands)
     for h in appended.relaxed_hand.hands:
-        km = hand_cache.hand_state(appended, h)[0]
+        km = built_hands.hand_state(appended, h)[0]
         assert km.step_deg == float(GRID)
 
 
@@ -445,7 +451,7 @@ def _other_script(scene, depsgraph=None):
 
 @pytest.mark.parametrize("where", ["evaluating the scene", "reading the F-curves", "writing keys"])
 def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, where):
-    from relaxed_hand_addon.blender import direct_pose
+    from relaxed_hand_addon.blender.common import scene_reading
 
     obj = reopen(built_file)
     scene = bpy.context.scene
@@ -457,8 +463,8 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
         monkeypatch.setattr(armature.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
         bpy.app.handlers.frame_change_post.append(_other_script)
     elif where == "reading the F-curves":
-        monkeypatch.setattr(direct_pose.DirectPose, "read",
-                            _Interrupt(direct_pose.DirectPose.read, 1, KeyboardInterrupt()))
+        monkeypatch.setattr(scene_reading.DirectPose, "read",
+                            _Interrupt(scene_reading.DirectPose.read, 1, KeyboardInterrupt()))
     else:
         monkeypatch.setattr(baking, "write_keys", _Interrupt(anim_compat.write_keys, 20, KeyboardInterrupt()))
     try:
@@ -487,10 +493,12 @@ def _undo_context():
 
 
 def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_file, tmp_path):
-    from relaxed_hand_addon.blender import operators
+    from relaxed_hand_addon.blender.bake import operators as bake_ops
+    from relaxed_hand_addon.blender.build import operators as build_ops
+    from relaxed_hand_addon.blender.live import operators as live_ops
 
-    for cls in operators.CLASSES:  # every operator that changes data registers an undo step
-        if cls is operators.RELAXEDHAND_OT_clear_cache:
+    for cls in (*build_ops.CLASSES, *live_ops.CLASSES, *bake_ops.CLASSES):  # every operator that changes data registers an undo step
+        if cls is live_ops.RELAXEDHAND_OT_clear_cache:
             assert "UNDO" not in cls.bl_options  # the live cache is not file data: nothing to undo
             continue
         assert {"REGISTER", "UNDO"} <= cls.bl_options, cls.__name__
@@ -516,7 +524,7 @@ def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_f
         obj = bpy.data.objects["metarig"]
         assert [h.model_id for h in obj.relaxed_hand.hands] == ids
         assert file_state() == before
-    hand_cache.clear()
+    built_hands.clear()
 
 
 # --- files -------------------------------------------------------------------------------------
@@ -585,15 +593,15 @@ def test_four_hands_two_characters_two_scenes_keep_their_own_models(built_file, 
     assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
     c_hands = list(c.relaxed_hand.hands)
     for h in c_hands:
-        hand_cache.clear()
+        built_hands.clear()
         building.build_now(c, h)
     rigs = (obj, b, c)
     ids = {(r.name, h.side): h.model_id for r in rigs for h in r.relaxed_hand.hands}
     assert len(set(ids.values())) == 6
-    lengths = {r.name: hand_cache.hand_state(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
+    lengths = {r.name: built_hands.hand_state(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
     assert lengths["metarig.B"] > lengths["metarig"] > lengths["metarig.C"]
     # A model fits its own rig only.
-    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, hand_cache.hand_state(b, hand_of(b, "right"))[1])[0]
+    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, built_hands.hand_state(b, hand_of(b, "right"))[1])[0]
     for r in rigs:
         for h in r.relaxed_hand.hands:
             h.enabled = True
@@ -621,7 +629,7 @@ def _sphere(n):
 def test_lookup_over_2000_orientations_is_finite_and_inside_the_ranges(built_file):
     obj = reopen(built_file)
     for h in obj.relaxed_hand.hands:
-        km = hand_cache.hand_state(obj, h)[0]
+        km = built_hands.hand_state(obj, h)[0]
         q = km.lookup_many(*_sphere(2000))
         lo, hi = np.asarray(km.hand.ranges).T
         assert np.all(np.isfinite(q))
@@ -684,7 +692,7 @@ def test_dynamic_bake_of_a_20_rad_s_swing_with_a_dead_stop(built_file):
     assert bpy.ops.relaxed_hand.bake(mode="dynamic", hands="right", use_scene_range=False, frame_start=1,
                                      frame_end=60) == {"FINISHED"}
     hand = hand_of(obj, "right")
-    km, rig_hand, _ = hand_cache.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.hand_state(obj, hand)
     lo, hi = np.asarray(km.hand.ranges).T
     worst = 0.0
     for f in frames:

@@ -7,9 +7,9 @@ collections) and shows the active hand's settings in property-split columns; sub
 
 import bpy
 
-from . import sim_cache
-from .building import settings_differ
-from .hand_cache import cached_state
+from .live import simulation_cache
+from .build.building import settings_differ
+from .common.built_hands import cached_state
 from .properties import DOF_LABELS, MAPPING_FIELDS
 
 
@@ -124,7 +124,7 @@ class VIEW3D_PT_relaxed_hand_live(_HandSubPanel, bpy.types.Panel):
         col.prop(hand, "additive")
         if hand.live_mode != "DYNAMIC":
             return
-        cache = sim_cache.existing(obj, hand)
+        cache = simulation_cache.existing(obj, hand)
         box = layout.box()
         if cache is None or not cache.states:
             box.label(text="Cache empty: frames are simulated as they are shown", icon="INFO")
@@ -182,12 +182,10 @@ class VIEW3D_PT_relaxed_hand_bake(_Panel, bpy.types.Panel):
         row.operator("relaxed_hand.bake", icon="REC")
         row.operator("relaxed_hand.restore_action", text="", icon="LOOP_BACK")
         for h in obj.relaxed_hand.hands:
-            cache = sim_cache.existing(obj, h) if h.enabled and h.live_mode == "DYNAMIC" else None
+            cache = simulation_cache.existing(obj, h) if h.enabled and h.live_mode == "DYNAMIC" else None
             if cache is not None and cache.complete(context.scene.frame_start, context.scene.frame_end):
                 layout.label(text=f"{h.side.title()} hand: a dynamic bake writes the live cache", icon="CHECKMARK")
 
 
 CLASSES = (RELAXEDHAND_UL_hands, VIEW3D_PT_relaxed_hand, VIEW3D_PT_relaxed_hand_live, VIEW3D_PT_relaxed_hand_rest,
            VIEW3D_PT_relaxed_hand_bones, VIEW3D_PT_relaxed_hand_bake)
-
-register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -17,19 +17,16 @@ from bpy.props import (
 from ..core import DOF_NAMES, N_DOF
 from ..core.hand.dofs import default_rest_angles
 from ..rig.mapping import DIGITS, SEGMENTS
+from .live import handlers as live
 
 MAPPING_FIELDS = ["forearm", "hand"] + [f"{d}_{i + 1}" for d in DIGITS for i in range(SEGMENTS)]
 
 
 def _toggle_update(self, context):
-    from . import live
-
     live.on_toggle(self, context)
 
 
 def _mode_update(self, context):
-    from . import live
-
     live.on_mode_change(self, context)
 
 
@@ -124,13 +121,13 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
     @property
     def model_data(self):
         """The stored model file's bytes (b"" before a build); see :mod:`model_store`."""
-        from . import model_store
+        from .common import model_store
 
         return model_store.read_blob(self)
 
     @model_data.setter
     def model_data(self, blob):
-        from . import model_store
+        from .common import model_store
 
         model_store.write_blob(self, blob)
 
@@ -147,18 +144,6 @@ class RelaxedHandSettings(bpy.types.PropertyGroup):
 
 
 CLASSES = (RelaxedHandHand, RelaxedHandSettings)
-
-
-def register():
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-    bpy.types.Object.relaxed_hand = PointerProperty(type=RelaxedHandSettings)
-
-
-def unregister():
-    del bpy.types.Object.relaxed_hand
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
 
 
 DOF_LABELS = [n.replace("_", " ") for n in DOF_NAMES]

@@ -6,7 +6,7 @@ tail): ``pose = parent_pose @ offset @ basis``, ``offset`` the bone's rest
 matrix relative to its parent's (``inv(parent.matrix_local) @ bone.matrix_local``; a root bone's
 is its ``matrix_local``), ``basis`` = translation @ rotation @ scale of the channels.  The bakes
 use it to read a constraint-free arm straight from its F-curves instead of evaluating the whole
-scene at every frame (see ``blender/direct_pose.py``, which decides when it applies and checks it
+scene at every frame (see ``blender/common/scene_reading.py``, which decides when it applies and checks it
 against the depsgraph).  Plain numpy: stacked (T, ...) arrays in, stacked matrices out.
 """
 

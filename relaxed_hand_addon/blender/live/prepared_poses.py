@@ -7,7 +7,7 @@ evaluated copy and evaluate it again (its pose and every mesh it deforms).  On t
 scene that copy and second pass cost 2.4 M instructions a frame (callgrind), more than both
 hands' Python (2.1 M); the copy alone is half of it, so writing before the evaluation and
 tagging there would save only the other half.  Where the armature's bones follow its action
-alone (see :mod:`.direct_pose`), the forearm and the few bones a pose depends on are read from
+alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
 (:meth:`.armature.PosePlan.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
 lookup (:func:`prepare`), a dynamic hand's by each run ahead for its own frames, in its thread
@@ -20,7 +20,7 @@ the rig meanwhile, the copy it makes holds the same values.
 
 Nothing is taken on trust: ``frame_change_post`` compares the frame's evaluated data with
 what its prepared pose was computed from (the forearm's world frame, the bones the pose
-depends on, to :data:`.direct_pose.CHECK_TOLERANCE`) and the written rotations with what the
+depends on, to :data:`.scene_reading.CHECK_TOLERANCE`) and the written rotations with what the
 bones hold (a keyed bone's F-curve overrides what was written before evaluation).  Only where
 all agree does the handler leave the pose as evaluated; otherwise it computes and writes the
 pose as it does without preparation (a second evaluation: a changed rig costs time, never a
@@ -35,8 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import armature, direct_pose
-from .anim_compat import find_object_fcurve, keyed_rotation_bones
+from ..common import armature
+from ..common import scene_reading
+from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 
 # Frames prepared in one batch (one F-curve reader, one bases_many): about 3 ms a hand for
 # 48 frames on this project's test machine, a third of it fixed (making the reader, numpy's
@@ -125,18 +126,6 @@ def write_frame(obj, obj_eval, hand, frame, token=None):
     entry.written = (frame, armature.write_prepared(obj, obj_eval, prepared.written))
 
 
-def _close(a, b, tol):
-    for x, y in zip(a, b):
-        if abs(x - y) > tol:
-            return False
-    return True
-
-
-def _flat(m):
-    """A 3x3 mathutils matrix as 9 floats, row-major."""
-    return (*m[0], *m[1], *m[2])
-
-
 def verified(obj, obj_eval, hand, plan, frame, token, weight):
     """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
     in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
@@ -149,15 +138,15 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight):
     prepared = entry.frames.get(written_frame)
     if written_frame != frame or prepared is None or prepared.token is not token:
         return False
-    tol = direct_pose.CHECK_TOLERANCE
-    ok = weight >= 1.0 and not hand.additive and _close(_flat(plan.forearm_frame(obj_eval)), prepared.forearm, tol)
+    tol = scene_reading.CHECK_TOLERANCE
+    ok = weight >= 1.0 and not hand.additive and scene_reading.close_enough(scene_reading.flat(plan.forearm_frame(obj_eval)), prepared.forearm, tol)
     if ok:
         eval_bones = obj_eval.pose.bones
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
         # from an original something else changed, would show here), to the bit.
         ok = (armature.held_prepared(obj_eval, written)
-              and all(_close(_flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.ev.items())
-              and all(_close(_flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
+              and all(scene_reading.close_enough(scene_reading.flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.ev.items())
+              and all(scene_reading.close_enough(scene_reading.flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
                       for n, v in prepared.ba.items()))
     if ok:
         entry.used += 1
@@ -178,18 +167,6 @@ def eligible(obj, index, hand, plan):
     if find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is not None:
         return False
     return not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}
-
-
-def capture_agrees(plan, captured, stacked, row):
-    """Whether an F-curve reading's bones (a StackedCapture, at ``row``) are what ``captured``
-    (:meth:`.armature.PosePlan.capture` of the evaluated frame) holds, as a bake's reading must
-    be: what the pose is computed from, not the hand's own bones (just written, maybe not yet
-    evaluated)."""
-    mapped = {name for name, _ in plan.mapped}
-    ev, ba = captured
-    tol = direct_pose.CHECK_TOLERANCE
-    return (all(_close(_flat(m), stacked.ev[n][row].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
-            and all(_close(_flat(m), stacked.ba[n][row].ravel().tolist(), tol) for n, m in ba.items()))
 
 
 def _frames(plan, rotations, capture, Q):
@@ -257,7 +234,7 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
         entry.cooldown_until = frame + COOLDOWN_FRAMES  # asked again after a while, not every frame
         return
     pose_bones, basis_bones = plan.direct_bones()
-    reader, _ = direct_pose.reader(scene, obj, pose_bones, basis_bones)
+    reader, _ = scene_reading.fcurve_reader(scene, obj, pose_bones, basis_bones)
     if reader is None:
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
@@ -265,11 +242,11 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
     poses, basis = reader.read(frames)
     R, heads, stacked = plan.from_poses(reader.world, poses, basis)
     # The reading must give this frame's evaluated scene, as a bake's reading must.
-    if not (_close(_flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), direct_pose.CHECK_TOLERANCE)
-            and capture_agrees(plan, plan.capture(obj, obj_eval), stacked, 0)):
+    if not (scene_reading.close_enough(scene_reading.flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), scene_reading.CHECK_TOLERANCE)
+            and scene_reading.capture_agrees(plan, plan.capture(obj, obj_eval), stacked, 0)):
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
-    from .. import core
+    from ... import core
 
     R = R[1:]
     capture = armature.StackedCapture({k: v[1:] for k, v in stacked.ev.items()},
@@ -282,5 +259,5 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
     _trim(entry)
 
 
-__all__ = ["BATCH_FRAMES", "capture_agrees", "clear", "eligible", "finisher", "has", "has_any", "prepare", "state",
+__all__ = ["BATCH_FRAMES", "clear", "eligible", "finisher", "has", "has_any", "prepare", "state",
            "store", "verified", "write_frame"]

@@ -16,12 +16,13 @@ import bpy
 import numpy as np
 from mathutils import Quaternion
 
-from . import armature, hand_cache
-from .handler_pause import frame_handlers_paused
-from .. import core
-from .anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
-from ..core.errors import RelaxedHandError
-from ..core.steps import rescaled, run_to_end, together
+from ..common import armature
+from ..common import built_hands, scene_reading
+from ..common.handlers import frame_handlers_paused
+from ... import core
+from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
+from ...core.errors import RelaxedHandError
+from ...core.steps import rescaled, run_to_end, together
 
 MODES = ("kinematic", "dynamic")
 ORIGINAL_KEY = "relaxed_hand_original_action"
@@ -31,34 +32,6 @@ class Cancelled(Exception):
     """The bake was cancelled; the scene is as before."""
 
 
-def _at_whole_frames(frames):
-    """Mask of the whole frames among evaluated ones (keys go there); not np.isin, whose first
-    call imports numpy.ma (26 ms, a fifth of a short bake after opening a file)."""
-    return np.abs(frames - np.round(frames)) < 1e-9
-
-
-@dataclass
-class Track:
-    """What the bake reads off the evaluated scene for one hand, frame by frame."""
-
-    side: str
-    frames: np.ndarray  # evaluated frames (with sub-frames for dynamic bakes)
-    times: np.ndarray
-    positions: np.ndarray  # (T,3) wrist, metres, world
-    rotations: np.ndarray  # (T,3,3) forearm frames, world
-    captured: list = field(default_factory=list)  # at whole frames only (or a StackedCapture)
-    key_frames: np.ndarray = None  # the whole frames keys are written at
-    reading: str = ""  # how the scene was read: "direct" or "evaluated (the reason)"
-    direct: object = None  # the checked direct reader (direct_pose.DirectPose) when "direct"
-
-    def key_track(self):
-        """The whole frames as the frame pipeline's :class:`core.pipeline.Track`."""
-        from ..core.pipeline import Track as CoreTrack
-
-        at = _at_whole_frames(self.frames)
-        return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at])
-
-
 def frame_range(scene, frames=None):
     start, end = (scene.frame_start, scene.frame_end) if frames is None else frames
     if not (isinstance(start, int) and isinstance(end, int)) or end < start:
@@ -66,89 +39,16 @@ def frame_range(scene, frames=None):
     return start, end
 
 
-def read_subframes(scene, obj, states, wanted, start, direct=None):
-    """Forearm poses at sub-frames: ``wanted`` maps a hand's index to {frame: [sub-frame numbers
-    inside the step ending at it]} (a :class:`core.pipeline.FramePlan`'s); returns the same shape with
-    [(time, position, rotation)].  Each sub-frame is evaluated once for all hands, or read
-    straight from the F-curves with ``direct`` (a checked :class:`.direct_pose.DirectPose`)."""
-    fps = scene.render.fps / scene.render.fps_base
-    unit = scene.unit_settings.scale_length or 1.0
-    at = sorted({f for per_hand in wanted.values() for subs in per_hand.values() for f in subs})
-    out = {i: {k: [] for k in per_hand} for i, per_hand in wanted.items()}
-    if direct is not None:
-        poses, basis = direct.read(at)
-        read = {i: states[i][3].from_poses(direct.world, poses, basis)[:2] for i in wanted}
-        row = {f: j for j, f in enumerate(at)}
-        for i, per_hand in wanted.items():
-            R, heads = read[i]
-            for k, subs in per_hand.items():
-                out[i][k] = [((f - start) / fps, heads[row[f]] * unit, R[row[f]]) for f in subs]
-        return out
-    original = scene.frame_current
-    try:
-        for f in at:
-            i_frame = int(np.floor(f + 1e-9))
-            scene.frame_set(i_frame, subframe=float(f - i_frame))
-            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            for i, per_hand in wanted.items():
-                plan = states[i][3]
-                for k, subs in per_hand.items():
-                    if f in subs:
-                        out[i][k].append(((f - start) / fps, *plan.forearm_pose(obj_eval, unit)))
-    finally:
-        scene.frame_set(original)
-    return out
-
-
-def _direct_reading(scene, obj, states, frames, whole):
-    """(DirectPose, per hand (rotations, heads, StackedCapture at the whole frames)) read
-    straight from the F-curves, or (None, reason) where that does not apply or disagrees with
-    the evaluated scene at the first, middle or last frame (see :mod:`.direct_pose`)."""
-    from . import direct_pose
-
-    pose_bones, basis_bones = set(), set()
-    for _, _, _, plan in states:
-        p, b = plan.direct_bones()
-        pose_bones |= set(p)
-        basis_bones |= set(b)
-    reader, reason = direct_pose.reader(scene, obj, sorted(pose_bones), sorted(basis_bones))
-    if reader is None:
-        return None, reason
-    poses, basis = reader.read(frames)
-    keys = np.nonzero(_at_whole_frames(frames))[0]
-    per_hand = []
-    for _, _, _, plan in states:
-        R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-        stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.ev.items()},
-                                          {n: a[keys] for n, a in stacked.ba.items()}, len(keys))
-        per_hand.append((R, heads, stacked))
-    checks = sorted({0, len(whole) // 2, len(whole) - 1})
-    for j in checks:
-        f = int(whole[j])
-        scene.frame_set(f)
-        obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        row = int(np.nonzero(np.abs(frames - f) < 1e-9)[0][0])
-        for (_, _, _, plan), (R, heads, stacked) in zip(states, per_hand):
-            ev, ba = plan.capture(obj, obj_eval)
-            head = obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head
-            errors = [np.max(np.abs(np.array(ev[n]) - stacked.ev[n][j])) for n in ev]
-            errors += [np.max(np.abs(np.array(ba[n]) - stacked.ba[n][j])) for n in ba]
-            if not (direct_pose.agrees(R[row], heads[row], plan.forearm_frame(obj_eval), head)
-                    and max(errors, default=0.0) <= direct_pose.CHECK_TOLERANCE):
-                return None, f"reading the F-curves disagreed with the scene at frame {f}"
-    return reader, per_hand
-
-
 def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     """The live dynamic preview's cached DOF angles for the bake's frames, when the cache is
     complete (every frame, one run from ``start``) and valid (each frame simulated with the
     forearm pose read now; no pre-roll or cut asked, which the preview does not make); else
     None.  Then the keys are exactly what the preview showed, without simulating again."""
-    from . import sim_cache
+    from ..live import simulation_cache
 
-    cache = sim_cache.existing(obj, hand)
+    cache = simulation_cache.existing(obj, hand)
     if cache is not None:
-        sim_cache.collect(cache)  # frames being simulated ahead count once done
+        simulation_cache.collect(cache)  # frames being simulated ahead count once done
     if cache is None or preroll > 0 or cut_frames or not cache.complete(start, end):
         return None
     P, R = track.positions, track.rotations
@@ -157,73 +57,10 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     return np.array([cache.states[int(f)].q for f in track.key_frames])
 
 
-def read_tracks_steps(scene, obj, hands, start, end, substeps=1):
-    """Read the scene at every frame (and ``substeps`` - 1 sub-frames after each): yields
-    the fraction done after each frame; returns (tracks, states).  Pose data for the
-    keys is captured at whole frames only."""
-    fps = scene.render.fps / scene.render.fps_base
-    unit = scene.unit_settings.scale_length or 1.0
-    whole = np.arange(start, end + 1)
-    frames = np.concatenate([f + np.arange(substeps) / substeps for f in whole[:-1]] + [whole[-1:]])
-    tracks = []
-    states = []
-    for hand in hands:
-        km, rig_hand, plan = hand_cache.hand_state(obj, hand)
-        states.append((hand, km, rig_hand, plan))
-        tracks.append(Track(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
-                            np.empty((len(frames), 3, 3))))
-    original_frame = scene.frame_current
-    for t in tracks:
-        t.key_frames = whole
-    try:
-        reader, direct = _direct_reading(scene, obj, states, frames, whole)
-    finally:
-        scene.frame_set(original_frame)
-    if reader is not None:
-        for t, (R, heads, stacked) in zip(tracks, direct):
-            t.rotations[:] = R
-            t.positions[:] = heads * unit
-            t.captured = stacked
-            t.reading, t.direct = "direct", reader
-        yield 1.0
-        return _checked_tracks(tracks), states
-    for t in tracks:
-        t.reading = f"evaluated ({direct})"
-    # Per frame only mathutils copies are kept; numpy takes them all at the end.
-    frames_read = [[] for _ in tracks]
-    heads_read = [[] for _ in tracks]
-    try:
-        for n, f in enumerate(frames):
-            i = int(np.floor(f + 1e-9))
-            scene.frame_set(i, subframe=float(f - i))
-            obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            at_frame = abs(f - i) < 1e-9
-            for k, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
-                frames_read[k].append(plan.forearm_frame(obj_eval))
-                heads_read[k].append(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head)
-                if at_frame:
-                    track.captured.append(plan.capture(obj, obj_eval))
-            if at_frame:
-                yield (i - start + 1) / len(whole)
-    finally:
-        scene.frame_set(original_frame)
-    for k, t in enumerate(tracks):
-        t.rotations[:] = armature.matrices_to_array(frames_read[k])
-        t.positions[:] = armature.vectors_to_array(heads_read[k]) * unit
-    return _checked_tracks(tracks), states
-
-
-def _checked_tracks(tracks):
-    for t in tracks:
-        if not (np.all(np.isfinite(t.rotations)) and np.all(np.isfinite(t.positions))):
-            raise RelaxedHandError(f"The {t.side} forearm has a non-finite pose in the frame range.")
-    return tracks
-
-
 def plan_track(track, fps, mode):
     """The track's :class:`core.pipeline.FramePlan` for a ``mode`` bake: a dynamic bake's cuts
     and sub-frames, as the live preview plans them; a kinematic bake plans nothing."""
-    from ..core.pipeline import plan_frames
+    from ...core.pipeline import plan_frames
 
     key = track.key_track()
     return plan_frames(key.frames, key.positions, key.rotations, fps=fps, cuts=mode == "dynamic")
@@ -239,7 +76,7 @@ def solve(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps=24.0)
 def solve_steps(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps=24.0):
     """:func:`solve` as a generator: yields the fraction done (a dynamic solve every few
     frames), returns the angles."""
-    from ..core import pipeline
+    from ...core import pipeline
 
     key = track.key_track()
     if mode == "kinematic":
@@ -288,14 +125,14 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
     with frame_handlers_paused():
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
-        tracks, states = yield from rescaled(read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
+        tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
         plans = [plan_track(track, fps, mode) for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
         wanted = {i: dict(plans[i].subframes) for i in range(len(tracks))
                   if i not in cached} if mode == "dynamic" else {}
         direct = tracks[0].direct if tracks else None
-        between = read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
+        between = scene_reading.read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
         yield 0.7
         restarts = {}

@@ -9,10 +9,11 @@ file changes until ``store``.
 import time
 from dataclasses import dataclass
 
-from . import armature, model_store
-from .. import core
-from ..core.errors import RelaxedHandError
-from .hand_props import mapping_from_props, mapping_to_props, set_points_rad
+from ..common import armature
+from ..common import model_store
+from ... import core
+from ...core.errors import RelaxedHandError
+from ..common.hand_props import mapping_from_props, mapping_to_props, set_points_rad
 
 
 class Cancelled(Exception):
@@ -88,8 +89,8 @@ def compute(job, progress=None, cancelled=None):
     step(0.0)
     cache_key = None
     if job.cache_dir:
-        from ..core import build_cache
-        from ..version import __version__
+        from ...core import build_cache
+        from ...version import __version__
 
         cache_key = build_cache.key(job.rig_hand.geometry, job.set_points, job.scales, job.grid_step, job.passive,
                                     job.tenodesis, __version__)

@@ -7,9 +7,10 @@ load, on unregister and by :func:`clear` (after a build or a change of the
 mapping), together with :mod:`.model_store`'s decoded models.
 """
 
-from . import armature, model_store
+from . import armature
+from . import model_store
 from .hand_props import mapping_from_props
-from ..core.errors import ModelFileError
+from ...core.errors import ModelFileError
 
 _HANDS = {}  # (object name, side, model key) -> (KinematicModel, RigHand, PosePlan)
 _MAX_HANDS = 32

@@ -2,7 +2,7 @@
 
 import math
 
-from ..rig.mapping import DIGITS, SEGMENTS, HandMapping
+from ...rig.mapping import DIGITS, SEGMENTS, HandMapping
 
 
 def mapping_from_props(hand):

@@ -18,8 +18,8 @@ import binascii
 import hashlib
 import json
 
-from .. import core
-from ..core.errors import ModelFileError
+from ... import core
+from ...core.errors import ModelFileError
 
 _CACHE = {}  # sha1 of the blob -> KinematicModel
 

@@ -12,11 +12,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Quaternion, Vector
 
-from .. import core
-from ..core.errors import GeometryError
-from ..core.rotations import matrix_to_quat
-from ..rig.measure import UnitsError, measure
-from ..rig.mapping import Bone, HandMapping, detect_hands
+from ... import core
+from ...core.errors import GeometryError
+from ...core.rotations import matrix_to_quat
+from ...rig.measure import UnitsError, measure
+from ...rig.mapping import Bone, HandMapping, detect_hands
 
 
 def matrices_to_array(mats):
@@ -143,7 +143,7 @@ class PosePlan:
     """
 
     def __init__(self, obj, rig_hand, tree):
-        from ..rig.measure import BODIES
+        from ...rig.measure import BODIES
 
         bones = obj.data.bones
         m = rig_hand.mapping
@@ -233,7 +233,7 @@ class PosePlan:
         """(forearm frames (T,3,3) world, wrist heads (T,3) world, :class:`StackedCapture`): what
         :meth:`forearm_frame`, the hand bone's head and :meth:`capture` give at T frames, from
         numpy pose matrices {bone: (T,4,4)}, bases likewise and the object's world matrix."""
-        from ..rig.posing import column_normalized
+        from ...rig.posing import column_normalized
 
         R, heads = self.forearm_poses(world, poses)
         ev = {n: column_normalized(poses[n][:, :3, :3]) for n in self.need_eval}
@@ -244,7 +244,7 @@ class PosePlan:
         """(forearm frames (T,3,3), wrist heads (T,3)), world, from numpy pose matrices of the
         forearm and hand bones {bone: (T,4,4)} and the object's world matrix: what
         :meth:`forearm_frame` and the hand bone's head give."""
-        from ..rig.posing import column_normalized
+        from ...rig.posing import column_normalized
 
         W = column_normalized(world[:3, :3])
         rest_F = _np3(self.rest_T[self.forearm]) @ _np3(self.F)
@@ -465,7 +465,7 @@ def write_prepared(obj, obj_eval, bases):
     """Write {bone: (w, x, y, z)} local rotations into ``obj``'s pose bones and into the same
     bones of its evaluated copy ``obj_eval``, tagging nothing: before a frame is evaluated, the
     evaluated armature is then posed with them without being copied again from the original
-    (see :mod:`.preposed`), and a later copy (an edit tags the rig) copies the same values.
+    (see :mod:`..live.prepared_poses`), and a later copy (an edit tags the rig) copies the same values.
     Bone by bone, as :func:`write_bases`: a collection's ``foreach_set`` over every bone
     would be fewer calls, but it updates the armature as RNA does (measured: a copy and a second
     evaluation of the frame).  Returns {bone: (property, values as the evaluated bone holds
@@ -494,7 +494,7 @@ def bone_angles(obj_eval, rig_hand):
     Re-measures the posed bones with the same rules as the rest pose: the
     result is what an animator would read off the posed rig.
     """
-    from ..rig.measure import measure as measure_rest
+    from ...rig.measure import measure as measure_rest
 
     table = {}
     for pb in obj_eval.pose.bones:

@@ -75,7 +75,7 @@ def _camera_frame(points, knuckles, towards):
 def _show(obj, action, bones, scene, frame):
     """``action`` at ``frame``, the hand's bones it does not key at the rig's rest pose (a bone
     no F-curve drives keeps whatever pose it had, here another row's)."""
-    from .anim_compat import assign_action
+    from ..blender.common.anim_compat import assign_action
 
     for name in bones:
         pb = obj.pose.bones.get(name)
@@ -93,7 +93,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     import bpy
     from mathutils import Matrix
 
-    from .anim_compat import assign_action
+    from ..blender.common.anim_compat import assign_action
     from .grid_plot import save_png
 
     active = obj.animation_data.action

@@ -7,7 +7,6 @@ animator's own pose by the hand's influence.  Turning a hand off restores the
 animator's pose; nothing is keyed.
 """
 
-import atexit
 import functools
 import json
 import math
@@ -18,10 +17,14 @@ import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import armature, hand_cache, preposed, sim_cache
-from .hand_cache import hand_state
-from .hand_props import mapping_from_props
-from .anim_compat import (
+from ..common import armature
+from ..common import built_hands
+from . import prepared_poses
+from ..common import scene_reading
+from . import simulation_cache
+from ..common.built_hands import hand_state
+from ..common.hand_props import mapping_from_props
+from ..common.anim_compat import (
     action_fcurves,
     bone_rotation_fcurves,
     find_object_fcurve,
@@ -62,7 +65,7 @@ def restore(obj, hand):
 
 def on_toggle(hand, context):
     obj = hand.id_data
-    preposed.clear(obj.name, hand.side)
+    prepared_poses.clear(obj.name, hand.side)
     if hand.enabled:
         try:
             _, rig_hand, _ = hand_state(obj, hand)
@@ -90,71 +93,10 @@ def _influence(obj, index, hand, frame):
 
 def on_mode_change(hand, context):
     obj = hand.id_data
-    sim_cache.clear(obj.name, hand.side)
-    preposed.clear(obj.name, hand.side)
+    simulation_cache.clear(obj.name, hand.side)
+    prepared_poses.clear(obj.name, hand.side)
     if hand.enabled and context.scene:
         apply_scene(context.scene, context.evaluated_depsgraph_get())
-
-
-def forearm_pose(scene, obj_eval, plan):
-    """:meth:`.armature.PosePlan.forearm_pose` in the scene's units."""
-    return plan.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
-
-
-_READING = []  # set while the live mode itself moves the scene to read frames (handlers skip)
-
-
-def _read_frames(scene, obj, plan, frames, back_to):
-    """Forearm poses at ``frames`` (sub-frames allowed) read from the evaluated scene (the view
-    layer's depsgraph), then the scene put back at ``back_to``."""
-    out = []
-    _READING.append(True)
-    try:
-        for f in frames:
-            whole = int(math.floor(f + 1e-9))
-            scene.frame_set(whole, subframe=float(f - whole))
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            out.append(forearm_pose(scene, obj.evaluated_get(depsgraph), plan))
-    finally:
-        scene.frame_set(back_to)
-        _READING.pop()
-    return out
-
-
-def _direct_reader(scene, obj, plan, at, captured=None):
-    """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
-    :mod:`.direct_pose`), or None where that does not apply or disagrees with ``at`` = (frame,
-    position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
-    evaluation).  With ``captured`` (what :meth:`.armature.PosePlan.capture` gives at the current
-    frame), it reads the bones a pose depends on too, and ``read.last()`` gives the last call's
-    (frames, forearm rotations (T,3,3), StackedCapture), or None where the reading of those bones
-    disagrees with ``captured`` (then nothing is prepared from it, see :mod:`.preposed`)."""
-    from . import direct_pose
-
-    pose_bones, basis_bones = plan.direct_bones() if captured is not None else ([plan.forearm, plan.hand], [])
-    reader, _ = direct_pose.reader(scene, obj, pose_bones, basis_bones)
-    if reader is None:
-        return None
-    unit = scene.unit_settings.scale_length or 1.0
-    last = [None]
-
-    def read(frames):
-        poses, basis = reader.read(frames)
-        if captured is not None:
-            R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-            last[0] = (list(frames), R, stacked)
-        else:
-            R, heads = plan.forearm_poses(reader.world, poses)
-        heads = heads * unit
-        return [(heads[i], R[i]) for i in range(len(frames))]
-
-    frame, position, rotation = at
-    (seen_position, seen_rotation), = read([frame])
-    if not direct_pose.agrees(seen_rotation, seen_position, rotation, position):
-        return None
-    agrees = captured is not None and preposed.capture_agrees(plan, captured, last[0][2], 0)
-    read.last = lambda: last[0] if agrees else None
-    return read
 
 
 def _window(cache, first, poses, read, end, after=None):
@@ -163,7 +105,7 @@ def _window(cache, first, poses, read, end, after=None):
     readings).  ``after`` is the pose after the last frame when the caller has it, else it is
     read if a cut there must see it (none past the scene's ``end``); ``read(frames)`` gives
     poses (None: the scene cannot be moved, and nothing is read at sub-frames)."""
-    from ..core.pipeline import Track, plan_frames
+    from ...core.pipeline import Track, plan_frames
 
     frames = list(range(first, first + len(poses)))
     last = frames[-1]
@@ -182,7 +124,7 @@ def _step_frames(cache, first, poses, read, end, after=None):
     """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
     frame before ``first`` as the frame pipeline plans them (:func:`_window`); a cut restarts the
     simulation there from the relaxed pose, as the bake does.  Stores and returns the states."""
-    from ..core.pipeline import simulate_plan
+    from ...core.pipeline import simulate_plan
 
     plan, track, between = _window(cache, first, poses, read, end, after)
     states = simulate_plan(cache.sim, plan, track, between, state=cache.states[first - 1])
@@ -194,14 +136,14 @@ def _step_frames(cache, first, poses, read, end, after=None):
     return states
 
 
-def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES, prepare=None):
+def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD_FRAMES, prepare=None):
     """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
     after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
     the next ``count`` (AHEAD_FRAMES) in the background
-    (:func:`.sim_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
+    (:func:`.simulation_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
     the sub-frames the motion wants); never across a cut, which is left to the frame handler
     when it gets there.  ``prepare(frames, rotations, capture)``: where the hand's poses may be
-    prepared (see :mod:`.preposed`), the function the run calls with its frames' angles once
+    prepared (see :mod:`.prepared_poses`), the function the run calls with its frames' angles once
     simulated, in its thread, to prepare their poses."""
     if cache.ahead is not None:
         return
@@ -222,12 +164,12 @@ def _simulate_ahead(cache, frame, read_direct, end, count=sim_cache.AHEAD_FRAMES
                                    poses[len(frames)] if len(poses) > len(frames) else None)
     if plan.cuts:
         return
-    sim_cache.simulate_ahead(cache, plan, track, between, finish)
+    simulation_cache.simulate_ahead(cache, plan, track, between, finish)
 
 
 def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame, can_read, rendering=False):
     """The live dynamic hand's simulated state at ``frame`` (its ``q``: the DOF angles; see
-    :mod:`.sim_cache`): a cached frame
+    :mod:`.simulation_cache`): a cached frame
     as it is (and, played on, the frames after the cached ones started in the background, see
     :func:`_simulate_ahead`); the next frame simulated from the one before (with the frames after it, up to
     READ_AHEAD_FRAMES, where the F-curves give them); a frame up to NEAR_FRAMES past the
@@ -236,37 +178,37 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
     from the scene's start, so that it renders what the bake gives; otherwise a restart from
     the static equilibrium there, which the panel says."""
     fps = scene.render.fps / scene.render.fps_base
-    cache = sim_cache.cache_for(obj, hand, km, fps)
+    cache = simulation_cache.cache_for(obj, hand, km, fps)
     if cache.animation is None:
-        cache.animation = sim_cache.animation_fingerprint(obj, _hand_bones(obj))
+        cache.animation = simulation_cache.animation_fingerprint(obj, _hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
-    position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
+    position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
 
     def preparing():
-        """Whether the runs ahead prepare their frames' poses (see :mod:`.preposed`): asked
+        """Whether the runs ahead prepare their frames' poses (see :mod:`.prepared_poses`): asked
         when a reader is made, not every frame (it scans the action's keys)."""
-        return can_read and not rendering and preposed.eligible(obj, index, hand, plan)
+        return can_read and not rendering and prepared_poses.eligible(obj, index, hand, plan)
 
     def read_direct(frames):
         if not direct:
             captured = plan.capture(obj, obj.evaluated_get(depsgraph)) if preparing() else None
-            direct.append(_direct_reader(scene, obj, plan, (frame, position, rotation), captured))
+            direct.append(scene_reading.direct_reader(scene, obj, plan, (frame, position, rotation), captured))
         return direct[0](frames) if direct[0] is not None else None
 
     read_direct.last = lambda: direct[0].last() if direct and direct[0] is not None else None
 
     def prepare(frames, rotations, capture):
-        return preposed.finisher(plan, frames, rotations, capture)
+        return prepared_poses.finisher(plan, frames, rotations, capture)
 
     def stored(frames, states, prepared):
-        preposed.store(obj, hand, frames, states, prepared)
+        prepared_poses.store(obj, hand, frames, states, prepared)
 
     # Frames simulated ahead in the background: stored once done (waited for when this frame
     # is among them).
-    sim_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames, stored=stored)
+    simulation_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames, stored=stored)
     state = cache.states.get(F)
     if state is not None:
         if not cache.matches(F, position, rotation):
@@ -278,18 +220,18 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
             if can_read and not rendering:
                 _simulate_ahead(cache, F, read_direct, end, prepare=prepare)
             return state
-    sim_cache.collect(cache, stored=stored)  # what a run ahead has done counts before this thread simulates
+    simulation_cache.collect(cache, stored=stored)  # what a run ahead has done counts before this thread simulates
 
     def read_scene(frames):
         poses = read_direct(frames)
-        return poses if poses is not None else _read_frames(scene, obj, plan, frames, F)
+        return poses if poses is not None else scene_reading.evaluated_forearms(scene, obj, [plan], frames, F)[0]
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
     if F - 1 not in cache.states and can_read and F > start:
         K = cache.last_before(F)
         first = K + 1 if K is not None and K >= start else start
-        if F - first <= sim_cache.NEAR_FRAMES or rendering:
+        if F - first <= simulation_cache.NEAR_FRAMES or rendering:
             frames = list(range(first, F))
             poses = read(frames)
             if first - 1 not in cache.states:
@@ -299,7 +241,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
                 _step_frames(cache, frames[0], poses, read, end, after=(position, rotation))
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
-            position, rotation = forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
+            position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
     if F - 1 in cache.states:
         poses, after = [(position, rotation)], None
         # Played on from the frame before: where the F-curves alone give the arm, the next
@@ -307,7 +249,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
         # checked against the scene when it is reached, as every cached frame is).  This frame's
         # pose is read from them too, as the bake reads it: the depsgraph's agrees to single
         # precision only, and where the runs split would then show.
-        last = max(F, min(F + sim_cache.READ_AHEAD_FRAMES - 1, end))
+        last = max(F, min(F + simulation_cache.READ_AHEAD_FRAMES - 1, end))
         wanted = list(range(F, min(last + 1, end) + 1)) if can_read else []
         ahead = read_direct(wanted) if wanted else None
         if ahead is not None:
@@ -323,7 +265,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
         if can_read and not rendering:
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
-            _simulate_ahead(cache, F, read_direct, end, count=sim_cache.READ_AHEAD_FRAMES, prepare=prepare)
+            _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES, prepare=prepare)
     return state
 
 
@@ -337,12 +279,12 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
         state = dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame, can_read, rendering)
         obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
     weight = _influence(obj, index, hand, frame)
-    prepared = not rendering and preposed.verified(obj, obj_eval, hand, plan, frame, state, weight)
+    prepared = not rendering and prepared_poses.verified(obj, obj_eval, hand, plan, frame, state, weight)
     if not prepared:
         _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, state.q if state is not None else None)
     if can_read and not rendering and scene is not None and state is None:
         # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
-        preposed.prepare(scene, obj, obj_eval, index, hand, km, plan, frame)
+        prepared_poses.prepare(scene, obj, obj_eval, index, hand, km, plan, frame)
 
 
 def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
@@ -476,22 +418,20 @@ def apply_scene(scene, depsgraph):
 
 @persistent
 def frame_change_post(scene, depsgraph):
-    if _READING:
-        return  # the live mode is reading frames itself
     apply_scene(scene, depsgraph)
 
 
 @persistent
 def frame_change_pre(scene, _depsgraph=None):
     """Write the live hands' prepared poses for the frame about to be evaluated (see
-    :mod:`.preposed`); the post handler checks them once the frame is evaluated.  Blender
+    :mod:`.prepared_poses`); the post handler checks them once the frame is evaluated.  Blender
     passes no depsgraph here: the context's is the one about to evaluate the frame, for the
     context's scene, on the main thread (a UI render's thread never touches it)."""
-    if (_READING or scene.frame_subframe != 0.0 or threading.current_thread() is not threading.main_thread()
+    if (scene.frame_subframe != 0.0 or threading.current_thread() is not threading.main_thread()
             or scene != bpy.context.scene):
         return
     armatures = list(_live_armatures(scene))
-    if not armatures or not preposed.has_any():
+    if not armatures or not prepared_poses.has_any():
         return
     depsgraph = bpy.context.evaluated_depsgraph_get()  # evaluated already: the frame's time is not yet set
     frame = scene.frame_current
@@ -502,14 +442,14 @@ def frame_change_pre(scene, _depsgraph=None):
                 continue
             token = None
             if hand.live_mode == "DYNAMIC":
-                cache = sim_cache.existing(obj, hand)
+                cache = simulation_cache.existing(obj, hand)
                 token = cache.states.get(frame) if cache is not None else None
                 if token is None:
                     continue
             try:
-                preposed.write_frame(obj, obj_eval, hand, frame, token)
+                prepared_poses.write_frame(obj, obj_eval, hand, frame, token)
             except Exception:  # never in the way of the frame: the post handler poses the hand
-                preposed.clear(obj.name, hand.side)
+                prepared_poses.clear(obj.name, hand.side)
 
 
 def _hand_bones(obj):
@@ -518,20 +458,20 @@ def _hand_bones(obj):
 
 def check_caches(scene, objects, full):
     """Invalidate the dynamic hands' caches of ``objects`` (armatures) from the first frame an
-    edit can reach (see :func:`.sim_cache.first_changed_frame`).  ``full``: the action's keys
+    edit can reach (see :func:`.simulation_cache.first_changed_frame`).  ``full``: the action's keys
     may have changed (compare every F-curve); otherwise only the NLA, drivers, constraints and
     parent (cheap: the live hands' own pose writes update the armature every frame)."""
     for obj in objects:
-        caches = sim_cache.caches_of(obj.name)
+        caches = simulation_cache.caches_of(obj.name)
         if not caches:
             continue
-        fingerprint = sim_cache.animation_fingerprint(obj, _hand_bones(obj), curves=full)
+        fingerprint = simulation_cache.animation_fingerprint(obj, _hand_bones(obj), curves=full)
         for side, cache in caches.items():
             if cache.animation is None:
                 continue
             # Without the curves read, each cache keeps its own (a copy: caches never share one).
             new = fingerprint if full else {**fingerprint, "curves": cache.animation["curves"]}
-            first = sim_cache.first_changed_frame(cache.animation, new)
+            first = simulation_cache.first_changed_frame(cache.animation, new)
             cache.animation = new
             # The frames being simulated ahead count too: read before the edit, they are stale.
             known = [*cache.states, *(cache.ahead.frames if cache.ahead is not None else ())]
@@ -545,18 +485,16 @@ def check_caches(scene, objects, full):
 
 @persistent
 def depsgraph_update_post(scene, depsgraph):
-    if _READING:
-        return
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
-    cached = [o for o in armatures if sim_cache.caches_of(o.name)]
-    prepared = [o for o in armatures if preposed.has(o.name)]
+    cached = [o for o in armatures if simulation_cache.caches_of(o.name)]
+    prepared = [o for o in armatures if prepared_poses.has(o.name)]
     if not cached and not prepared:
         return
     ids = [u.id.original for u in depsgraph.updates]
     actions = {i for i in ids if isinstance(i, bpy.types.Action)}
     for o in prepared:
         if o.animation_data is not None and o.animation_data.action in actions:
-            preposed.clear(o.name)  # keys edited: the frames prepared from them are stale
+            prepared_poses.clear(o.name)  # keys edited: the frames prepared from them are stale
     if not cached:
         return
     objects = {i for i in ids if isinstance(i, bpy.types.Object)}
@@ -614,49 +552,19 @@ def save_post(*_args):
 @persistent
 def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
-    hand_cache.clear()
-    sim_cache.clear()
-    preposed.clear()
+    built_hands.clear()
+    simulation_cache.clear()
+    prepared_poses.clear()
     scene = bpy.context.scene
     if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())
 
 
-def _ours(handler, fn):
-    # By name as well as identity: a reloaded module brings new function objects.
-    return handler is fn or (
-        getattr(handler, "__name__", None) == fn.__name__ and getattr(handler, "__module__", None) == fn.__module__
-    )
-
-
-def _handlers():
-    h = bpy.app.handlers
-    return ((h.frame_change_pre, frame_change_pre), (h.frame_change_post, frame_change_post),
-            (h.depsgraph_update_post, depsgraph_update_post),
-            (h.load_post, load_post), (h.save_pre, save_pre),
-            (h.save_post, save_post), (h.render_complete, render_done), (h.render_cancel, render_done))
-
-
-def register():
-    unregister_handlers()
-    for handlers, fn in _handlers():
-        handlers.append(fn)
-    atexit.unregister(sim_cache.join_runs)  # once, however often registered
-    atexit.register(sim_cache.join_runs)
-
-
-def unregister_handlers():
-    for handlers, fn in _handlers():
-        for h in [h for h in handlers if _ours(h, fn)]:
-            handlers.remove(h)
-
-
-def unregister():
-    unregister_handlers()
-    atexit.unregister(sim_cache.join_runs)
-    hand_cache.clear()
-    sim_cache.clear()
-    preposed.clear()
+def handlers():
+    """(Blender's handler list name, our handler) of the live mode, for the registration list."""
+    return (("frame_change_pre", frame_change_pre), ("frame_change_post", frame_change_post),
+            ("depsgraph_update_post", depsgraph_update_post), ("load_post", load_post), ("save_pre", save_pre),
+            ("save_post", save_post), ("render_complete", render_done), ("render_cancel", render_done))
 
 
 __all__ = ["apply_scene", "frame_change_post", "on_toggle", "restore"]

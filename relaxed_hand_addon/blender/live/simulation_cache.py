@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.physics.stepping import HandSimulator
+from ...core.physics.stepping import HandSimulator
 
 # A jump forward to a frame at most this far past the last simulated one resimulates the frames
 # in between (reading the scene at each where it must be evaluated: about 1.5 ms a frame, and
@@ -143,7 +143,7 @@ def simulate_ahead(cache, plan, track, between, finish=None):
     starts from the state the one before ended with, its MuJoCo data holds it already.
     ``finish(angles)``: called in the thread with the frames' DOF angles (F, 23) once simulated;
     what it returns goes to :func:`collect`'s ``stored`` (a failure there only loses it)."""
-    from ..core.pipeline import simulate_plan
+    from ...core.pipeline import simulate_plan
 
     frames = list(plan.frames)
     start = cache.states[frames[0] - 1]
@@ -253,7 +253,7 @@ def animation_fingerprint(obj, hand_bones, curves=True):
     """What drives the forearm: per F-curve of the active action (the hand bones' own channels
     left out: the simulation does not read them) its keys (``curves``: else none), and one hash
     of the rest (NLA strips, drivers, constraints, the object's parent)."""
-    from .anim_compat import action_fcurves
+    from ..common.anim_compat import action_fcurves
 
     ad = obj.animation_data
     keys = {}

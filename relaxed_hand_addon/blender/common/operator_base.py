@@ -1,0 +1,66 @@
+"""What the add-on's operators share: the active armature, error sentences, modal progress."""
+
+import bpy
+from bpy.props import IntProperty
+
+from ...core.errors import RelaxedHandError
+
+
+def armature(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+def sentence(exc, doing):
+    """What the user reads for an error: our own sentence, or one naming an unexpected failure
+    (never a traceback)."""
+    if isinstance(exc, RelaxedHandError):
+        return str(exc)
+    return f"The {doing} failed: {exc or type(exc).__name__}."
+
+
+def editable(obj):
+    return obj is not None and (obj.library is None or obj.override_library is not None)
+
+
+class ModalProgress:
+    """Status-bar progress and an Esc hint around a timer-driven modal operator."""
+
+    def _begin(self, context, doing, interval):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(interval, window=context.window)
+        wm.modal_handler_add(self)
+        context.workspace.status_text_set(f"Relaxed Hand: {doing}... (Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+
+class OneHandOperator:
+    """An operator on one hand (``hand_index``) of the active, editable armature."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    hand_index: IntProperty(default=0)
+
+    @classmethod
+    def poll(cls, context):
+        obj = armature(context)
+        return obj is not None and editable(obj) and len(obj.relaxed_hand.hands) > 0
+
+    def execute(self, context):
+        hands = armature(context).relaxed_hand.hands
+        if not 0 <= self.hand_index < len(hands):
+            self.report({"ERROR"}, f"There is no hand number {self.hand_index}.")
+            return {"CANCELLED"}
+        self.apply(hands[self.hand_index])
+        return {"FINISHED"}
+
+
+
+__all__ = ["ModalProgress", "OneHandOperator", "armature", "editable", "sentence"]
