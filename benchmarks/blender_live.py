@@ -113,7 +113,7 @@ def dynamic_live_benchmarks(obj, scene, playback, frames, repeats):
     offs, ons, cached = [dynamic(False)], [], {}
     for _ in range(repeats):
         ons.append(dynamic(True))
-        caches = simulation_cache.caches_of(obj.name)
+        caches = simulation_cache.caches_of(obj)
         for c in caches.values():
             simulation_cache.collect(c)  # a run still simulating ahead at the last frame lands, then counts
         cached = {side: len(c.states) for side, c in caches.items()}
@@ -171,7 +171,7 @@ def _conventional_bake(scene, obj, hand, start, end):
     from relaxed_hand_addon.blender.common.handlers import frame_handlers_paused
     from relaxed_hand_addon import core
 
-    km, rig_hand, plan = built_hands.hand_state(obj, hand)
+    km, rig_hand, plan = built_hands.built_hand(obj, hand)
     with frame_handlers_paused():
         ad = obj.animation_data
         saved = ad.action
@@ -246,7 +246,7 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
             tracks, _ = done.value
             break
     read_120 = time.perf_counter() - t
-    km = built_hands.hand_state(obj, hand[0])[0]
+    km = built_hands.built_hand(obj, hand[0])[0]
     tr = tracks[0]
     t = time.perf_counter()
     old = core.simulate(km.hand, tr.times, tr.positions, matrix_to_quat(tr.rotations))

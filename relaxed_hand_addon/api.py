@@ -154,7 +154,7 @@ def stale_reason(obj, hand, grid_step=None):
     if not hand.model_id:
         return "not built yet"
     try:
-        km = built_hands.hand_state(obj, hand)[0]
+        km = built_hands.built_hand(obj, hand)[0]
     except RelaxedHandError as exc:
         return str(exc).rstrip(".")
     differ = building.settings_differ(hand, km.hand)
@@ -220,7 +220,7 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
             result.failed[hand.side] = str(exc)
             continue
         finally:
-            built_hands.clear(obj)  # a rebuilt hand gets a new key; drop decoded copies of the old one
+            built_hands.forget(obj)  # a rebuilt hand gets a new key; drop decoded copies of the old one
         if job.from_cache:
             result.from_cache.append(hand.side)
         else:
@@ -243,7 +243,7 @@ def hand_figures(obj, hand, build_seconds=None):
     is there only for a hand built in this run (None otherwise)."""
     from .blender.common import built_hands
 
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     tuned = km.hand
     rep = tuned.report
     return {
@@ -351,7 +351,7 @@ def live(armature, hands="both", on=True, mode=None):
             hand.live_mode = mode.upper()
         if hand.side in sides and bool(hand.enabled) != bool(on):
             if on:
-                built_hands.hand_state(obj, hand)  # a model that cannot be used says why here
+                built_hands.built_hand(obj, hand)  # a model that cannot be used says why here
             hand.enabled = bool(on)  # the property's update snapshots or restores the pose
             switched.append(hand.side)
     scene = bpy.context.scene

@@ -448,7 +448,7 @@ def run_info(args, log=print):
         for hand in obj.relaxed_hand.hands:
             if hand.model_id:
                 try:
-                    km = built_hands.hand_state(obj, hand)[0]
+                    km = built_hands.built_hand(obj, hand)[0]
                     log(f"  stored model, {hand.side}: {hand.status}")
                     log(f"    passive model: {building.model_label(km.hand)}")
                 except Exception as exc:
@@ -471,7 +471,7 @@ def _demo_picture(scene, obj, original, physiological, out, log):
     left = next(h for h in obj.relaxed_hand.hands if h.side == "left")
     left.passive_model = "paper"
     building.build_now(obj, left)
-    built_hands.clear()
+    built_hands.forget()
     log(f"{obj.name} left: {left.status}")
     paper = baking.bake(scene, obj, [left], "kinematic")
     rows = [("rest", original), ("paper", bpy.data.actions[paper["action"]]), ("physiological", physiological)]

@@ -137,7 +137,7 @@ def test_a_dynamic_bake_of_both_hands_equals_each_hand_baked_alone(built_file):
     for hand in list(obj.relaxed_hand.hands):
         baking.restore_original(obj)
         baking.bake(sc, obj, hands=[hand], mode="dynamic", frames=(1, 90))
-        bones = {n for n, _ in built_hands.hand_state(obj, hand)[2].mapped}
+        bones = {n for n, _ in built_hands.built_hand(obj, hand)[2].mapped}
         alone = {k: v for k, v in keys_of(object_fcurves(obj)).items()
                  if k[0].split('"')[1] in bones}
         assert len(alone) == 16 * 4 and all(both[k] == v for k, v in alone.items())
@@ -355,7 +355,7 @@ def test_dynamic_bake_settles_after_the_arm_stops(built_file):
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     hand = [h for h in obj.relaxed_hand.hands if h.side == "right"][0]
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     assign_action(obj, bpy.data.actions.new("raise and hold"))
     stop = 7
     end = stop + int(2 * fps)

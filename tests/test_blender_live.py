@@ -56,7 +56,7 @@ def hand_of(obj, side):
 
 def relaxed_angles(obj, side, inclination, rotation):
     _, hand = hand_of(obj, side)
-    rig_hand = built_hands.hand_state(obj, hand)[1]
+    rig_hand = built_hands.built_hand(obj, hand)[1]
     pose_forearm(obj, rig_hand, inclination, rotation)
     hand.enabled = True
     bpy.context.scene.frame_set(bpy.context.scene.frame_current)
@@ -126,7 +126,7 @@ def test_renamed_rolled_scaled_rig_gives_the_same_angles(scene):
 def test_influence_and_toggle_keep_the_animators_pose(scene):
     _, hand = hand_of(scene, "right")
     hand.enabled = False
-    rig_hand = built_hands.hand_state(scene, hand)[1]
+    rig_hand = built_hands.built_hand(scene, hand)[1]
     pose_forearm(scene, rig_hand, 0.0, 0.0)
     pb = scene.pose.bones["f_index.02.R"]
     pb.rotation_mode = "QUATERNION"
@@ -168,7 +168,7 @@ def test_live_pose_is_the_same_in_every_rotation_mode(scene):
             else:
                 pb.rotation_euler = (0.0, 0.0, 0.0)
         bpy.context.scene.frame_set(bpy.context.scene.frame_current)
-        mixed = measured_angles(scene, built_hands.hand_state(scene, hand)[1])
+        mixed = measured_angles(scene, built_hands.built_hand(scene, hand)[1])
         assert np.degrees(np.abs(mixed - quaternion)).max() < 0.01
         assert tuple(scene.pose.bones["f_index.02.R"].rotation_euler) != (0.0, 0.0, 0.0)
     finally:
@@ -191,7 +191,7 @@ def _evaluated_pose_and_mesh(obj, names):
 
 def test_live_pose_reaches_the_deformed_mesh_in_the_same_frame(scene):
     _, hand = hand_of(scene, "right")
-    rig_hand = built_hands.hand_state(scene, hand)[1]
+    rig_hand = built_hands.built_hand(scene, hand)[1]
     names = rig_hand.mapping.bones()
     pose_forearm(scene, rig_hand, 0.0, 0.0)
     hand.enabled = True
@@ -216,14 +216,14 @@ def test_live_pose_reaches_the_deformed_mesh_in_the_same_frame(scene):
 
 def test_orientation_read_through_the_depsgraph(scene):
     _, hand = hand_of(scene, "right")
-    rig_hand = built_hands.hand_state(scene, hand)[1]
+    rig_hand = built_hands.built_hand(scene, hand)[1]
     pose_forearm(scene, rig_hand, 0.25, -1.0, heading=0.7)
     ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
     inc, rot = armature.forearm_orientation(ev, rig_hand)
     assert inc == pytest.approx(0.25, abs=1e-5) and rot == pytest.approx(-1.0, abs=1e-5)
     # The live handler's mathutils path reads the same angles (in single precision, as
     # mathutils computes); at the poles, where rotation means nothing, the same pose.
-    km, _, plan = built_hands.hand_state(scene, hand)
+    km, _, plan = built_hands.built_hand(scene, hand)
     for pose in ((0.25, -1.0, 0.7), (1.2, 3.1, 2.0), (-0.5 * math.pi, 0.3, 0.0), (0.5 * math.pi, 2.0, -1.0)):
         pose_forearm(scene, rig_hand, *pose)
         ev = scene.evaluated_get(bpy.context.evaluated_depsgraph_get())
@@ -316,7 +316,7 @@ def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["metarig"]
     _, hand = hand_of(obj, "left")
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     assert km.step_deg == 10.0
     # Lengthen a finger bone: the stored model no longer fits and says why.
     activate(obj)
@@ -324,7 +324,7 @@ def test_model_survives_save_and_reload_and_flags_a_changed_rig(tmp_path):
     eb = obj.data.edit_bones["f_index.02.L"]
     eb.tail = eb.head + (eb.tail - eb.head) * 1.3
     bpy.ops.object.mode_set(mode="OBJECT")
-    built_hands.clear()
+    built_hands.forget()
     hand.enabled = True
     bpy.context.scene.frame_set(5)
     assert "no longer fits" in hand.last_error and "f_index.02.L" in hand.last_error
@@ -348,13 +348,13 @@ def test_operators_report_errors_not_tracebacks(tmp_path):
 
 
 def _sample_plan(tmp_path):
-    """The sample rig's right hand: (object, tuned hand, PosePlan)."""
+    """The sample rig's right hand: (object, tuned hand, HandPoser)."""
     register_addon()
     obj = open_sample(tmp_path)
     mapping = [m for m in armature.find_hands(obj) if m.side == "right"][0]
     rig_hand = armature.measure_hand(obj, mapping)
     tuned = core.tune(rig_hand.geometry, fit_damping=False, passive="paper")
-    return obj, tuned, armature.PosePlan(obj, rig_hand, tuned.tree)
+    return obj, tuned, armature.HandPoser(obj, rig_hand, tuned.tree)
 
 
 def test_pose_plan_kinematics_match_the_core_tree(tmp_path):
@@ -408,7 +408,7 @@ out = {{"bones": [hand.bone_forearm, hand.bone_hand, hand.bone_index_2], "ik_war
 for pb in rig.pose.bones:
     if "IK_FK" in pb.keys():
         pb["IK_FK"] = 1.0
-rig_hand = built_hands.hand_state(rig, hand)[1]
+rig_hand = built_hands.built_hand(rig, hand)[1]
 pose_forearm(rig, rig_hand, -math.pi / 2, 0.0)
 hand.enabled = True
 bpy.context.scene.frame_set(1)

@@ -181,7 +181,7 @@ def test_clear_cache_operator_and_mode_switch(built_file):
     hand.live_mode = "KINEMATIC"
     assert simulation_cache.existing(obj, hand) is None
     scene.frame_set(12)
-    km = live.hand_state(obj, hand)[0]
+    km = live.built_hand(obj, hand)[0]
     assert km is not None and simulation_cache.existing(obj, hand) is None  # the lookup, no simulation
 
 
@@ -268,7 +268,7 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     from relaxed_hand_addon import core
 
     obj, scene, hand = dynamic_scene(built_file)
-    km = live.hand_state(obj, hand)[0]
+    km = live.built_hand(obj, hand)[0]
     cache = simulation_cache.cache_for(obj, hand, km, 24.0)
     cache.invalidate_from(-10**9)
     p = np.zeros(3)
@@ -398,3 +398,38 @@ def test_the_two_hands_start_their_runs_ahead_on_different_frames(built_file):
     assert not set(later["left"]) & set(later["right"]), started
     margins = {h.side: simulation_cache.existing(obj, h).ahead_margin for h in obj.relaxed_hand.hands}
     assert margins["left"] - margins["right"] == simulation_cache.AHEAD_STAGGER["left"] > 0
+
+
+def test_renaming_the_armature_mid_playback_changes_no_pose(built_file):
+    """The session's caches are keyed by the armature itself (its session_uid), not its name:
+    renamed while its dynamic hand plays, the simulation goes on as if nothing happened."""
+    def play(rename_at=None):
+        obj, scene, hand = dynamic_scene(built_file)
+        shown = {}
+        for f in range(scene.frame_start, 130):
+            if f == rename_at:
+                obj.name = "renamed rig"
+            scene.frame_set(f)
+            shown[f] = hand_pose(obj, hand)
+        cache = simulation_cache.existing(obj, hand)
+        return shown, cache.ranges(), cache.note
+
+    plain, plain_ranges, _ = play()
+    renamed, renamed_ranges, note = play(rename_at=80)  # past NEAR_FRAMES: a new cache would restart
+    # One run from the first frame each time (runs ahead may have reached past the last frame shown).
+    assert all(len(r) == 1 and r[0][0] == 1 and r[0][1] >= 129 for r in (plain_ranges, renamed_ranges))
+    assert "Started at frame" not in note and "changed" not in note
+    assert max(angle_deg(plain[f], renamed[f]) for f in plain) < 1e-6
+
+
+def test_loading_a_file_clears_the_session_registry(built_file):
+    from relaxed_hand_addon.blender.session import SESSION
+
+    obj, scene, hand = dynamic_scene(built_file)
+    for f in range(1, 30):
+        scene.frame_set(f)
+    assert SESSION.models and SESSION.built and SESSION.simulations and SESSION.prepared
+    cache = simulation_cache.existing(obj, hand)
+    bpy.ops.wm.open_mainfile(filepath=built_file)  # load_post clears it all, runs ahead joined
+    assert cache.ahead is None or not cache.ahead.thread.is_alive()
+    assert not (SESSION.models or SESSION.built or SESSION.simulations or SESSION.prepared or SESSION.snapshots)

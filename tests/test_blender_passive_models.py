@@ -32,7 +32,7 @@ def hand_of(obj, side):
 def test_hands_build_physiological_by_default_and_the_paper_on_request(built_file):
     obj = reopen(built_file)
     right, left = hand_of(obj, "right"), hand_of(obj, "left")
-    km = built_hands.hand_state(obj, right)[0]
+    km = built_hands.built_hand(obj, right)[0]
     assert right.passive_model == "physiological" and right.tenodesis
     assert km.hand.passive == "physiological" and km.hand.tenodesis
     assert "physiological, tenodesis" in right.status
@@ -40,11 +40,11 @@ def test_hands_build_physiological_by_default_and_the_paper_on_request(built_fil
     left.tenodesis = False
     activate(obj)
     assert bpy.ops.relaxed_hand.build(hand_index=[h.side for h in obj.relaxed_hand.hands].index("left")) == {"FINISHED"}
-    km_left = built_hands.hand_state(obj, left)[0]
+    km_left = built_hands.built_hand(obj, left)[0]
     assert km_left.hand.passive == "paper" and "paper 2006" in left.status
     # Table 2 holds in both: the hanging fingers at their observed angles.
     for hand in (right, left):
-        rig_hand = built_hands.hand_state(obj, hand)[1]
+        rig_hand = built_hands.built_hand(obj, hand)[1]
         pose_forearm(obj, rig_hand, -math.pi / 2, 0.0)
         hand.enabled = True
         bpy.context.scene.frame_set(1)
@@ -81,15 +81,15 @@ def test_models_stored_before_the_physiological_model_and_its_cubic_springs_stil
     old = core.load_model(str(ROOT / "samples" / "paper_right_format2.rhand"))
     data = model_store.encode(old)
     hand.model_data = data
-    built_hands.clear()
-    km = built_hands.hand_state(obj, hand)[0]
+    built_hands.forget()
+    km = built_hands.built_hand(obj, hand)[0]
     assert km.hand.passive == "paper"
     assert "paper 2006" in building.model_label(km.hand)
     # and a physiological one from before the cubic springs keeps its staircase and says so
     old = core.load_model(str(ROOT / "samples" / "physiological_staircase_right_format3.rhand"))
     hand.model_data = model_store.encode(old)
-    built_hands.clear()
-    km = built_hands.hand_state(obj, hand)[0]
+    built_hands.forget()
+    km = built_hands.built_hand(obj, hand)[0]
     assert km.hand.spring_law == "staircase"
     assert "staircase springs (rebuild for the cubic ones)" in building.model_label(km.hand)
 
@@ -101,7 +101,7 @@ def test_models_stored_as_base64_text_by_earlier_versions_still_load_and_a_rebui
     hand = hand_of(obj, "right")
     raw = hand.model_data
     assert isinstance(raw, bytes) and hand.model_text[model_store.MODEL_PROPERTY] == raw
-    expected = built_hands.hand_state(obj, hand)[0]
+    expected = built_hands.built_hand(obj, hand)[0]
     # The text as earlier versions wrote it: base64 in lines of 4096 characters, no property.
     text = base64.b64encode(raw).decode()
     legacy = bpy.data.texts.new(model_store.TEXT_PREFIX + "legacy")
@@ -110,9 +110,9 @@ def test_models_stored_as_base64_text_by_earlier_versions_still_load_and_a_rebui
     old_key = hashlib.sha1(text.encode()).hexdigest()
     hand.model_data = b""
     hand.model_text, hand.model_id = legacy, old_key
-    built_hands.clear()
+    built_hands.forget()
     assert hand.model_data == raw
-    km = built_hands.hand_state(obj, hand)[0]
+    km = built_hands.built_hand(obj, hand)[0]
     inc, rot = np.radians([-60.0, 10.0, 45.0]), np.radians([0.0, 90.0, -150.0])
     assert np.array_equal(km.lookup_many(inc, rot), expected.lookup_many(inc, rot))
     # Storing the model again replaces the text by the binary form and removes the old one.
@@ -188,7 +188,7 @@ def test_a_cut_in_the_animation_restarts_the_dynamic_hand(built_file, tmp_path):
     from the relaxed pose there, says so, and keeps every joint inside its range."""
     obj = reopen(built_file)
     hand = hand_of(obj, "left")
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     obj.animation_data.action = bpy.data.actions.new("cut")
     pb = obj.pose.bones[rig_hand.mapping.forearm]
     pb.rotation_mode = "QUATERNION"

@@ -87,7 +87,7 @@ def test_prepared_frames_are_the_frames_the_handler_alone_gives(built_file, mode
 def test_a_finger_keyed_by_a_script_between_frames_is_posed_as_the_handler_poses_it(built_file, monkeypatch):
     obj = reopen(built_file)
     hand = hand_of(obj, "right")
-    finger = built_hands.hand_state(obj, hand)[2].mapped[5][0]
+    finger = built_hands.built_hand(obj, hand)[2].mapped[5][0]
 
     def key_finger(f):
         if f == 30:

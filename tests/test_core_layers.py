@@ -200,3 +200,45 @@ def test_batch_and_progress_import_no_blender():
         "assert not [m for m in sys.modules if m.split('.')[0] in ('bpy', 'mathutils')]\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+# The Blender package's module-level mutable state: the session registry and registration's own.
+MUTABLE_ALLOWED = {("relaxed_hand_addon.blender.session", "SESSION"), ("relaxed_hand_addon.blender", "_CLI")}
+_MUTABLE_CALLS = {"dict", "list", "set", "defaultdict", "OrderedDict", "count", "Session", "WeakKeyDictionary",
+                  "WeakValueDictionary", "deque"}
+
+
+def module_level_mutables(package):
+    """(module, name) of every module-level assignment of a mutable container (a list, dict or
+    set display or comprehension, or a call that makes one) in ``package``; ``__all__`` aside."""
+    root = package.parent
+    out = set()
+    for path in package.rglob("*.py"):
+        module = ".".join(path.relative_to(root).with_suffix("").parts)
+        module = module[: -len(".__init__")] if module.endswith(".__init__") else module
+        for node in ast.parse(path.read_text()).body:
+            if not isinstance(node, (ast.Assign, ast.AnnAssign)) or node.value is None:
+                continue
+            value = node.value
+            mutable = isinstance(value, (ast.List, ast.Dict, ast.Set, ast.ListComp, ast.DictComp, ast.SetComp))
+            if isinstance(value, ast.Call):
+                fn = value.func
+                mutable = (fn.id if isinstance(fn, ast.Name) else getattr(fn, "attr", "")) in _MUTABLE_CALLS
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                if mutable and isinstance(t, ast.Name) and t.id != "__all__":
+                    out.add((module, t.id))
+    return out
+
+
+def test_the_blender_package_keeps_state_only_in_the_registry_and_registration():
+    found = {(f"{PACKAGE.name}.{m}", n) for m, n in module_level_mutables(PACKAGE / "blender")}
+    assert found == MUTABLE_ALLOWED, sorted(found ^ MUTABLE_ALLOWED)
+
+
+def test_the_mutable_state_check_catches_module_caches(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("_CLI = []\n__all__ = ['x']\n")
+    (pkg / "cache.py").write_text("import itertools\n_HANDS = {}\n_N = itertools.count()\nLIMIT = 3\nNAMES = ('a',)\n")
+    assert module_level_mutables(pkg) == {("pkg", "_CLI"), ("pkg.cache", "_HANDS"), ("pkg.cache", "_N")}

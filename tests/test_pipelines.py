@@ -390,13 +390,13 @@ def test_model_cache_builds_a_hand_once_for_many_shots(built_file, tmp_path):
     first = api.build(obj, hands="right", force=True, model_cache=str(cache))
     assert list(first.built) == ["right"] and first.from_cache == [] and len(list(cache.glob("*.rhand"))) == 1
     model_id = hand_of(obj, "right").model_id
-    km = built_hands.hand_state(obj, hand_of(obj, "right"))[0]
+    km = built_hands.built_hand(obj, hand_of(obj, "right"))[0]
     # Another shot of the same character: loaded, not built, and the same model.
     obj = reopen(built_file)
     again = api.build(obj, hands="right", force=True, model_cache=str(cache))
     assert again.built == {} and again.from_cache == ["right"] and again.hands["right"]["from_cache"]
     assert "from the model cache (built in" in hand_of(obj, "right").status
-    loaded = built_hands.hand_state(obj, hand_of(obj, "right"))[0]
+    loaded = built_hands.built_hand(obj, hand_of(obj, "right"))[0]
     assert (loaded.angles == km.angles).all() and loaded.hand.damping_factors == km.hand.damping_factors
     assert hand_of(obj, "right").model_id == model_id  # the same bytes stored in the file
     # Other settings are another model: built, and added.

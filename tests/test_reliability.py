@@ -47,7 +47,7 @@ def one_line_error(argv, capsys):
 
 
 def mapped_pose(obj, side):
-    rig_hand = built_hands.hand_state(obj, hand_of(obj, side))[1]
+    rig_hand = built_hands.built_hand(obj, hand_of(obj, side))[1]
     return {n: tuple(armature.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
 
 
@@ -213,7 +213,7 @@ def test_extreme_stiffness_scales_are_clamped_and_never_give_nan(built_file, val
     hand.stiffness_wrist = hand.stiffness_thumb = hand.stiffness_fingers = value
     assert hand.stiffness_wrist == pytest.approx(stored)
     assert bpy.ops.relaxed_hand.build(hand_index=list(obj.relaxed_hand.hands).index(hand)) == {"FINISHED"}
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     rng = np.random.default_rng(3)
     q = km.lookup_many(np.arcsin(rng.uniform(-1, 1, 500)), rng.uniform(-math.pi, math.pi, 500))
     lo, hi = np.asarray(km.hand.ranges).T
@@ -311,10 +311,10 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
     edit, message = STORED[case]
     edit(hand)
     try:
-        hand.model_id = model_store._key(hand.model_data)
+        hand.model_id = model_store.blob_key(hand.model_data)
     except core.ModelFileError:  # not even readable as bytes: any key marks the hand built
         hand.model_id = "0" * 40
-    built_hands.clear()
+    built_hands.forget()
     hand.enabled = True
     assert re_search(message, hand.last_error), hand.last_error
     scene.frame_set(80)
@@ -346,7 +346,7 @@ def test_model_of_another_rig_is_flagged_not_used(built_file):
     bpy.ops.object.mode_set(mode="OBJECT")
     ohand = hand_of(other, "right")
     ohand.model_data, ohand.model_id, ohand.model_fingerprint = hand.model_data, hand.model_id, hand.model_fingerprint
-    built_hands.clear()
+    built_hands.forget()
     keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones}
     ohand.enabled = True
     bpy.context.scene.frame_set(10)
@@ -392,7 +392,7 @@ def test_linked_refused_override_works_append_keeps_the_model(built_file):
     appended = _from_library(built_file, link=False)
     assert appended.library is None and all(h.model_data for h in appended.relaxed_hand.hands)
     for h in appended.relaxed_hand.hands:
-        km = built_hands.hand_state(appended, h)[0]
+        km = built_hands.built_hand(appended, h)[0]
         assert km.step_deg == float(GRID)
 
 
@@ -459,8 +459,8 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     actions = set(bpy.data.actions.keys())
     before = file_state()
     if where == "evaluating the scene":
-        interrupt = _Interrupt(armature.PosePlan.forearm_frame, 50, KeyboardInterrupt())
-        monkeypatch.setattr(armature.PosePlan, "forearm_frame", lambda self, ev: interrupt(self, ev))
+        interrupt = _Interrupt(armature.HandPoser.forearm_frame, 50, KeyboardInterrupt())
+        monkeypatch.setattr(armature.HandPoser, "forearm_frame", lambda self, ev: interrupt(self, ev))
         bpy.app.handlers.frame_change_post.append(_other_script)
     elif where == "reading the F-curves":
         monkeypatch.setattr(scene_reading.DirectPose, "read",
@@ -524,7 +524,7 @@ def test_undo_after_a_build_and_after_a_bake_restores_the_previous_state(built_f
         obj = bpy.data.objects["metarig"]
         assert [h.model_id for h in obj.relaxed_hand.hands] == ids
         assert file_state() == before
-    built_hands.clear()
+    built_hands.forget()
 
 
 # --- files -------------------------------------------------------------------------------------
@@ -593,15 +593,15 @@ def test_four_hands_two_characters_two_scenes_keep_their_own_models(built_file, 
     assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
     c_hands = list(c.relaxed_hand.hands)
     for h in c_hands:
-        built_hands.clear()
+        built_hands.forget()
         building.build_now(c, h)
     rigs = (obj, b, c)
     ids = {(r.name, h.side): h.model_id for r in rigs for h in r.relaxed_hand.hands}
     assert len(set(ids.values())) == 6
-    lengths = {r.name: built_hands.hand_state(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
+    lengths = {r.name: built_hands.built_hand(r, hand_of(r, "right"))[1].geometry.forearm_length for r in rigs}
     assert lengths["metarig.B"] > lengths["metarig"] > lengths["metarig.C"]
     # A model fits its own rig only.
-    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, built_hands.hand_state(b, hand_of(b, "right"))[1])[0]
+    assert not model_store.fits(hand_of(obj, "right").model_fingerprint, built_hands.built_hand(b, hand_of(b, "right"))[1])[0]
     for r in rigs:
         for h in r.relaxed_hand.hands:
             h.enabled = True
@@ -629,7 +629,7 @@ def _sphere(n):
 def test_lookup_over_2000_orientations_is_finite_and_inside_the_ranges(built_file):
     obj = reopen(built_file)
     for h in obj.relaxed_hand.hands:
-        km = built_hands.hand_state(obj, h)[0]
+        km = built_hands.built_hand(obj, h)[0]
         q = km.lookup_many(*_sphere(2000))
         lo, hi = np.asarray(km.hand.ranges).T
         assert np.all(np.isfinite(q))
@@ -692,7 +692,7 @@ def test_dynamic_bake_of_a_20_rad_s_swing_with_a_dead_stop(built_file):
     assert bpy.ops.relaxed_hand.bake(mode="dynamic", hands="right", use_scene_range=False, frame_start=1,
                                      frame_end=60) == {"FINISHED"}
     hand = hand_of(obj, "right")
-    km, rig_hand, _ = built_hands.hand_state(obj, hand)
+    km, rig_hand, _ = built_hands.built_hand(obj, hand)
     lo, hi = np.asarray(km.hand.ranges).T
     worst = 0.0
     for f in frames:

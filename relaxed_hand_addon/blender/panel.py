@@ -9,7 +9,7 @@ import bpy
 
 from .live import simulation_cache
 from .build.building import settings_differ
-from .common.built_hands import cached_state
+from .common.built_hands import cached
 from .properties import DOF_LABELS, MAPPING_FIELDS
 
 
@@ -67,7 +67,7 @@ class VIEW3D_PT_relaxed_hand(_Panel, bpy.types.Panel):
         col = row.column(align=True)
         col.operator("relaxed_hand.remove_hand", text="", icon="X").hand_index = index
         layout.label(text=hand.status)
-        state = cached_state(obj, hand)
+        state = cached(obj, hand)
         if state is not None:
             differ = settings_differ(hand, state[0].hand)
             if differ:

@@ -19,7 +19,7 @@ from ..core.hand.dofs import default_rest_angles
 from ..rig.mapping import DIGITS, SEGMENTS
 from .live import handlers as live
 
-MAPPING_FIELDS = ["forearm", "hand"] + [f"{d}_{i + 1}" for d in DIGITS for i in range(SEGMENTS)]
+MAPPING_FIELDS = ("forearm", "hand", *(f"{d}_{i + 1}" for d in DIGITS for i in range(SEGMENTS)))
 
 
 def _toggle_update(self, context):
@@ -146,4 +146,4 @@ class RelaxedHandSettings(bpy.types.PropertyGroup):
 CLASSES = (RelaxedHandHand, RelaxedHandSettings)
 
 
-DOF_LABELS = [n.replace("_", " ") for n in DOF_NAMES]
+DOF_LABELS = tuple(n.replace("_", " ") for n in DOF_NAMES)

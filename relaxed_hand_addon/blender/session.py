@@ -8,9 +8,8 @@ not), and forgotten together by :meth:`Session.clear` on file load and unregiste
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Optional, Protocol
+from typing import Optional, Protocol
 
 HandKey = tuple  # (armature's session_uid, side)
 
@@ -36,7 +35,7 @@ class Session:
 
     models: dict = field(default_factory=dict)  # sha1 of a stored model's bytes -> KinematicModel
     built: dict = field(default_factory=dict)  # (HandKey, model_id) -> BuiltHand
-    simulations: dict = field(default_factory=dict)  # HandKey -> the live mode's simulation cache
+    simulations: dict = field(default_factory=dict)  # HandKey -> the live mode's simulation cache (Closable)
     prepared: dict = field(default_factory=dict)  # HandKey -> the live mode's prepared poses
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
 

@@ -10,16 +10,14 @@ the baked hands.
 """
 
 import time
-from dataclasses import dataclass, field
-
 import bpy
 import numpy as np
 from mathutils import Quaternion
 
 from ..common import armature
-from ..common import built_hands, scene_reading
+from ..common import scene_reading
+from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
-from ... import core
 from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
 from ...core.errors import RelaxedHandError
 from ...core.steps import rescaled, run_to_end, together
@@ -40,21 +38,16 @@ def frame_range(scene, frames=None):
 
 
 def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
-    """The live dynamic preview's cached DOF angles for the bake's frames, when the cache is
-    complete (every frame, one run from ``start``) and valid (each frame simulated with the
-    forearm pose read now; no pre-roll or cut asked, which the preview does not make); else
-    None.  Then the keys are exactly what the preview showed, without simulating again."""
-    from ..live import simulation_cache
-
-    cache = simulation_cache.existing(obj, hand)
-    if cache is not None:
-        simulation_cache.collect(cache)  # frames being simulated ahead count once done
-    if cache is None or preroll > 0 or cut_frames or not cache.complete(start, end):
+    """The live dynamic preview's DOF angles for the bake's frames, when its simulation cache is
+    complete and valid for them (see the cache's ``keyed_angles``; no pre-roll or cut asked,
+    which the preview does not make); else None.  Then the keys are exactly what the preview
+    showed, without simulating again.  The cache is reached through the session registry, so
+    the bake needs nothing of the live mode but that one method."""
+    cache = SESSION.simulations.get(hand_key(obj, hand.side))
+    if cache is None or preroll > 0 or cut_frames:
         return None
-    P, R = track.positions, track.rotations
-    if not all(cache.matches(int(f), P[k], R[k]) for k, f in enumerate(track.key_frames)):
-        return None
-    return np.array([cache.states[int(f)].q for f in track.key_frames])
+    key = track.key_track()
+    return cache.keyed_angles(hand.model_id, start, end, key.frames, key.positions, key.rotations)
 
 
 def plan_track(track, fps, mode):

@@ -106,7 +106,7 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
             return {"CANCELLED"}
         finally:
             wm.progress_end()
-        built_hands.clear(obj)
+        built_hands.forget(obj)
         self.report({"INFO"}, "; ".join(h.status for h, _ in jobs))
         return {"FINISHED"}
 
@@ -165,7 +165,7 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
         for side, job in self._jobs:
             if side in by_side:
                 building.store(obj, by_side[side], job)
-        built_hands.clear(obj)
+        built_hands.forget(obj)
         self.report({"INFO"}, "; ".join(by_side[s].status for s, _ in self._jobs if s in by_side))
         return {"FINISHED"}
 
@@ -193,7 +193,7 @@ class RELAXEDHAND_OT_clear(OneHandOperator, bpy.types.Operator):
         hand.model_data = b""  # removes its text and clears model_id
         hand.model_fingerprint = ""
         hand.status = "Not built"
-        built_hands.clear()
+        built_hands.forget()
 
 
 class RELAXEDHAND_OT_remove_hand(OneHandOperator, bpy.types.Operator):
@@ -211,7 +211,7 @@ class RELAXEDHAND_OT_remove_hand(OneHandOperator, bpy.types.Operator):
         index = next(i for i, h in enumerate(settings.hands) if h == hand)
         settings.hands.remove(index)
         settings.active = min(settings.active, max(len(settings.hands) - 1, 0))
-        built_hands.clear()
+        built_hands.forget()
 
 
 CLASSES = (RELAXEDHAND_OT_detect, RELAXEDHAND_OT_build, RELAXEDHAND_OT_reset_rest, RELAXEDHAND_OT_clear,

@@ -121,7 +121,7 @@ def forearm_orientation(obj_eval, rig_hand):
 
 @dataclass(frozen=True)
 class StackedCapture:
-    """What :meth:`PosePlan.capture` gives, for T frames at once as numpy: {bone: (T,3,3)}
+    """What :meth:`HandPoser.capture` gives, for T frames at once as numpy: {bone: (T,3,3)}
     evaluated rotations and bases (a bake that read the bones straight from the F-curves)."""
 
     ev: dict
@@ -132,7 +132,7 @@ class StackedCapture:
         return self.frames
 
 
-class PosePlan:
+class HandPoser:
     """What posing one hand needs, read once from the rig's rest data.
 
     Per frame only the forearm's posed rotation and the model's segment

@@ -20,8 +20,8 @@ import json
 
 from ... import core
 from ...core.errors import ModelFileError
+from ..session import MAX_MODELS, SESSION
 
-_CACHE = {}  # sha1 of the blob -> KinematicModel
 
 
 TEXT_PREFIX = ".relaxed_hand "  # the leading dot keeps it out of most ID menus
@@ -55,7 +55,7 @@ def write_blob(hand, blob):
     import bpy
 
     old = hand.model_text
-    key = _key(blob) if blob else ""
+    key = blob_key(blob) if blob else ""
     if old is not None and key and hand.model_id == key and old.get(MODEL_PROPERTY) == blob:
         return  # the same model, stored intact
     if blob:
@@ -77,7 +77,7 @@ def encode(km):
     return km.to_bytes()
 
 
-def _key(blob):
+def blob_key(blob):
     return hashlib.sha1(blob).hexdigest()
 
 
@@ -90,15 +90,15 @@ def decode(blob, key=None):
     """
     if not blob:
         raise ModelFileError("This hand has no model yet; build it first.")
-    km = _CACHE.get(key) if key else None
+    km = SESSION.models.get(key) if key else None
     if km is None:
-        key = _key(blob)
-        km = _CACHE.get(key)
+        key = blob_key(blob)
+        km = SESSION.models.get(key)
     if km is None:
         km = core.model_from_bytes(blob, source="The stored model")
-        if len(_CACHE) > 16:
-            _CACHE.clear()
-        _CACHE[key] = km
+        if len(SESSION.models) > MAX_MODELS:
+            SESSION.models.clear()
+        SESSION.models[key] = km
     return km
 
 
@@ -111,12 +111,6 @@ def prime(blob, key):
     km.hand.tree  # noqa: B018 - built on first use
     km.hand.compiled("free")
     return km
-
-
-def clear_cache(keep=()):
-    """Forget the decoded models but those of the keys in ``keep``."""
-    for key in [k for k in _CACHE if k not in keep]:
-        del _CACHE[key]
 
 
 def fingerprint(rig_hand):

@@ -1,6 +1,5 @@
 """What the add-on's operators share: the active armature, error sentences, modal progress."""
 
-import bpy
 from bpy.props import IntProperty
 
 from ...core.errors import RelaxedHandError

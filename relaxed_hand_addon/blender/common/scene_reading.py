@@ -181,7 +181,7 @@ def flat(m):
 
 def capture_agrees(plan, captured, stacked, row):
     """Whether an F-curve reading's bones (a StackedCapture, at ``row``) are what ``captured``
-    (:meth:`.armature.PosePlan.capture` of the evaluated frame) holds, as a bake's reading must
+    (:meth:`.armature.HandPoser.capture` of the evaluated frame) holds, as a bake's reading must
     be: what the pose is computed from, not the hand's own bones (just written, maybe not yet
     evaluated)."""
     mapped = {name for name, _ in plan.mapped}
@@ -195,7 +195,7 @@ def capture_agrees(plan, captured, stacked, row):
 
 
 def forearm_pose(scene, obj_eval, plan):
-    """:meth:`.armature.PosePlan.forearm_pose` in the scene's units."""
+    """:meth:`.armature.HandPoser.forearm_pose` in the scene's units."""
     return plan.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
 
 
@@ -221,7 +221,7 @@ def direct_reader(scene, obj, plan, at, captured=None):
     """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
     the module doc), or None where that does not apply or disagrees with ``at`` = (frame,
     position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
-    evaluation).  With ``captured`` (what :meth:`.armature.PosePlan.capture` gives at the current
+    evaluation).  With ``captured`` (what :meth:`.armature.HandPoser.capture` gives at the current
     frame), it reads the bones a pose depends on too, and ``read.last()`` gives the last call's
     (frames, forearm rotations (T,3,3), StackedCapture), or None where the reading of those bones
     disagrees with ``captured`` (then nothing is prepared from it, see :mod:`..live.prepared_poses`)."""
@@ -348,7 +348,7 @@ def read_tracks_steps(scene, obj, hands, start, end):
     tracks = []
     states = []
     for hand in hands:
-        km, rig_hand, plan = built_hands.hand_state(obj, hand)
+        km, rig_hand, plan = built_hands.built_hand(obj, hand)
         states.append((hand, km, rig_hand, plan))
         tracks.append(SceneTrack(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
                             np.empty((len(frames), 3, 3))))

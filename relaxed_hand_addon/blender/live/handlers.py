@@ -18,11 +18,11 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from ..common import armature
-from ..common import built_hands
 from . import prepared_poses
+from ..session import SESSION, snapshot_of
 from ..common import scene_reading
 from . import simulation_cache
-from ..common.built_hands import hand_state
+from ..common.built_hands import built_hand
 from ..common.hand_props import mapping_from_props
 from ..common.anim_compat import (
     action_fcurves,
@@ -31,15 +31,6 @@ from ..common.anim_compat import (
     keyed_rotation_bones,
     object_fcurves,
 )
-
-@functools.lru_cache(maxsize=16)
-def _snapshot_of(text):
-    """The animator's pose stored at toggle-on, parsed once per distinct snapshot (read-only)."""
-    try:
-        return json.loads(text) if text else {}
-    except ValueError:
-        return {}
-
 
 def snapshot(obj, hand, rig_hand):
     data = {name: list(armature.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
@@ -65,10 +56,10 @@ def restore(obj, hand):
 
 def on_toggle(hand, context):
     obj = hand.id_data
-    prepared_poses.clear(obj.name, hand.side)
+    prepared_poses.clear(obj, hand.side)
     if hand.enabled:
         try:
-            _, rig_hand, _ = hand_state(obj, hand)
+            _, rig_hand, _ = built_hand(obj, hand)
         except Exception as exc:  # a clear sentence in the panel, never a traceback
             hand.last_error = str(exc)
             return
@@ -93,8 +84,8 @@ def _influence(obj, index, hand, frame):
 
 def on_mode_change(hand, context):
     obj = hand.id_data
-    simulation_cache.clear(obj.name, hand.side)
-    prepared_poses.clear(obj.name, hand.side)
+    simulation_cache.clear(obj, hand.side)
+    prepared_poses.clear(obj, hand.side)
     if hand.enabled and context.scene:
         apply_scene(context.scene, context.evaluated_depsgraph_get())
 
@@ -272,7 +263,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
 def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=None, can_read=False):
     """Pose one hand for the current frame.  ``keyed()``: the names of the bones whose
     rotation the active action keys (asked only when the animator's pose is blended in)."""
-    km, rig_hand, plan = hand_state(obj, hand)
+    km, rig_hand, plan = built_hand(obj, hand)
     rendering = depsgraph is not None and getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
     state = None
     if hand.live_mode == "DYNAMIC" and depsgraph is not None:
@@ -300,7 +291,7 @@ def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
         return
     # Only the animator's pose, blended in, can bring a NaN.
     keyed = keyed()
-    base = _snapshot_of(hand.snapshot)
+    base = snapshot_of(hand.snapshot)
     if hand.additive:
         neutral = plan.bases(obj, obj_eval, km.hand.set_points)
     bones = obj.pose.bones
@@ -449,7 +440,7 @@ def frame_change_pre(scene, _depsgraph=None):
             try:
                 prepared_poses.write_frame(obj, obj_eval, hand, frame, token)
             except Exception:  # never in the way of the frame: the post handler poses the hand
-                prepared_poses.clear(obj.name, hand.side)
+                prepared_poses.clear(obj, hand.side)
 
 
 def _hand_bones(obj):
@@ -462,7 +453,7 @@ def check_caches(scene, objects, full):
     may have changed (compare every F-curve); otherwise only the NLA, drivers, constraints and
     parent (cheap: the live hands' own pose writes update the armature every frame)."""
     for obj in objects:
-        caches = simulation_cache.caches_of(obj.name)
+        caches = simulation_cache.caches_of(obj)
         if not caches:
             continue
         fingerprint = simulation_cache.animation_fingerprint(obj, _hand_bones(obj), curves=full)
@@ -486,15 +477,15 @@ def check_caches(scene, objects, full):
 @persistent
 def depsgraph_update_post(scene, depsgraph):
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
-    cached = [o for o in armatures if simulation_cache.caches_of(o.name)]
-    prepared = [o for o in armatures if prepared_poses.has(o.name)]
+    cached = [o for o in armatures if simulation_cache.caches_of(o)]
+    prepared = [o for o in armatures if prepared_poses.has(o)]
     if not cached and not prepared:
         return
     ids = [u.id.original for u in depsgraph.updates]
     actions = {i for i in ids if isinstance(i, bpy.types.Action)}
     for o in prepared:
         if o.animation_data is not None and o.animation_data.action in actions:
-            prepared_poses.clear(o.name)  # keys edited: the frames prepared from them are stale
+            prepared_poses.clear(o)  # keys edited: the frames prepared from them are stale
     if not cached:
         return
     objects = {i for i in ids if isinstance(i, bpy.types.Object)}
@@ -519,7 +510,7 @@ def _animators_pose(scene):
         for hand in obj.relaxed_hand.hands:
             if not hand.enabled:
                 continue
-            base = _snapshot_of(hand.snapshot)
+            base = snapshot_of(hand.snapshot)
             names |= set(base)
             for name, q in base.items():
                 pb = obj.pose.bones.get(name)
@@ -552,9 +543,7 @@ def save_post(*_args):
 @persistent
 def load_post(*_args):
     """A file saved with live hands resumes them at once (its models are decoded again)."""
-    built_hands.clear()
-    simulation_cache.clear()
-    prepared_poses.clear()
+    SESSION.clear()
     scene = bpy.context.scene
     if scene is not None and any(True for _ in _live_armatures(scene)):
         apply_scene(scene, bpy.context.evaluated_depsgraph_get())

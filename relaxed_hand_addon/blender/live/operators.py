@@ -15,7 +15,7 @@ class RELAXEDHAND_OT_clear_cache(OneHandOperator, bpy.types.Operator):
     def apply(self, hand):
         from . import simulation_cache
 
-        simulation_cache.clear(hand.id_data.name, hand.side)
+        simulation_cache.clear(hand.id_data, hand.side)
         scene = bpy.context.scene
         if scene is not None and hand.enabled:
             scene.frame_set(scene.frame_current)

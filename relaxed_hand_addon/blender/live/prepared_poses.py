@@ -9,7 +9,7 @@ hands' Python (2.1 M); the copy alone is half of it, so writing before the evalu
 tagging there would save only the other half.  Where the armature's bones follow its action
 alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
-(:meth:`.armature.PosePlan.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
+(:meth:`.armature.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
 lookup (:func:`prepare`), a dynamic hand's by each run ahead for its own frames, in its thread
 once they are simulated (:func:`finisher`, kept by :func:`store` with the states they came
 from).  ``frame_change_pre`` writes the frame's prepared
@@ -26,11 +26,12 @@ all agree does the handler leave the pose as evaluated; otherwise it computes an
 pose as it does without preparation (a second evaluation: a changed rig costs time, never a
 wrong pose), forgets the hand's prepared frames and prepares none for COOLDOWN_FRAMES.
 Blended hands (influence under 1, additive) are never prepared.  The frames are plain data
-(no Blender pointers), per hand, emptied on file load, on unregister, when a hand is turned
+(no Blender pointers), per hand in the session registry, emptied on file load, on unregister, when a hand is turned
 off or changes mode or model, and when the armature or its action is edited.
 """
 
 import math
+from types import MappingProxyType
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ import numpy as np
 from ..common import armature
 from ..common import scene_reading
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
+from ..session import SESSION, hand_key
 
 # Frames prepared in one batch (one F-curve reader, one bases_many): about 3 ms a hand for
 # 48 frames on this project's test machine, a third of it fixed (making the reader, numpy's
@@ -47,7 +49,7 @@ BATCH_FRAMES = 96
 MARGIN_FRAMES = 24
 # The left hand prepares its batches this many frames sooner than the right, so that no frame
 # pays for both hands' batches.
-STAGGER = {"left": 12, "right": 0}
+STAGGER = MappingProxyType({"left": 12, "right": 0})
 # After a prepared frame failed its check, no preparation for this many frames.
 COOLDOWN_FRAMES = 48
 
@@ -79,36 +81,35 @@ class HandFrames:
     failed: int = 0  # prepared frames that failed their check
 
 
-_HANDS = {}  # (armature object name, side) -> HandFrames
 _MAX_FRAMES = 2400  # kept per hand (100 s at 24 fps, about 5 MB; past that the latest)
 
 
-def clear(obj_name=None, side=None):
+def clear(obj=None, side=None):
     """Forget the prepared frames of one hand, one armature, or all."""
-    for key in [k for k in _HANDS if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
-        del _HANDS[key]
+    SESSION.forget_prepared(None if obj is None else obj.session_uid, side)
 
 
-def has(obj_name):
+def has(obj):
     """Whether any hand of this armature has prepared frames."""
-    return any(k[0] == obj_name and e.frames for k, e in _HANDS.items())
+    uid = obj.session_uid
+    return any(k[0] == uid and e.frames for k, e in SESSION.prepared.items())
 
 
 def has_any():
     """Whether any hand has prepared frames."""
-    return any(e.frames for e in _HANDS.values())
+    return any(e.frames for e in SESSION.prepared.values())
 
 
 def state(obj, hand):
     """The hand's prepared frames (None when there are none): for tests and benchmarks."""
-    return _HANDS.get((obj.name, hand.side))
+    return SESSION.prepared.get(hand_key(obj, hand.side))
 
 
 def _entry(obj, hand):
     key = (hand.model_id, hand.live_mode)
-    entry = _HANDS.get((obj.name, hand.side))
+    entry = SESSION.prepared.get(hand_key(obj, hand.side))
     if entry is None or entry.key != key:
-        entry = _HANDS[(obj.name, hand.side)] = HandFrames(key)
+        entry = SESSION.prepared[hand_key(obj, hand.side)] = HandFrames(key)
     return entry
 
 
@@ -116,7 +117,7 @@ def write_frame(obj, obj_eval, hand, frame, token=None):
     """In ``frame_change_pre``: write the hand's prepared pose for ``frame`` (an integer frame)
     into ``obj`` and its evaluated copy ``obj_eval`` if it has one (and, dynamic, ``token`` is
     still the cached state it was made from)."""
-    entry = _HANDS.get((obj.name, hand.side))
+    entry = SESSION.prepared.get(hand_key(obj, hand.side))
     if entry is None:
         return
     entry.written = None
@@ -130,7 +131,7 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight):
     """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
     in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
     module doc); a failed check forgets the hand's prepared frames for a while."""
-    entry = _HANDS.get((obj.name, hand.side))
+    entry = SESSION.prepared.get(hand_key(obj, hand.side))
     if entry is None or entry.written is None:
         return False
     written_frame, written = entry.written

@@ -1,7 +1,7 @@
 """The live dynamic mode's simulation caches: per hand, the simulated state at every frame.
 
 Like Blender's own point caches held in memory: a frame already simulated shows at once, the
-cache is never saved in the .blend (a module dict, emptied on file load), and it is
+cache is never saved in the .blend (kept in the session registry, emptied on file load), and it is
 invalidated from the first frame that can differ when what drives the simulation changes (the
 armature's animation, its constraints and drivers, the hand's model).  Per frame it keeps the
 simulation's state, the forearm pose it was simulated with (a cached frame whose forearm now
@@ -10,14 +10,15 @@ at the scene's first frame, or restarts after a jump too far ahead to resimulate
 """
 
 import hashlib
-import itertools
 import math
 import threading
+from types import MappingProxyType
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ...core.physics.stepping import HandSimulator
+from ..session import SESSION, hand_key
 
 # A jump forward to a frame at most this far past the last simulated one resimulates the frames
 # in between (reading the scene at each where it must be evaluated: about 1.5 ms a frame, and
@@ -45,17 +46,14 @@ AHEAD_MARGIN = AHEAD_FRAMES // 2
 # of an armature plan their runs (read the F-curves, 10-15 ms a hand) on different frames and no
 # frame pays for both (measured paced at 24 fps: the worst frame after the start 34-40 ms with
 # both on one frame; see the README's *Measured figures*).
-AHEAD_STAGGER = {"left": AHEAD_FRAMES // 4, "right": 0}
+AHEAD_STAGGER = MappingProxyType({"left": AHEAD_FRAMES // 4, "right": 0})
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
 POSE_TOLERANCE_RAD = 1e-5
 
 
-_SERIALS = itertools.count()
-
-
 @dataclass
-class HandCache:
+class SimulationCache:
     """The simulated frames of one hand (one model, one frame rate)."""
 
     model_id: str
@@ -73,7 +71,27 @@ class HandCache:
     # before was collected), never the main thread's: made once, so a run sets up no MuJoCo data.
     ahead_sim: object = None
     ahead_margin: int = AHEAD_MARGIN  # a run ahead starts once fewer frames than this are left
-    serial: int = field(default_factory=lambda: next(_SERIALS))  # tells caches apart (ids recur)
+
+    def wait(self):
+        """Wait for the run ahead, if one is going."""
+        if self.ahead is not None:
+            self.ahead.thread.join()
+
+    def close(self):
+        """Stop using the cache: no run outlives it (file load, unregister, a new model)."""
+        self.wait()
+
+    def keyed_angles(self, model_id, start, end, frames, positions, rotations):
+        """(K, 23) DOF angles at the whole ``frames`` (K,) when this cache holds every frame of
+        ``start``..``end`` for the model ``model_id``, in one run from ``start``, each simulated
+        with the forearm pose given ((K, 3) positions, (K, 3, 3) rotations); else None.  What a
+        bake writes instead of simulating again: exactly what the preview showed."""
+        collect(self)  # frames being simulated ahead count once done
+        if model_id != self.model_id or not self.complete(start, end):
+            return None
+        if not all(self.matches(int(f), positions[k], rotations[k]) for k, f in enumerate(frames)):
+            return None
+        return np.array([self.states[int(f)].q for f in frames])
 
     def time(self, frame):
         return frame / self.fps
@@ -189,49 +207,36 @@ def collect(cache, wait=True, stored=None):
         stored(job.frames, states, job.outcome["finished"])
 
 
-_CACHES = {}  # (armature object name, side) -> HandCache
-
-
 def cache_for(obj, hand, km, fps):
     """The hand's cache (a new, empty one when the model or the frame rate changed)."""
-    key = (obj.name, hand.side)
-    cache = _CACHES.get(key)
+    key = hand_key(obj, hand.side)
+    cache = SESSION.simulations.get(key)
     if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
         if cache is not None:
-            _wait(cache)  # no run outlives its cache
-        cache = HandCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup),
-                          ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
-        if key in _CACHES:
+            cache.close()  # no run outlives its cache
+        cache = SimulationCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup),
+                                ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
+        if key in SESSION.simulations:
             cache.note = "The model or the frame rate changed: simulating again."
-        _CACHES[key] = cache
+        SESSION.simulations[key] = cache
     return cache
 
 
 def existing(obj, hand):
     """The hand's cache if there is one (never creates: for drawing and baking)."""
-    cache = _CACHES.get((obj.name, hand.side))
+    cache = SESSION.simulations.get(hand_key(obj, hand.side))
     return cache if cache is not None and cache.model_id == hand.model_id else None
 
 
-def clear(obj_name=None, side=None):
-    """Forget the caches of one hand, one armature, or all."""
-    for key in [k for k in _CACHES if (obj_name is None or k[0] == obj_name) and (side is None or k[1] == side)]:
-        _wait(_CACHES.pop(key))  # no run outlives its cache (file load, unregister)
+def clear(obj=None, side=None):
+    """Forget the caches of one hand, one armature, or all (their runs ahead waited for)."""
+    SESSION.close_simulations(None if obj is None else obj.session_uid, side)
 
 
-def _wait(cache):
-    if cache.ahead is not None:
-        cache.ahead.thread.join()
-
-
-def join_runs():
-    """Wait for every run ahead still going (at Blender's exit: no MuJoCo run outlives Python)."""
-    for cache in list(_CACHES.values()):
-        _wait(cache)
-
-
-def caches_of(obj_name):
-    return {side: c for (name, side), c in _CACHES.items() if name == obj_name}
+def caches_of(obj):
+    """{side: cache} of an armature's hands."""
+    uid = obj.session_uid
+    return {side: c for (owner, side), c in SESSION.simulations.items() if owner == uid}
 
 
 # --- what the simulation depends on, and the first frame a change can reach -----------------
