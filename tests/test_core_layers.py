@@ -242,3 +242,22 @@ def test_the_mutable_state_check_catches_module_caches(tmp_path):
     (pkg / "__init__.py").write_text("_CLI = []\n__all__ = ['x']\n")
     (pkg / "cache.py").write_text("import itertools\n_HANDS = {}\n_N = itertools.count()\nLIMIT = 3\nNAMES = ('a',)\n")
     assert module_level_mutables(pkg) == {("pkg", "_CLI"), ("pkg.cache", "_HANDS"), ("pkg.cache", "_N")}
+
+
+def test_the_default_path_imports_none_of_the_paper_fold_machinery():
+    """Building, looking up and simulating the physiological hand (the default) never imports
+    core.folds: the paper's fold tracking is a wing of its own."""
+    code = (
+        "import sys\n"
+        "import numpy as np\n"
+        "from relaxed_hand_addon import core\n"
+        "hand = core.tune(core.default_hand('right'))\n"
+        "km = core.sample(hand, rotation_step_deg=10)\n"
+        "km.lookup(0.3, 1.0); km.lookup_many(np.zeros(3), np.zeros(3)); core.steady_state(hand, 0.2, 0.3)\n"
+        "core.model_from_bytes(km.to_bytes())\n"
+        "t = np.arange(5) / 24.0; q = np.tile([1.0, 0, 0, 0], (5, 1))\n"
+        "core.simulate(hand, t, np.zeros((5, 3)), q)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('relaxed_hand_addon.core.folds')))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -24,7 +24,6 @@ from .hand.geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_
 from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
 from .forearm import forearm_rotation, gravity_vector, orientation
 from .lookup.sampling import sample
-from .folds.branches import relaxed_poses
 from .physics.relaxed import relaxed_poses as single_branch_poses
 from .physics.statics import equilibrium
 from .tuning import PASSIVE_MODELS, TunedHand, scaled_stiffness, tune
@@ -43,6 +42,14 @@ def steady_state(model, inclination, rotation):
     down at a horizontal forearm, positive right-handed about the distal axis).
     """
     return steady_states(model, [inclination], [rotation])[0]
+
+
+def relaxed_poses(*args, **kwargs):
+    """The paper's bistable hand's relaxed poses, followed along its sweep
+    (:func:`.folds.branches.relaxed_poses`: the fold machinery, imported only when asked)."""
+    from .folds.branches import relaxed_poses as follow_branches
+
+    return follow_branches(*args, **kwargs)
 
 
 @one_blas_thread

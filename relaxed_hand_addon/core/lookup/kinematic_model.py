@@ -29,7 +29,7 @@ import numpy as np
 
 from ..hand.dofs import DOF_NAMES, N_DOF
 from ..errors import ModelFileError, RelaxedHandError
-from ..folds.fold_columns import FoldColumns, evaluate as evaluate_fine, evaluate_one as evaluate_fine_one
+from .fine_columns import FoldColumns, evaluate as evaluate_fine, evaluate_one as evaluate_fine_one
 from .grid import grid_axes
 from ..tuning import TunedHand
 

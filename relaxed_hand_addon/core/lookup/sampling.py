@@ -25,9 +25,8 @@ from ..blas_threads import one_blas_thread
 from ..hand.dofs import N_DOF
 from ..errors import RelaxedHandError
 from ..forearm import forearm_rotation, orientation
-from ..folds import fold_columns
+from .fine_columns import FoldColumns
 from .kinematic_model import KinematicModel
-from ..folds.branches import Continuation, Snaps, Solver, climb, climb_levels
 from .grid import grid_axes
 from ..physics.relaxed import climb_rows
 
@@ -44,6 +43,8 @@ def _march_rows(hand, incs, rots, progress=None, share=1.0):
     them (folds/fold_columns.py).  Returns the poses and, per column, the
     inclinations at the top of each step that jumped.
     """
+    from ..folds.branches import Continuation, Snaps, Solver, climb, climb_levels
+
     levels = [float(v) for v in climb_levels(incs)]
     n_r = len(rots)
     Q = np.empty((len(incs), n_r, N_DOF))
@@ -81,7 +82,9 @@ def sample_static(hand, step_deg=2.0, progress=None):
         if not ok:
             raise RelaxedHandError("The static equilibrium did not converge somewhere on the grid.")
         I, R = np.meshgrid(inc, rot, indexing="ij")
-        return I.copy(), R.copy(), Q, fold_columns.FoldColumns.empty()
+        return I.copy(), R.copy(), Q, FoldColumns.empty()
+    from ..folds import fold_columns  # the paper's bistable hand only: the default path never imports it
+
     Q, folds = _march_rows(hand, inc, rot, progress, share=0.7)
     fine = fold_columns.build(hand, inc, rot, Q, folds, None if progress is None else (lambda f: progress(0.7 + 0.3 * f)))
     if progress is not None:
@@ -145,7 +148,7 @@ def sample(hand, method="static", rotation_step_deg=2.0, progress=None):
     """Build a :class:`KinematicModel` of a tuned hand ('static' or 'sweep')."""
 
     t0 = time.perf_counter()
-    fine = fold_columns.FoldColumns.empty()
+    fine = FoldColumns.empty()
     if method == "static":
         I, R, Q, fine = sample_static(hand, rotation_step_deg, progress)
     elif method == "sweep":
