@@ -29,7 +29,7 @@ ARM_BONES = ["upper_arm", "forearm", "hand", "thumb.01", "thumb.02", "thumb.03"]
 
 # Keys of the forearm's orientation: (frame, inclination deg, rotation deg for
 # a right hand, heading deg: 0 = forward).  The left arm mirrors the right.
-# Rotation 0 = palm down, 90 = thumb up, 180 = palm up (DESIGN.md 1).
+# Rotation 0 = palm down, 90 = thumb up, 180 = palm up (docs/conventions.md).
 KEYS = [
     (1, -88, 90, 0),  # hanging at the side, thumb forward
     (30, -60, 60, 0),

@@ -1,4 +1,4 @@
-"""Forearm orientation: (inclination, rotation) as in the paper's Fig. 2 (DESIGN.md 1).
+"""Forearm orientation: (inclination, rotation) as in the paper's Fig. 2 (docs/conventions.md).
 
 Both angles only encode the direction of gravity in the forearm frame
 (distal, lateral = dorsal x distal, dorsal); heading about the world vertical

@@ -6,7 +6,7 @@ side, left/right), never from bone roll, and lengths are scaled to metres by
 the armature's world scale, so the same hand built in centimetres or rolled
 differently gives the same model.
 
-Frames (DESIGN.md 4): hand frame x distal (wrist to the middle knuckle), z
+Frames (docs/conventions.md): hand frame x distal (wrist to the middle knuckle), z
 dorsal, y = z x x (toward the thumb on a right hand).  The forearm frame is
 the hand frame at a neutral wrist: x along the forearm bone, z the hand's
 dorsal axis made perpendicular to it.

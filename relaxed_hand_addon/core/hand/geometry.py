@@ -1,6 +1,6 @@
 """Hand geometry: segment lengths and joint positions in metres, hand-local frame.
 
-Hand-local frame (DESIGN.md 4): origin at the wrist joint centre, x distal
+Hand-local frame (docs/conventions.md): origin at the wrist joint centre, x distal
 (along the middle finger), z dorsal, y = z x x (toward the thumb on a right
 hand, away from it on a left hand).  Positions describe the hand at zero joint
 angles: every finger straight along its ``direction``, thumb along its own.

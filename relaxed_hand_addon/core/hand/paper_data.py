@@ -69,7 +69,7 @@ TABLE2_DEG = {
 UNTUNED_REST_DEG = {"thumb_cmc_rotation": 0.0}
 
 # [NS06] 3.1: the three calibration orientations, as (inclination, rotation) of
-# the forearm in degrees (DESIGN.md section 1 conventions, right hand; a left
+# the forearm in degrees (docs/conventions.md, right hand; a left
 # hand uses -rotation).  "hanging": hand straight down; "palm_down": forearm
 # horizontal, palm down; "thumb_up": forearm horizontal, palm vertical, thumb up.
 CALIBRATION_ORIENTATIONS_DEG = {
