@@ -274,8 +274,8 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     p = np.zeros(3)
     # 28 degrees in a frame after 2: fast (sub-frames wanted), but under the cut rule's 35
     R = [core.forearm_rotation(math.radians(a), 0.0, 0.0) for a in (-80.0, -78.0, -50.0)]
-    cache.store(1, cache.sim.start(cache.time(1), p, R[0]), p, R[0], 1)
-    cache.store(2, cache.sim.advance(cache.states[1], cache.time(2), p, R[1]), p, R[1], 1)
+    cache.record(1, cache.sim.start(cache.time(1), p, R[0]), p, R[0], 1)
+    cache.record(2, cache.sim.advance(cache.states[1], cache.time(2), p, R[1]), p, R[1], 1)
     from relaxed_hand_addon.core.pipeline.planning import needs_subframes
 
     assert needs_subframes((p, R[0]), (p, R[1]), (p, R[2]))

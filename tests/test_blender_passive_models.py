@@ -165,7 +165,7 @@ def test_centimetre_rig_is_refused_with_a_blender_fix(tmp_path):
     bpy.ops.relaxed_hand.detect()
     hand = rig.relaxed_hand.hands[0]
     with pytest.raises(core.GeometryError) as err:
-        building.prepare(rig, hand)
+        building.new_job(rig, hand)
     msg = str(err.value)
     assert "about 100 times a human hand" in msg and "Scale 0.01" in msg and "Ctrl+A > Scale" in msg
     assert msg.count(".") >= 2 and "\n" not in msg

@@ -42,8 +42,8 @@ def play(obj, mode, frames=FRAMES, prepared=True, monkeypatch=None, edit=None):
     runs before each frame is set (a script changing the scene between frames)."""
     scene = bpy.context.scene
     if not prepared:  # nothing prepared: a kinematic hand's batches, a dynamic hand's runs
-        monkeypatch.setattr(prepared_poses, "prepare", lambda *a, **k: None)
-        monkeypatch.setattr(prepared_poses, "store", lambda *a, **k: None)
+        monkeypatch.setattr(prepared_poses, "prepare_ahead", lambda *a, **k: None)
+        monkeypatch.setattr(prepared_poses, "keep_run", lambda *a, **k: None)
     for h in obj.relaxed_hand.hands:
         h.live_mode = mode
         h.enabled = True

@@ -438,7 +438,7 @@ def test_interrupted_build_leaves_everything_as_before(tmp_path, monkeypatch, ex
     hand = obj.relaxed_hand.hands[0]
     hand.grid_step = GRID
     before = file_state()
-    job = building.prepare(obj, hand)
+    job = building.new_job(obj, hand)
     seen = []
     with pytest.raises(building.Cancelled):
         building.compute(job, progress=seen.append, cancelled=lambda: len(seen) > 5)

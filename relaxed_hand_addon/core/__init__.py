@@ -24,7 +24,7 @@ from .hand.geometry import FingerGeometry, HandGeometry, ThumbGeometry, default_
 from .lookup.kinematic_model import FORMAT_VERSION, KinematicModel, load_model, model_from_bytes
 from .forearm import forearm_rotation, gravity_vector, orientation
 from .lookup.sampling import sample
-from .physics.relaxed import relaxed_poses as single_branch_poses
+from .physics.relaxed import equilibrium_poses
 from .physics.statics import equilibrium
 from .tuning import PASSIVE_MODELS, TunedHand, scaled_stiffness, tune
 from .build import build
@@ -36,7 +36,7 @@ def steady_state(model, inclination, rotation):
     The free static equilibrium under gravity.  The physiological model has one
     (physics/relaxed.py).  Where the paper's tuned hand is bistable (raised
     forearm, palm up), the one reached along the paper's sweep: from hanging,
-    raising the forearm at this rotation (folds/branches.relaxed_poses).
+    raising the forearm at this rotation (:func:`swept_poses`).
 
     ``inclination``/``rotation`` in radians (docs/conventions.md; rotation 0 = palm
     down at a horizontal forearm, positive right-handed about the distal axis).
@@ -44,10 +44,10 @@ def steady_state(model, inclination, rotation):
     return steady_states(model, [inclination], [rotation])[0]
 
 
-def relaxed_poses(*args, **kwargs):
-    """The paper's bistable hand's relaxed poses, followed along its sweep
-    (:func:`.folds.branches.relaxed_poses`: the fold machinery, imported only when asked)."""
-    from .folds.branches import relaxed_poses as follow_branches
+def swept_poses(*args, **kwargs):
+    """The paper's bistable hand's relaxed poses, each the branch reached along the paper's sweep
+    (:func:`.folds.branches.swept_poses`: the fold machinery, imported only when asked)."""
+    from .folds.branches import swept_poses as follow_branches
 
     return follow_branches(*args, **kwargs)
 
@@ -56,9 +56,9 @@ def relaxed_poses(*args, **kwargs):
 def steady_states(model, inclinations, rotations):
     """Vectorised :func:`steady_state`: (N,) and (N,) radians -> (N, 23)."""
     if model.passive == "physiological":
-        q, ok = single_branch_poses(model, inclinations, rotations)
+        q, ok = equilibrium_poses(model, inclinations, rotations)
     else:
-        q, ok = relaxed_poses(
+        q, ok = swept_poses(
             model.tree,
             inclinations,
             rotations,
@@ -94,7 +94,7 @@ __all__ = [
     "build",
     "default_hand",
     "equilibrium",
-    "relaxed_poses",
+    "swept_poses",
     "forearm_rotation",
     "gravity_vector",
     "joint_range",

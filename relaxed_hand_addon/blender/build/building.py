@@ -1,9 +1,9 @@
 """Building a hand's model from its rig: measure (Blender data) then tune and sample (core).
 
-Split in two so the heavy part runs without touching Blender data: ``prepare``
+Split in two so the heavy part runs without touching Blender data: ``new_job``
 reads the rig on the main thread; ``compute`` is pure core (it can run in a
-worker thread and be cancelled); ``store`` writes the result.  Nothing in the
-file changes until ``store``.
+worker thread and be cancelled); ``save_model`` writes the result.  Nothing in the
+file changes until ``save_model``.
 """
 
 import time
@@ -61,7 +61,7 @@ def detect_into(obj):
     return mappings
 
 
-def prepare(obj, hand):
+def new_job(obj, hand):
     """Read the rig for one hand (main thread)."""
     if obj.library is not None and obj.override_library is None:
         raise RelaxedHandError(
@@ -145,7 +145,7 @@ def settings_differ(hand, tuned):
     return f"The stored model is {model_label(tuned)}; rebuild to apply the passive-model settings."
 
 
-def store(obj, hand, job):
+def save_model(obj, hand, job):
     """Write a computed model into the hand's properties."""
     km = job.result
     blob = model_store.encode(km)
@@ -170,8 +170,8 @@ def store(obj, hand, job):
 def build_now(obj, hand, progress=None, cache_dir=None):
     """Synchronous build of one hand (scripts, command line, tests); with ``cache_dir``, a model
     built before from the same inputs is loaded from there instead (and a new one added)."""
-    job = prepare(obj, hand)
+    job = new_job(obj, hand)
     job.cache_dir = cache_dir
     compute(job, progress=progress)
-    store(obj, hand, job)
+    save_model(obj, hand, job)
     return job

@@ -92,12 +92,12 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
         fresh = not len(obj.relaxed_hand.hands)
         try:
             hands = self._targets(obj)
-            jobs = [(h, building.prepare(obj, h)) for h in hands]
+            jobs = [(h, building.new_job(obj, h)) for h in hands]
             wm.progress_begin(0, 100 * len(jobs))
             for n, (hand, job) in enumerate(jobs):
                 building.compute(job, progress=lambda f, n=n: wm.progress_update(int(100 * (n + f))))
             for hand, job in jobs:  # only once every hand is computed: all or nothing
-                building.store(obj, hand, job)
+                building.save_model(obj, hand, job)
         except BaseException as exc:  # nothing is kept, whatever stopped the build
             self._forget_fresh(obj, fresh)
             if not isinstance(exc, Exception):
@@ -115,7 +115,7 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
         self._fresh = not len(obj.relaxed_hand.hands)
         try:
             hands = self._targets(obj)
-            self._jobs = [(h.side, building.prepare(obj, h)) for h in hands]
+            self._jobs = [(h.side, building.new_job(obj, h)) for h in hands]
         except RelaxedHandError as exc:
             self._forget_fresh(obj, self._fresh)
             self.report({"ERROR"}, str(exc))
@@ -164,7 +164,7 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
         by_side = {h.side: h for h in obj.relaxed_hand.hands}
         for side, job in self._jobs:
             if side in by_side:
-                building.store(obj, by_side[side], job)
+                building.save_model(obj, by_side[side], job)
         built_hands.forget(obj)
         self.report({"INFO"}, "; ".join(by_side[s].status for s, _ in self._jobs if s in by_side))
         return {"FINISHED"}

@@ -124,8 +124,8 @@ class StackedCapture:
     """What :meth:`HandPoser.capture` gives, for T frames at once as numpy: {bone: (T,3,3)}
     evaluated rotations and bases (a bake that read the bones straight from the F-curves)."""
 
-    ev: dict
-    ba: dict
+    evaluated: dict  # bone -> (T,3,3) armature-space rotation of the evaluated pose
+    basis: dict  # bone -> (T,3,3) rotation of the pose basis (the bone's own channels)
     frames: int
 
     def __len__(self):
@@ -354,7 +354,7 @@ class HandPoser:
         if T == 0:
             return {name: np.zeros((0, 4)) for name, _ in self.mapped}
         if isinstance(captured, StackedCapture):
-            ev, ba = captured.ev, captured.ba
+            ev, ba = captured.evaluated, captured.basis
         else:
             ev = {n: matrices_to_array([c[0][n] for c in captured]) for n in self.need_eval}
             ba = {n: matrices_to_array([c[1][n] for c in captured]) for n in self.need_basis}

@@ -187,8 +187,8 @@ def capture_agrees(plan, captured, stacked, row):
     mapped = {name for name, _ in plan.mapped}
     ev, ba = captured
     tol = CHECK_TOLERANCE
-    return (all(close_enough(flat(m), stacked.ev[n][row].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
-            and all(close_enough(flat(m), stacked.ba[n][row].ravel().tolist(), tol) for n, m in ba.items()))
+    return (all(close_enough(flat(m), stacked.evaluated[n][row].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
+            and all(close_enough(flat(m), stacked.basis[n][row].ravel().tolist(), tol) for n, m in ba.items()))
 
 
 # --- the scene as tracks: a bake's frames, the live mode's frames ahead ------------------------
@@ -316,8 +316,8 @@ def _direct_reading(scene, obj, states, frames, whole):
     per_hand = []
     for _, _, _, plan in states:
         R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-        stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.ev.items()},
-                                          {n: a[keys] for n, a in stacked.ba.items()}, len(keys))
+        stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.evaluated.items()},
+                                          {n: a[keys] for n, a in stacked.basis.items()}, len(keys))
         per_hand.append((R, heads, stacked))
     checks = sorted({0, len(whole) // 2, len(whole) - 1})
     for j in checks:
@@ -328,8 +328,8 @@ def _direct_reading(scene, obj, states, frames, whole):
         for (_, _, _, plan), (R, heads, stacked) in zip(states, per_hand):
             ev, ba = plan.capture(obj, obj_eval)
             head = obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head
-            errors = [np.max(np.abs(np.array(ev[n]) - stacked.ev[n][j])) for n in ev]
-            errors += [np.max(np.abs(np.array(ba[n]) - stacked.ba[n][j])) for n in ba]
+            errors = [np.max(np.abs(np.array(ev[n]) - stacked.evaluated[n][j])) for n in ev]
+            errors += [np.max(np.abs(np.array(ba[n]) - stacked.basis[n][j])) for n in ba]
             if not (agrees(R[row], heads[row], plan.forearm_frame(obj_eval), head)
                     and max(errors, default=0.0) <= CHECK_TOLERANCE):
                 return None, f"reading the F-curves disagreed with the scene at frame {f}"

@@ -120,20 +120,20 @@ def _step_frames(cache, first, poses, read, end, after=None):
     plan, track, between = _window(cache, first, poses, read, end, after)
     states = simulate_plan(cache.sim, plan, track, between, state=cache.states[first - 1])
     for k, (f, state) in enumerate(zip(plan.frames, states)):
-        cache.store(f, state, *track.pose(k), plan.run_start[f])
+        cache.record(f, state, *track.pose(k), plan.run_start[f])
         if f in plan.cuts:
             cache.cuts.add(f)
             cache.note = f"A cut in the animation at frame {f}: the hand starts again from the relaxed pose, as the bake does."
     return states
 
 
-def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD_FRAMES, prepare=None):
+def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD_FRAMES, poses_for_run=None):
     """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
     after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
     the next ``count`` (AHEAD_FRAMES) in the background
     (:func:`.simulation_cache.simulate_ahead`), where the F-curves alone give the arm (read now, with
     the sub-frames the motion wants); never across a cut, which is left to the frame handler
-    when it gets there.  ``prepare(frames, rotations, capture)``: where the hand's poses may be
+    when it gets there.  ``poses_for_run(frames, rotations, capture)``: where the hand's poses may be
     prepared (see :mod:`.prepared_poses`), the function the run calls with its frames' angles once
     simulated, in its thread, to prepare their poses."""
     if cache.ahead is not None:
@@ -149,8 +149,8 @@ def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD
     if poses is None:
         return
     frames = list(range(last + 1, stop + 1))
-    reading = read_direct.last() if prepare is not None else None
-    finish = prepare(frames, reading[1][:len(frames)], reading[2]) if reading is not None else None
+    reading = read_direct.last() if poses_for_run is not None else None
+    finish = poses_for_run(frames, reading[1][:len(frames)], reading[2]) if reading is not None else None
     plan, track, between = _window(cache, frames[0], poses[:len(frames)], read_direct, end,
                                    poses[len(frames)] if len(poses) > len(frames) else None)
     if plan.cuts:
@@ -191,15 +191,15 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
 
     read_direct.last = lambda: direct[0].last() if direct and direct[0] is not None else None
 
-    def prepare(frames, rotations, capture):
-        return prepared_poses.finisher(plan, frames, rotations, capture)
+    def poses_for_run(frames, rotations, capture):
+        return prepared_poses.for_run(plan, frames, rotations, capture)
 
-    def stored(frames, states, prepared):
-        prepared_poses.store(obj, hand, frames, states, prepared)
+    def keep(frames, states, prepared):
+        prepared_poses.keep_run(obj, hand, frames, states, prepared)
 
     # Frames simulated ahead in the background: stored once done (waited for when this frame
     # is among them).
-    simulation_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames, stored=stored)
+    simulation_cache.collect(cache, wait=cache.ahead is not None and F in cache.ahead.frames, keep=keep)
     state = cache.states.get(F)
     if state is not None:
         if not cache.matches(F, position, rotation):
@@ -209,9 +209,9 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
             cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
         else:
             if can_read and not rendering:
-                _simulate_ahead(cache, F, read_direct, end, prepare=prepare)
+                _simulate_ahead(cache, F, read_direct, end, poses_for_run=poses_for_run)
             return state
-    simulation_cache.collect(cache, stored=stored)  # what a run ahead has done counts before this thread simulates
+    simulation_cache.collect(cache, keep=keep)  # what a run ahead has done counts before this thread simulates
 
     def read_scene(frames):
         poses = read_direct(frames)
@@ -226,7 +226,7 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
             frames = list(range(first, F))
             poses = read(frames)
             if first - 1 not in cache.states:
-                cache.store(first, cache.sim.start(cache.time(first), *poses[0]), *poses[0], first)
+                cache.record(first, cache.sim.start(cache.time(first), *poses[0]), *poses[0], first)
                 frames, poses = frames[1:], poses[1:]
             if frames:
                 _step_frames(cache, frames[0], poses, read, end, after=(position, rotation))
@@ -249,14 +249,14 @@ def dynamic_state(scene, obj, depsgraph, index, hand, km, rig_hand, plan, frame,
         state = _step_frames(cache, F, poses, read, end, after)[0]
     else:
         state = cache.sim.start(cache.time(F), position, rotation)
-        cache.store(F, state, position, rotation, F)
+        cache.record(F, state, position, rotation, F)
         if F != start:
             cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "
                           f"resimulate); play from frame {start} for the bake's motion.")
         if can_read and not rendering:
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
-            _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES, prepare=prepare)
+            _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES, poses_for_run=poses_for_run)
     return state
 
 
@@ -275,7 +275,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
         _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, state.q if state is not None else None)
     if can_read and not rendering and scene is not None and state is None:
         # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
-        prepared_poses.prepare(scene, obj, obj_eval, index, hand, km, plan, frame)
+        prepared_poses.prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame)
 
 
 def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
@@ -431,14 +431,14 @@ def frame_change_pre(scene, _depsgraph=None):
         for hand in obj.relaxed_hand.hands:
             if not hand.enabled:
                 continue
-            token = None
+            state = None
             if hand.live_mode == "DYNAMIC":
                 cache = simulation_cache.existing(obj, hand)
-                token = cache.states.get(frame) if cache is not None else None
-                if token is None:
+                state = cache.states.get(frame) if cache is not None else None
+                if state is None:
                     continue
             try:
-                prepared_poses.write_frame(obj, obj_eval, hand, frame, token)
+                prepared_poses.write_frame(obj, obj_eval, hand, frame, state)
             except Exception:  # never in the way of the frame: the post handler poses the hand
                 prepared_poses.clear(obj, hand.side)
 

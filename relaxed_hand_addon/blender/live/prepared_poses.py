@@ -10,8 +10,8 @@ tagging there would save only the other half.  Where the armature's bones follow
 alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
 (:meth:`.armature.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
-lookup (:func:`prepare`), a dynamic hand's by each run ahead for its own frames, in its thread
-once they are simulated (:func:`finisher`, kept by :func:`store` with the states they came
+lookup (:func:`prepare_ahead`), a dynamic hand's by each run ahead for its own frames, in its thread
+once they are simulated (:func:`for_run`, kept by :func:`keep_run` with the states they came
 from).  ``frame_change_pre`` writes the frame's prepared
 rotations into the original bones and into the evaluated armature's, tagging nothing
 (:func:`.armature.write_prepared`): the frame's one evaluation poses the evaluated armature
@@ -60,9 +60,9 @@ class Frame:
 
     written: dict  # bone -> (w, x, y, z)
     forearm: tuple  # the forearm's world frame, 9 floats (row-major)
-    ev: dict  # bone -> 9 floats: its armature-space rotation (bones the pose depends on, not its own)
-    ba: dict  # bone -> 9 floats: its basis rotation
-    token: object  # the dynamic cache's state the angles came from (None: the lookup)
+    evaluated: dict  # bone -> 9 floats: its armature-space rotation (bones the pose depends on, not its own)
+    basis: dict  # bone -> 9 floats: its basis rotation
+    state: object  # the dynamic cache's state the angles came from (None: the lookup)
 
 
 @dataclass
@@ -74,7 +74,7 @@ class HandFrames:
     written: tuple = None  # (frame, {bone: (property, values)}) written by frame_change_pre
     cooldown_until: float = -math.inf
     # Every frame of ready_from..ready_until was prepared (kinematic): a frame inside needs no
-    # look at the frames (see :func:`prepare`).
+    # look at the frames (see :func:`prepare_ahead`).
     ready_from: int = None
     ready_until: int = None
     used: int = 0  # frames shown as prepared (counts, for tests and benchmarks)
@@ -113,21 +113,21 @@ def _entry(obj, hand):
     return entry
 
 
-def write_frame(obj, obj_eval, hand, frame, token=None):
+def write_frame(obj, obj_eval, hand, frame, state=None):
     """In ``frame_change_pre``: write the hand's prepared pose for ``frame`` (an integer frame)
-    into ``obj`` and its evaluated copy ``obj_eval`` if it has one (and, dynamic, ``token`` is
+    into ``obj`` and its evaluated copy ``obj_eval`` if it has one (and, dynamic, ``state`` is
     still the cached state it was made from)."""
     entry = SESSION.prepared.get(hand_key(obj, hand.side))
     if entry is None:
         return
     entry.written = None
     prepared = entry.frames.get(frame)
-    if prepared is None or entry.key != (hand.model_id, hand.live_mode) or prepared.token is not token:
+    if prepared is None or entry.key != (hand.model_id, hand.live_mode) or prepared.state is not state:
         return
     entry.written = (frame, armature.write_prepared(obj, obj_eval, prepared.written))
 
 
-def verified(obj, obj_eval, hand, plan, frame, token, weight):
+def verified(obj, obj_eval, hand, plan, frame, state, weight):
     """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
     in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
     module doc); a failed check forgets the hand's prepared frames for a while."""
@@ -137,7 +137,7 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight):
     written_frame, written = entry.written
     entry.written = None
     prepared = entry.frames.get(written_frame)
-    if written_frame != frame or prepared is None or prepared.token is not token:
+    if written_frame != frame or prepared is None or prepared.state is not state:
         return False
     tol = scene_reading.CHECK_TOLERANCE
     ok = weight >= 1.0 and not hand.additive and scene_reading.close_enough(scene_reading.flat(plan.forearm_frame(obj_eval)), prepared.forearm, tol)
@@ -146,9 +146,9 @@ def verified(obj, obj_eval, hand, plan, frame, token, weight):
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
         # from an original something else changed, would show here), to the bit.
         ok = (armature.held_prepared(obj_eval, written)
-              and all(scene_reading.close_enough(scene_reading.flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.ev.items())
+              and all(scene_reading.close_enough(scene_reading.flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.evaluated.items())
               and all(scene_reading.close_enough(scene_reading.flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
-                      for n, v in prepared.ba.items()))
+                      for n, v in prepared.basis.items()))
     if ok:
         entry.used += 1
         return True
@@ -178,24 +178,24 @@ def _frames(plan, rotations, capture, Q):
     mapped = {name for name, _ in plan.mapped}
     quats = {name: q.tolist() for name, q in plan.bases_many(capture, Q).items()}
     forearms = np.asarray(rotations)[:n].reshape(n, 9).tolist()
-    evs = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.ev.items() if k not in mapped}
-    bas = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.ba.items()}
+    evs = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.evaluated.items() if k not in mapped}
+    bas = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.basis.items()}
     return [({name: q[j] for name, q in quats.items()}, tuple(forearms[j]),
              {k: v[j] for k, v in evs.items()}, {k: v[j] for k, v in bas.items()}) for j in range(n)]
 
 
-def finisher(plan, frames, rotations, capture):
+def for_run(plan, frames, rotations, capture):
     """For a dynamic hand's run ahead over ``frames`` (their forearm rotations and the
     StackedCapture of the run's reading, from :func:`.live._direct_reader`): the function its
     thread calls with the simulated angles, making the frames' prepared poses
-    (:func:`store` keeps them once the run is collected)."""
+    (:func:`keep_run` keeps them once the run is collected)."""
     n = len(frames)
-    capture = armature.StackedCapture({k: v[:n] for k, v in capture.ev.items()},
-                                      {k: v[:n] for k, v in capture.ba.items()}, n)
+    capture = armature.StackedCapture({k: v[:n] for k, v in capture.evaluated.items()},
+                                      {k: v[:n] for k, v in capture.basis.items()}, n)
     return lambda Q: _frames(plan, rotations, capture, Q)
 
 
-def store(obj, hand, frames, states, prepared):
+def keep_run(obj, hand, frames, states, prepared):
     """Keep a dynamic hand's run's prepared poses, each with the cached state it was made from."""
     entry = _entry(obj, hand)
     for f, state, (written, forearm, ev, ba) in zip(frames, states, prepared):
@@ -210,11 +210,11 @@ def _trim(entry):
             del entry.frames[f]
 
 
-def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
+def prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame):
     """In ``frame_change_post``, after a kinematic hand's frame: once fewer than MARGIN_FRAMES
     frames after ``frame`` are prepared, prepare the next BATCH_FRAMES, where the F-curves alone
     move the arm (the reading checked against this frame's evaluated scene).  (A dynamic hand's
-    runs ahead prepare their frames: :func:`finisher`.)"""
+    runs ahead prepare their frames: :func:`for_run`.)"""
     entry = _entry(obj, hand)
     F = int(frame)
     if frame != F or frame < entry.cooldown_until:
@@ -250,8 +250,8 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
     from ... import core
 
     R = R[1:]
-    capture = armature.StackedCapture({k: v[1:] for k, v in stacked.ev.items()},
-                                      {k: v[1:] for k, v in stacked.ba.items()}, len(R))
+    capture = armature.StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
+                                      {k: v[1:] for k, v in stacked.basis.items()}, len(R))
     for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(plan, R, capture,
                                                                  km.lookup_many(*core.orientation(R)))):
         entry.frames[f] = Frame(written, forearm, ev, ba, None)
@@ -260,5 +260,5 @@ def prepare(scene, obj, obj_eval, index, hand, km, plan, frame):
     _trim(entry)
 
 
-__all__ = ["BATCH_FRAMES", "clear", "eligible", "finisher", "has", "has_any", "prepare", "state",
-           "store", "verified", "write_frame"]
+__all__ = ["BATCH_FRAMES", "clear", "eligible", "for_run", "has", "has_any", "keep_run", "prepare_ahead", "state",
+           "verified", "write_frame"]

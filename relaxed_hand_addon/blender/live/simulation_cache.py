@@ -131,7 +131,7 @@ class SimulationCache:
         return (float(np.max(np.abs(old[0] - position))) <= POSE_TOLERANCE_M
                 and float(np.max(np.abs(old[1] - rotation))) <= POSE_TOLERANCE_RAD)
 
-    def store(self, frame, state, position, rotation, run_start):
+    def record(self, frame, state, position, rotation, run_start):
         self.states[frame] = state
         self.poses[frame] = (np.array(position, dtype=float), np.array(rotation, dtype=float))
         self.run_start[frame] = run_start
@@ -160,7 +160,7 @@ def simulate_ahead(cache, plan, track, between, finish=None):
     may go on simulating the hand meanwhile.  Successive runs share that simulation: where one
     starts from the state the one before ended with, its MuJoCo data holds it already.
     ``finish(angles)``: called in the thread with the frames' DOF angles (F, 23) once simulated;
-    what it returns goes to :func:`collect`'s ``stored`` (a failure there only loses it)."""
+    what it returns goes to :func:`collect`'s ``keep`` (a failure there only loses it)."""
     from ...core.pipeline import simulate_plan
 
     frames = list(plan.frames)
@@ -188,10 +188,10 @@ def simulate_ahead(cache, plan, track, between, finish=None):
     job.thread.start()
 
 
-def collect(cache, wait=True, stored=None):
+def collect(cache, wait=True, keep=None):
     """Store the frames simulated ahead once their thread is done (``wait``: wait for it).
     Dropped if the cache was invalidated meanwhile or the run failed (the frames are then
-    simulated when reached, and a failure reported then).  ``stored(frames, states, finished)``
+    simulated when reached, and a failure reported then).  ``keep(frames, states, finished)``
     is then called with what the run's ``finish`` made, if it made something."""
     job = cache.ahead
     if job is None or (not wait and job.thread.is_alive()):
@@ -202,9 +202,9 @@ def collect(cache, wait=True, stored=None):
     if states is None or job.generation != cache.generation or cache.states.get(job.frames[0] - 1) is not job.start:
         return
     for frame, state in zip(job.frames, states):
-        cache.store(frame, state, *job.poses[frame], job.run_start)
-    if stored is not None and job.outcome.get("finished") is not None:
-        stored(job.frames, states, job.outcome["finished"])
+        cache.record(frame, state, *job.poses[frame], job.run_start)
+    if keep is not None and job.outcome.get("finished") is not None:
+        keep(job.frames, states, job.outcome["finished"])
 
 
 def cache_for(obj, hand, km, fps):

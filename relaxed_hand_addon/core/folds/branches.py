@@ -10,7 +10,7 @@ prediction it bisects the step until the fold is bracketed (to
 BRANCH_TOLERANCE for the branch decision, FOLD_TOLERANCE where folds are
 stored), so the snap happens where the branch really ends, not where one
 Newton step happened to leave its basin.  The steady state
-(:func:`relaxed_poses`) and the static sampler share this code, so they
+(:func:`swept_poses`) and the static sampler share this code, so they
 snap at the same inclinations.
 """
 
@@ -387,7 +387,7 @@ class Continuation:
         self.prev2_level[which] = np.nan
 
 
-def relaxed_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
+def swept_poses(tree, inclinations, rotations, set_points, stiffness, ranges, limit_mode="mujoco",
                   limit_stiffness=None):
     """Steady states (N,23) at N orientations, by continuation from hanging along the sweep path.
 

@@ -36,7 +36,7 @@ SWEEP_SECONDS = 8.0
 def _march_rows(hand, incs, rots, progress=None, share=1.0):
     """Steady states on a (len(incs), len(rots)) grid by climbing each column.
 
-    The climb passes through the same levels as branches.relaxed_poses (every
+    The climb passes through the same levels as branches.swept_poses (every
     multiple of CONTINUATION_STEP) as well as the grid's own rows, so each
     column follows the branches the steady state does.  Folds are not located
     here: the strips around a column that jumped get fine columns that locate

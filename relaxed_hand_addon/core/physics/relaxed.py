@@ -12,7 +12,7 @@ again (the default hand is tested for one rest pose everywhere).
 From such a start one Newton step is all most grid poses need: the grid
 (:func:`climb_rows`) takes it unconfirmed where it is small and safe
 (``GRID_STEP_LIMIT``), saving the evaluation that would confirm it, and
-solves the rest in full.  Steady states (:func:`relaxed_poses`), the
+solves the rest in full.  Steady states (:func:`equilibrium_poses`), the
 reference the grid is tested and benchmarked against, are always solved to
 the solver's tolerance.
 """
@@ -88,7 +88,7 @@ def climb_rows(hand, inclinations, rotations, progress=None, step_limit=GRID_STE
     return Q, ok_all
 
 
-def relaxed_poses(hand, inclinations, rotations):
+def equilibrium_poses(hand, inclinations, rotations):
     """Relaxed poses (N,23) at N orientations and whether each converged (N,): each climbs
     from hanging at its own rotation in STEP increments, its last step to its own inclination."""
     inc = np.atleast_1d(np.asarray(inclinations, dtype=float))
