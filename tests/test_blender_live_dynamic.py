@@ -12,7 +12,9 @@ from blender_helpers import reopen, tiny_cycles  # noqa: E402
 
 from relaxed_hand_addon import api  # noqa: E402
 from relaxed_hand_addon.blender.bake import baking
-from relaxed_hand_addon.blender.live import handlers as live
+from relaxed_hand_addon.blender.common import built_hands
+from relaxed_hand_addon.blender.live import dynamic
+
 from relaxed_hand_addon.blender.live import simulation_cache  # noqa: E402
 from relaxed_hand_addon.blender.common.anim_compat import action_fcurves  # noqa: E402
 from relaxed_hand_addon.blender.common.hand_props import mapping_from_props  # noqa: E402
@@ -181,7 +183,7 @@ def test_clear_cache_operator_and_mode_switch(built_file):
     hand.live_mode = "KINEMATIC"
     assert simulation_cache.existing(obj, hand) is None
     scene.frame_set(12)
-    km = live.built_hand(obj, hand)[0]
+    km = built_hands.built_hand(obj, hand)[0]
     assert km is not None and simulation_cache.existing(obj, hand) is None  # the lookup, no simulation
 
 
@@ -268,7 +270,7 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     from relaxed_hand_addon import core
 
     obj, scene, hand = dynamic_scene(built_file)
-    km = live.built_hand(obj, hand)[0]
+    km = built_hands.built_hand(obj, hand)[0]
     cache = simulation_cache.cache_for(obj, hand, km, 24.0)
     cache.invalidate_from(-10**9)
     p = np.zeros(3)
@@ -279,7 +281,7 @@ def test_without_moving_the_scene_a_fast_frame_is_interpolated(built_file):
     from relaxed_hand_addon.core.pipeline.planning import needs_subframes
 
     assert needs_subframes((p, R[0]), (p, R[1]), (p, R[2]))
-    state, = live._step_frames(cache, 3, [(p, R[2])], None, scene.frame_end)
+    state, = dynamic._step_frames(cache, 3, [(p, R[2])], None, scene.frame_end)
     assert np.all(np.isfinite(state.q)) and cache.run_start[3] == 1
 
 
@@ -363,7 +365,7 @@ def test_played_on_the_next_frames_are_simulated_in_the_background(built_file, m
         return {f: c.states[f].q.copy() for f in range(1, 121)}
 
     background = played()
-    monkeypatch.setattr(live, "_simulate_ahead", lambda *args, **kwargs: None)
+    monkeypatch.setattr(dynamic, "_simulate_ahead", lambda *args, **kwargs: None)
     itself = played()
     worst = max(float(np.max(np.abs(background[f] - itself[f]))) for f in itself)
     assert math.degrees(worst) < 1e-9  # runs split otherwise, and each continues the one before exactly

@@ -77,7 +77,7 @@ def measure_hand(obj, mapping):
         ) from None
 
 
-def _rot3(m):
+def rotation_part(m):
     """Rotation part of a 4x4 or 3x3 matrix, scale removed."""
     m3 = m.to_3x3() if len(m) == 4 else m.copy()
     return m3.normalized()
@@ -106,7 +106,7 @@ def forearm_world_frame(obj_eval, rig_hand):
     if not _proper_frame(world):
         raise GeometryError(f"The armature {obj_eval.name!r} has a non-finite pose.")
     rest = obj_eval.data.bones[name].matrix_local
-    R_posed = _np3(posed.normalized()) @ _np3(_rot3(rest)).T  # rest -> posed, armature space
+    R_posed = _np3(posed.normalized()) @ _np3(rotation_part(rest)).T  # rest -> posed, armature space
     world = _np3(world.normalized())
     return world @ R_posed @ rig_hand.forearm_frame, R_posed
 
@@ -152,7 +152,7 @@ class HandPoser:
         for digit, bodies in BODIES.items():
             pairs += list(zip(m.digits.get(digit, ()), bodies))
         self.mapped = [(name, index[body]) for name, body in pairs]
-        self.rest = {b.name: _rot3(b.matrix_local) for b in bones}
+        self.rest = {b.name: rotation_part(b.matrix_local) for b in bones}
         self.rest_T = {n: r.transposed() for n, r in self.rest.items()}
         self.parent = {b.name: (b.parent.name if b.parent else None) for b in bones}
         mapped_names = {name for name, _ in self.mapped}
@@ -254,7 +254,7 @@ class HandPoser:
 
     def capture(self, obj, obj_eval):
         """The evaluated data a pose needs at the current frame: (eval rotations, bases)."""
-        ev = {n: _rot3(obj_eval.pose.bones[n].matrix) for n in self.need_eval}
+        ev = {n: rotation_part(obj_eval.pose.bones[n].matrix) for n in self.need_eval}
         ba = {n: obj.pose.bones[n].matrix_basis.to_3x3().normalized() for n in self.need_basis}
         return ev, ba
 

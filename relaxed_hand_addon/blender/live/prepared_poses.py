@@ -146,7 +146,7 @@ def verified(obj, obj_eval, hand, plan, frame, state, weight):
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
         # from an original something else changed, would show here), to the bit.
         ok = (armature.held_prepared(obj_eval, written)
-              and all(scene_reading.close_enough(scene_reading.flat(armature._rot3(eval_bones[n].matrix)), v, tol) for n, v in prepared.evaluated.items())
+              and all(scene_reading.close_enough(scene_reading.flat(armature.rotation_part(eval_bones[n].matrix)), v, tol) for n, v in prepared.evaluated.items())
               and all(scene_reading.close_enough(scene_reading.flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
                       for n, v in prepared.basis.items()))
     if ok:
