@@ -18,11 +18,18 @@ This is the code path the operators' building blocks and the command line share:
 is this module plus opening and saving files.
 """
 
+from __future__ import annotations
+
 import re
 import time
 from dataclasses import dataclass, field
+from typing import Any, Callable, Optional, Sequence, Union
 
 from .core.errors import NoHandError, RelaxedHandError
+
+Armature = Any  # a bpy armature object, or its name
+Hands = Union[None, str, Sequence[str]]  # "left", "right", "both", "left,right" or a list
+Progress = Optional[Callable[[float], None]]
 
 SIDES = ("left", "right")
 
@@ -45,9 +52,9 @@ class Result:
     messages: list = field(default_factory=list)
     seconds: float = 0.0
     keys_written: int = 0
-    bake: dict = None  # the bake's own report (mode, frames, action, timings, cuts), when one ran
+    bake: Optional[dict] = None  # the bake's own report (mode, frames, action, timings, cuts), when one ran
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return {"armature": self.armature, "hands": self.hands, "built": self.built, "from_cache": self.from_cache,
                 "up_to_date": self.up_to_date,
                 "failed": self.failed, "messages": self.messages, "seconds": self.seconds,
@@ -57,7 +64,7 @@ class Result:
 # --- plain values in ---------------------------------------------------------------
 
 
-def parse_sides(hands):
+def parse_sides(hands: Hands) -> tuple:
     """``"left"``, ``"right"``, ``"both"``/None, ``"left,right"`` or a list -> a tuple of sides."""
     if hands is None:
         return SIDES
@@ -79,7 +86,7 @@ def parse_sides(hands):
 _DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+)\s*(f|frames?|s|sec|seconds?)?\s*$", re.IGNORECASE)
 
 
-def parse_duration(value, fps):
+def parse_duration(value: Union[int, float, str], fps: float) -> float:
     """A pre-roll as seconds: ``"24f"``/``"24"``/24 (frames, the default unit, as the peers
     count), ``"1.0s"`` (seconds).  Raises RelaxedHandError with the accepted forms."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -97,7 +104,7 @@ def parse_duration(value, fps):
     return seconds
 
 
-def ensure_registered():
+def ensure_registered() -> None:
     """Register the add-on in this Blender session if it is not (scripts run before it is
     enabled, the pip bpy module)."""
     import bpy
@@ -108,7 +115,7 @@ def ensure_registered():
         blender.register()  # without ``blender -c relaxed_hand``: a script does not need it
 
 
-def armature_object(armature):
+def armature_object(armature: Armature):
     """The armature object given as an object or a name; RelaxedHandError otherwise."""
     import bpy
 
@@ -136,7 +143,7 @@ def _hands_of(obj, sides):
 # --- the calls -----------------------------------------------------------------------
 
 
-def detect(armature):
+def detect(armature: Armature) -> list:
     """Find the armature's hands (keeping the settings of sides it already has); returns the
     sides found."""
     from .blender.build import building
@@ -145,7 +152,7 @@ def detect(armature):
     return [m.side for m in building.detect_into(obj)]
 
 
-def stale_reason(obj, hand, grid_step=None):
+def stale_reason(obj, hand, grid_step: Optional[int] = None) -> str:
     """Why a hand's stored model cannot be used as it is ("" when it can): none, corrupted,
     no longer fitting the rig, or built with other passive-model settings or grid."""
     from .blender.build import building
@@ -166,8 +173,9 @@ def stale_reason(obj, hand, grid_step=None):
     return ""
 
 
-def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, force=False, keep_going=False,
-          progress=None, model_cache=None):
+def build(armature: Armature, hands: Hands = "both", *, passive: Optional[str] = None,
+          tenodesis: Optional[bool] = None, grid_step: Optional[int] = None, force: bool = False,
+          keep_going: bool = False, progress: Progress = None, model_cache: Optional[str] = None) -> Result:
     """Build (tune and sample) the hands that need it, and store their models in the file.
 
     A hand whose stored model still fits the rig and was built with the hand's settings is left
@@ -238,7 +246,7 @@ def build(armature, hands="both", passive=None, tenodesis=None, grid_step=None, 
     return result
 
 
-def hand_figures(obj, hand, build_seconds=None):
+def hand_figures(obj, hand, build_seconds: Optional[float] = None) -> dict:
     """The figures of one built hand (the report entry the README documents).  ``build_seconds``
     is there only for a hand built in this run (None otherwise)."""
     from .blender.common import built_hands
@@ -266,8 +274,9 @@ def hand_figures(obj, hand, build_seconds=None):
     }
 
 
-def bake(armature, hands="both", mode="kinematic", frames=None, preroll=0, passive=None, keep_going=False,
-         progress=None, scene=None, model_cache=None):
+def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, frames: Optional[Sequence[int]] = None,
+         preroll: Union[int, float, str] = 0, passive: Optional[str] = None, keep_going: bool = False,
+         progress: Progress = None, scene=None, model_cache: Optional[str] = None) -> Result:
     """Bake the hands into a copy of the active action (the animator's stays in the file).
 
     Hands without a usable model are built first (:func:`build`; ``result.built`` says which).
@@ -323,7 +332,7 @@ def _frame_pair(frames):
     return a, b
 
 
-def restore(armature):
+def restore(armature: Armature):
     """Make the animator's original action active again (the baked one stays in the file);
     returns the original action (None when the bake had none)."""
     from .blender.bake import baking
@@ -331,7 +340,7 @@ def restore(armature):
     return baking.restore_original(armature_object(armature))
 
 
-def live(armature, hands="both", on=True, mode=None):
+def live(armature: Armature, hands: Hands = "both", on: bool = True, *, mode: Optional[str] = None) -> list:
     """Turn the live mode of the hands on or off; hands without a usable model are built first.
     ``mode``: "kinematic" (the lookup) or "dynamic" (simulated, cached frame by frame); None
     keeps each hand's.  Returns the sides switched."""

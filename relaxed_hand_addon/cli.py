@@ -262,7 +262,7 @@ def run_bake(args, log=print):
     report = {**_report_head(args), "bakes": []}
     with Progress(f"baking {os.path.basename(args.input)}") as progress:
         def bake_one(obj, share):
-            result = api.bake(obj, sides, args.mode, frames, preroll, passive=args.passive, keep_going=True,
+            result = api.bake(obj, sides, args.mode, frames=frames, preroll=preroll, passive=args.passive, keep_going=True,
                               progress=share, model_cache=args.model_cache)
             _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
             bake = result.bake

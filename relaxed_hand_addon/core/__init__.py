@@ -30,7 +30,7 @@ from .tuning import PASSIVE_MODELS, TunedHand, scaled_stiffness, tune
 from .build import build
 
 
-def steady_state(model, inclination, rotation):
+def steady_state(model: TunedHand, inclination: float, rotation: float) -> np.ndarray:
     """Relaxed pose of a tuned hand: 23 angles (radians, DOF_NAMES order).
 
     The free static equilibrium under gravity.  The physiological model has one
@@ -53,7 +53,7 @@ def swept_poses(*args, **kwargs):
 
 
 @one_blas_thread
-def steady_states(model, inclinations, rotations):
+def steady_states(model: TunedHand, inclinations, rotations) -> np.ndarray:
     """Vectorised :func:`steady_state`: (N,) and (N,) radians -> (N, 23)."""
     if model.passive == "physiological":
         q, ok = equilibrium_poses(model, inclinations, rotations)

@@ -9,18 +9,24 @@ same as ``sample(tune(...))`` (the same calls, in another order; a test
 checks it).
 """
 
+from __future__ import annotations
+
 import threading
 import time
+from typing import Callable, Optional
 
 from .blas_threads import one_blas_thread
+from .hand.geometry import HandGeometry
+from .lookup.kinematic_model import KinematicModel
 from .lookup.sampling import sample
 from .tuning import scaled_stiffness, tune, with_damping
 from .tuning.damping import fit_damping_factors
 
 
 @one_blas_thread
-def build(hand, set_points=None, deviations=None, passive="physiological", tenodesis=True, stiffness_scale=None,
-          rotation_step_deg=2.0, progress=None, relaxation_times=None):
+def build(hand: HandGeometry, set_points=None, deviations=None, *, passive: str = "physiological",
+          tenodesis: bool = True, stiffness_scale: Optional[dict] = None, rotation_step_deg: float = 2.0,
+          progress: Optional[Callable[[float], None]] = None, relaxation_times: Optional[dict] = None) -> KinematicModel:
     """A :class:`KinematicModel` of ``hand`` (a HandGeometry): ``tune`` with these settings,
     stiffness (and damping) scaled by ``stiffness_scale`` ({"wrist", "thumb", "fingers"}, as
     :func:`scaled_stiffness`), sampled on the static grid.  ``progress(fraction)`` is called

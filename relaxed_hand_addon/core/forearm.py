@@ -6,18 +6,20 @@ Both angles only encode the direction of gravity in the forearm frame
 ``(-sin i, -sin r cos i, -cos r cos i)``.
 """
 
+from __future__ import annotations
+
 import math
 
 import numpy as np
 
 
-def gravity_vector(inclination, rotation):
-    """Unit gravity in the forearm frame for (inclination, rotation) in radians."""
+def gravity_vector(inclination: float, rotation: float) -> np.ndarray:
+    """Unit gravity (3,) in the forearm frame for (inclination, rotation) in radians."""
     ci = math.cos(inclination)
     return np.array([-math.sin(inclination), -math.sin(rotation) * ci, -math.cos(rotation) * ci])
 
 
-def gravity_vectors(inclinations, rotations):
+def gravity_vectors(inclinations: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     """Vectorised :func:`gravity_vector`: (..., 3)."""
     i = np.asarray(inclinations, dtype=float)
     r = np.asarray(rotations, dtype=float)
@@ -25,7 +27,7 @@ def gravity_vectors(inclinations, rotations):
     return np.stack([-np.sin(i), -np.sin(r) * ci, -np.cos(r) * ci], axis=-1)
 
 
-def gravity_vector_rates(inclinations, rotations):
+def gravity_vector_rates(inclinations: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     """d gravity_vectors / d inclination: (..., 3)."""
     i = np.asarray(inclinations, dtype=float)
     r = np.asarray(rotations, dtype=float)
@@ -33,7 +35,7 @@ def gravity_vector_rates(inclinations, rotations):
     return np.stack([-np.cos(i), np.sin(r) * si, np.cos(r) * si], axis=-1)
 
 
-def orientation(R):
+def orientation(R: np.ndarray):
     """Forearm world rotation -> (inclination, rotation) in radians.
 
     ``R`` is 3x3 (or (..., 3, 3)) with columns the forearm's distal, lateral and
@@ -56,7 +58,7 @@ def orientation(R):
     return inclination, rotation
 
 
-def forearm_rotation(inclination, rotation, heading=0.0):
+def forearm_rotation(inclination, rotation, heading=0.0) -> np.ndarray:
     """A forearm world rotation (columns distal, lateral, dorsal) with these angles.
 
     ``heading`` turns the result about the world vertical (it does not change

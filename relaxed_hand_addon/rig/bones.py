@@ -1,5 +1,7 @@
 """The rig layer's plain data: a bone table row and the bones of one hand."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field
 
 from ..core.hand.dofs import FINGERS
@@ -12,8 +14,8 @@ SEGMENTS = 3  # per digit: thumb metacarpal, proximal, distal; finger proximal, 
 class Bone:
     name: str
     parent: str  # "" for a root bone
-    head: tuple
-    tail: tuple
+    head: tuple  # (x, y, z) rest head, armature space
+    tail: tuple  # (x, y, z) rest tail
 
 
 @dataclass
@@ -27,14 +29,14 @@ class HandMapping:
     source: str = "names"  # "names", "topology" or "manual"
     skipped: list = field(default_factory=list)
 
-    def bones(self):
+    def bones(self) -> list:
         """Every mapped bone name, forearm first."""
         out = [self.forearm, self.hand]
         for d in DIGITS:
             out += list(self.digits.get(d, ()))
         return out
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return {
             "side": self.side,
             "forearm": self.forearm,
@@ -45,7 +47,7 @@ class HandMapping:
         }
 
     @staticmethod
-    def from_dict(d):
+    def from_dict(d: dict) -> "HandMapping":
         return HandMapping(
             side=d["side"],
             forearm=d["forearm"],

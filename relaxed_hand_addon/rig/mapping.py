@@ -8,7 +8,10 @@ Genesis, CMU-style BVH); a hand the names do not reveal is found from the
 bone tree's shape and geometry.  A manual mapping overrides both.
 """
 
+from __future__ import annotations
+
 import re
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -24,7 +27,7 @@ def _base(name):
     return name.split(conv.NAMESPACE_SEPARATOR)[-1]
 
 
-def side_of(name):
+def side_of(name: str) -> Optional[str]:
     """'left', 'right' or None from a bone name."""
     base = _base(name)
     m = conv.GLUED_SIDE.match(base)
@@ -55,7 +58,7 @@ def _digit_of(low):
     return None
 
 
-def role_of(name):
+def role_of(name: str) -> tuple:
     """(role, digit) guessed from a name: role in 'forearm', 'hand', 'digit', 'metacarpal'."""
     low = _clean(name)
     if conv.HELPER_PREFIX.match(low):
@@ -108,7 +111,7 @@ def _prefer_controls(names):
     return [n for n in names if not _is_helper(n)]
 
 
-def hands_by_name(bones):
+def hands_by_name(bones: Mapping[str, Bone]) -> list:
     """Hands found by naming conventions: a list of HandMapping."""
     kids = _children(bones)
     candidates = {}
@@ -215,7 +218,7 @@ def _finish(m):
 # --- topology and geometry -------------------------------------------------------
 
 
-def hands_by_topology(bones, taken=()):
+def hands_by_topology(bones: Mapping[str, Bone], taken: Sequence[str] = ()) -> list:
     """Hands found from the tree's shape: a bone with 3+ chains of 2+ bones below it."""
     kids = _children(bones)
     out = []
@@ -313,7 +316,7 @@ def _under_a_non_hand(bones, name):
     return False
 
 
-def detect_hands(bones):
+def detect_hands(bones: Mapping[str, Bone]) -> list:
     """Every hand of a rig, names first, then topology for a side the names missed.
 
     Returns a list of HandMapping, at most one per side (bones of other sides are

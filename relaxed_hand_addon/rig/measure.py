@@ -12,14 +12,19 @@ the hand frame at a neutral wrist: x along the forearm bone, z the hand's
 dorsal axis made perpendicular to it.
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
 from ..core.hand import dofs, geometry
 from ..core.hand.dofs import DOF_INDEX, FINGERS
 from ..core.errors import GeometryError
+from ..core.hand.geometry import HandGeometry
+from .bones import Bone, HandMapping
 
 # model body of each digit segment, in the order of HandMapping.digits[digit]
 BODIES = {
@@ -41,8 +46,8 @@ def _unit(v, what):
 class RigHand:
     """A mapped hand measured from its rig: what the core needs, and what posing needs."""
 
-    mapping: object  # bones.HandMapping
-    geometry: object  # core HandGeometry, metres
+    mapping: HandMapping
+    geometry: HandGeometry  # metres
     rest_angles: np.ndarray  # (23,) the rig's rest pose, anatomical radians
     hand_frame: np.ndarray  # (3,3) columns x, y, z in armature space (rest)
     forearm_frame: np.ndarray  # (3,3) forearm frame in armature space (rest)
@@ -51,7 +56,7 @@ class RigHand:
     notes: list = field(default_factory=list)  # sentences on what the measurement had to assume
 
     @property
-    def side(self):
+    def side(self) -> str:
         return self.mapping.side
 
 
@@ -59,7 +64,7 @@ def _vec(bones, name, end):
     return np.asarray(getattr(bones[name], end), dtype=float)
 
 
-def measure(bones, mapping, scale=1.0):
+def measure(bones: Mapping[str, Bone], mapping: HandMapping, scale: float = 1.0) -> RigHand:
     """Measure a mapped hand: a RigHand.  ``bones`` is the rest bone table, armature space."""
     if not (math.isfinite(scale) and scale > 0):
         raise GeometryError("The armature's scale is zero or not finite.")

@@ -10,6 +10,8 @@ scene at every frame (see ``blender/common/scene_reading.py``, which decides whe
 against the depsgraph).  Plain numpy: stacked (T, ...) arrays in, stacked matrices out.
 """
 
+from __future__ import annotations
+
 import numpy as np
 
 from ..core.rotations import quat_to_matrix
@@ -30,7 +32,7 @@ def _axis_rotations(angle, axis):
     return out
 
 
-def euler_matrices(angles, order="XYZ"):
+def euler_matrices(angles: np.ndarray, order: str = "XYZ") -> np.ndarray:
     """(T,3,3) rotation matrices of Blender Euler angles (T,3) in radians; ``order`` is the axis
     applied first to last ('XYZ': X first, so R = Rz Ry Rx)."""
     if order not in EULER_ORDERS:
@@ -44,7 +46,7 @@ def euler_matrices(angles, order="XYZ"):
     return out
 
 
-def quaternion_matrices(quats):
+def quaternion_matrices(quats: np.ndarray) -> np.ndarray:
     """(T,3,3) rotations of quaternions (T,4) (w, x, y, z), normalised first as Blender does; a
     zero quaternion is the identity."""
     q = np.array(quats, dtype=float).reshape(-1, 4)
@@ -52,7 +54,7 @@ def quaternion_matrices(quats):
     return quat_to_matrix(q)
 
 
-def axis_angle_matrices(axis_angles):
+def axis_angle_matrices(axis_angles: np.ndarray) -> np.ndarray:
     """(T,3,3) rotations of Blender axis-angle channels (T,4) (angle, x, y, z); a zero axis is
     the identity."""
     a = np.asarray(axis_angles, dtype=float)
@@ -64,7 +66,7 @@ def axis_angle_matrices(axis_angles):
     return quaternion_matrices(np.column_stack([np.cos(half), u * np.sin(half)[:, None]]))
 
 
-def rotation_matrices(mode, values):
+def rotation_matrices(mode: str, values: np.ndarray) -> np.ndarray:
     """(T,3,3) rotations of a bone's rotation channels in its rotation ``mode`` ('QUATERNION',
     'AXIS_ANGLE' or an Euler order)."""
     if mode == "QUATERNION":
@@ -74,7 +76,7 @@ def rotation_matrices(mode, values):
     return euler_matrices(values, mode)
 
 
-def basis_matrices(location, rotation, scale):
+def basis_matrices(location: np.ndarray, rotation: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """(T,4,4) local (basis) matrices: translation @ rotation @ scale."""
     location = np.asarray(location, dtype=float)
     out = np.zeros((len(location), 4, 4))
@@ -84,7 +86,7 @@ def basis_matrices(location, rotation, scale):
     return out
 
 
-def rest_offsets(parent, rest, names):
+def rest_offsets(parent: dict, rest: dict, names) -> dict:
     """{bone: (4,4) rest matrix relative to its parent's} (``inv(parent rest) @ rest``; a root
     bone's is its rest matrix) for the bones ``names``."""
     out = {name: np.asarray(rest[name], dtype=float) for name in names if parent[name] is None}
@@ -97,7 +99,7 @@ def rest_offsets(parent, rest, names):
     return out
 
 
-def pose_matrices(parent, rest, basis, wanted, offsets=None):
+def pose_matrices(parent: dict, rest: dict, basis: dict, wanted, offsets: dict = None) -> dict:
     """{bone: pose matrix in armature space} for the ``wanted`` bones and their ancestors.
     ``parent``: {bone: parent name or None}; ``rest``: {bone: (4,4) matrix_local};
     ``basis``: {bone: (T,4,4), or (4,4) for a bone that does not move} (every bone on the
@@ -119,7 +121,7 @@ def pose_matrices(parent, rest, basis, wanted, offsets=None):
     return out
 
 
-def chain(parent, names):
+def chain(parent: dict, names) -> list:
     """The bones in ``names`` and all their ancestors, each once, roots first."""
     seen, order = set(), []
     for name in names:
@@ -133,7 +135,7 @@ def chain(parent, names):
     return order
 
 
-def column_normalized(m):
+def column_normalized(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) with unit columns (the scale taken off a rotation-and-scale block)."""
     m = np.asarray(m, dtype=float)
     return m / np.linalg.norm(m, axis=-2, keepdims=True)

@@ -7,6 +7,8 @@ angles: every finger straight along its ``direction``, thumb along its own.
 The forearm frame is this frame at a neutral wrist.
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import asdict, dataclass, field, replace
 
@@ -116,7 +118,7 @@ def _unit(v, what):
     return tuple(float(x) for x in v / n)
 
 
-def validate(g):
+def validate(g: HandGeometry) -> None:
     """Raise GeometryError with one sentence if the geometry cannot make a hand."""
     if g.side not in SIDES:
         raise GeometryError(f"The hand side must be 'right' or 'left', not {g.side!r}.")
@@ -153,7 +155,7 @@ def validate(g):
     return g
 
 
-def default_hand(side="right", hand_length=paper_data.DEFAULT_HAND_LENGTH_M):
+def default_hand(side: str = "right", hand_length: float = paper_data.DEFAULT_HAND_LENGTH_M) -> HandGeometry:
     """An adult hand from published proportions ([BAG92] ratios, see paper_data).
 
     ``hand_length`` is wrist crease to the middle fingertip, in metres.
@@ -203,7 +205,7 @@ def _mirror_vec(v):
     return (float(v[0]), -float(v[1]), float(v[2]))
 
 
-def mirrored(g):
+def mirrored(g: HandGeometry) -> HandGeometry:
     """The same hand for the other side (y -> -y in the hand frame)."""
     fingers = {
         f: replace(fg, mcp=_mirror_vec(fg.mcp), direction=_mirror_vec(fg.direction)) for f, fg in g.fingers.items()
@@ -212,7 +214,7 @@ def mirrored(g):
     return replace(g, side="left" if g.side == "right" else "right", fingers=fingers, thumb=thumb)
 
 
-def scaled(g, factor):
+def scaled(g: HandGeometry, factor: float) -> HandGeometry:
     """The same hand uniformly scaled by ``factor`` (lengths, positions and radii)."""
     s = float(factor)
 

@@ -16,6 +16,8 @@ size, and deflating cost a build 0.1 s and every first read of a model 13 ms
 (measured); files written deflated before still load.
 """
 
+from __future__ import annotations
+
 import hashlib
 import io
 import json
@@ -102,8 +104,8 @@ class KinematicModel:
     def side(self):
         return self.hand.side
 
-    def lookup(self, inclination, rotation):
-        """The 23 relaxed angles (radians, DOF_NAMES order) at one forearm orientation."""
+    def lookup(self, inclination: float, rotation: float) -> np.ndarray:
+        """The (23,) relaxed angles (radians, DOF_NAMES order) at one forearm orientation."""
         step = self._step
         n_i, n_r = self._n
         x = ((rotation + math.pi) % TWO_PI) / step
@@ -129,7 +131,7 @@ class KinematicModel:
         v = (inclination - i0) / (i1 - i0)
         return q0 + v * (q1 - q0)
 
-    def lookup_many(self, inclinations, rotations):
+    def lookup_many(self, inclinations: np.ndarray, rotations: np.ndarray) -> np.ndarray:
         """Vectorised lookup: (N,) and (N,) radians -> (N, 23)."""
         inc = np.asarray(inclinations, dtype=float).ravel()
         rot = np.asarray(rotations, dtype=float).ravel()
@@ -182,14 +184,14 @@ class KinematicModel:
         out.update({_FINE_PREFIX + k: getattr(self.fine, k) for k in FoldColumns.ARRAYS})
         return out
 
-    def to_bytes(self):
+    def to_bytes(self) -> bytes:
         """The model file's bytes (see module doc)."""
         buf = io.BytesIO()
         meta = json.dumps(self._metadata(), sort_keys=True)
         np.savez(buf, **{k: _stored(v) for k, v in self._arrays().items()}, metadata=np.array(meta))
         return buf.getvalue()
 
-    def save(self, path):
+    def save(self, path: str) -> None:
         """Write the model file atomically (a temp file renamed into place)."""
         path = os.fspath(path)
         data = self.to_bytes()
@@ -228,7 +230,7 @@ def _checksum(*arrays):
     return h.hexdigest()
 
 
-def model_from_bytes(data, source="The model data"):
+def model_from_bytes(data: bytes, source: str = "The model data") -> KinematicModel:
     """Parse model file bytes; raises ModelFileError with one sentence if invalid."""
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
@@ -311,7 +313,7 @@ def model_from_bytes(data, source="The model data"):
         raise ModelFileError(f"{source} is inconsistent: {exc}") from None
 
 
-def load_model(path):
+def load_model(path: str) -> KinematicModel:
     """Read a model file written by :meth:`KinematicModel.save`, with full checks."""
     path = os.fspath(path)
     try:

@@ -16,8 +16,11 @@ fill the same grid:
   stored when the arm passes each row.
 """
 
+from __future__ import annotations
+
 import math
 import time
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -27,6 +30,7 @@ from ..errors import RelaxedHandError
 from ..forearm import forearm_rotation, orientation
 from .fine_columns import FoldColumns
 from .kinematic_model import KinematicModel
+from ..tuning.tuned_hand import TunedHand
 from .grid import grid_axes
 from ..physics.relaxed import climb_rows
 
@@ -144,8 +148,10 @@ def sample_sweep(hand, step_deg=2.0, progress=None, seconds=SWEEP_SECONDS):
 
 
 @one_blas_thread
-def sample(hand, method="static", rotation_step_deg=2.0, progress=None):
-    """Build a :class:`KinematicModel` of a tuned hand ('static' or 'sweep')."""
+def sample(hand: TunedHand, method: str = "static", rotation_step_deg: float = 2.0,
+           progress: Optional[Callable[[float], None]] = None) -> KinematicModel:
+    """Build a :class:`KinematicModel` of a tuned hand by the 'static' sampler (the equilibrium
+    at every grid node) or the paper's 'sweep'; ``progress(fraction)`` as it goes."""
 
     t0 = time.perf_counter()
     fine = FoldColumns.empty()

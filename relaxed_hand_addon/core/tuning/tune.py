@@ -1,9 +1,12 @@
 """Tuning a hand end to end: its passive joints (either law), then its damping; the stiffness
 scales the panel offers."""
 
+from __future__ import annotations
+
 import math
 import time
 from dataclasses import replace
+from typing import Optional
 
 import numpy as np
 
@@ -12,7 +15,7 @@ from ..errors import TuningError
 from ..hand import mjcf
 from ..hand.dofs import DAMPING_GROUPS, DOF_NAMES, N_DOF, dof_group
 from ..hand.dofs import default_deviations, default_rest_angles, joint_ranges
-from ..hand.geometry import validate
+from ..hand.geometry import HandGeometry, validate
 from .calibration import calibration_members, calibration_residuals, checked_inputs
 from .damping import SETTLE_BAND, fit_damping_factors, paper_data_times
 from .paper import paper_stiffness
@@ -22,15 +25,16 @@ from .tuned_hand import DEFAULT_LIMIT_STIFFNESS_RATIO, PASSIVE_MODELS, TunedHand
 
 @one_blas_thread
 def tune(
-    hand,
+    hand: HandGeometry,
     set_points=None,
     deviations=None,
-    limit_mode="mujoco",
-    relaxation_times=None,
-    fit_damping=True,
-    limit_stiffness_ratio=DEFAULT_LIMIT_STIFFNESS_RATIO,
-    passive="physiological",
-    tenodesis=True,
+    *,
+    limit_mode: str = "mujoco",
+    relaxation_times: Optional[dict] = None,
+    fit_damping: Optional[bool] = True,
+    limit_stiffness_ratio: float = DEFAULT_LIMIT_STIFFNESS_RATIO,
+    passive: str = "physiological",
+    tenodesis: bool = True,
 ):
     """Tune a hand: returns a :class:`TunedHand`.
 
@@ -166,7 +170,7 @@ def _physiological_law_report(hand, qd, slopes, sources):
     return law
 
 
-def scaled_stiffness(hand, wrist=1.0, thumb=1.0, fingers=1.0):
+def scaled_stiffness(hand: TunedHand, wrist: float = 1.0, thumb: float = 1.0, fingers: float = 1.0) -> TunedHand:
     """The hand with stiffness (and damping, keeping the timing factor) scaled per group."""
     scale = {"wrist": wrist, "thumb": thumb, "fingers": fingers}
     for k, v in scale.items():
