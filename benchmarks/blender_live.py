@@ -167,7 +167,7 @@ def _conventional_bake(scene, obj, hand, start, end):
     import bpy
 
     from relaxed_hand_addon.blender.common import armature
-    from relaxed_hand_addon.blender.common import built_hands
+    from relaxed_hand_addon.blender.common import built_hands, scene_reading
     from relaxed_hand_addon.blender.common.handlers import frame_handlers_paused
     from relaxed_hand_addon import core
 
@@ -238,7 +238,7 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
     with scene_evaluated():
         evaluated = best_of()
     t = time.perf_counter()
-    reader = baking.read_tracks_steps(scene, obj, hand, 1, frames, 5)
+    reader = scene_reading.read_tracks_steps(scene, obj, hand, 1, frames, substeps=5)
     while True:
         try:
             next(reader)

@@ -336,15 +336,16 @@ def _direct_reading(scene, obj, states, frames, whole):
     return reader, per_hand
 
 
-def read_tracks_steps(scene, obj, hands, start, end):
-    """Read the scene at every frame from ``start`` to ``end``, straight from the F-curves where
-    that agrees with the scene, else by evaluating it: yields the fraction done after each
-    frame; returns (tracks, states): a :class:`SceneTrack` and (hand, model, rig hand, poser)
-    per hand."""
+def read_tracks_steps(scene, obj, hands, start, end, *, substeps=1):
+    """Read the scene at every frame from ``start`` to ``end`` (and ``substeps`` - 1 sub-frames
+    after each), straight from the F-curves where that agrees with the scene, else by evaluating
+    it: yields the fraction done after each frame; returns (tracks, states): a
+    :class:`SceneTrack` and (hand, model, rig hand, poser) per hand.  Pose data for the keys is
+    captured at whole frames only."""
     fps = scene.render.fps / scene.render.fps_base
     unit = scene.unit_settings.scale_length or 1.0
     whole = np.arange(start, end + 1)
-    frames = whole.astype(float)
+    frames = np.concatenate([f + np.arange(substeps) / substeps for f in whole[:-1]] + [whole[-1:]])
     tracks = []
     states = []
     for hand in hands:

@@ -1,0 +1,187 @@
+"""The four speed figures of the bake and the live mode, this tree against a baseline revision,
+side by side in one run (``make bench``; ``BASELINE=<rev>`` picks the revision).
+
+A git worktree of the baseline is made in a temporary folder; then, round after round, a fresh
+Blender process (the pip bpy module) measures each tree in turn, so a drift of the machine's
+speed falls on both alike.  Each process measures, on the sample scene built once per tree:
+
+- a kinematic bake of one hand over 240 frames right after opening the file (ms a frame);
+- a dynamic bake of one hand over 240 frames (ms a frame, best of three);
+- live playback of 250 frames with both hands kinematic, and with both dynamic (each frame
+  simulated: the cache emptied before every run), over the handler-off playback (ms per hand
+  per frame, the median of alternating on/off runs).
+
+Only the add-on's public behaviour is driven (operators, bakes, frame changes), so the same
+measurement runs on any revision; the module paths that moved are looked up both ways.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FIGURES = ("fresh_kinematic_bake_ms_per_frame", "dynamic_bake_ms_per_frame", "live_kinematic_ms_per_hand_per_frame",
+           "live_dynamic_ms_per_hand_per_frame")
+
+
+def _module(*names):
+    import importlib
+
+    for name in names:
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    raise ImportError(names)
+
+
+def _build(path):
+    """Build both hands of the sample scene (default settings) and save it to ``path``."""
+    import bpy
+
+    import relaxed_hand_addon
+
+    relaxed_hand_addon.register()
+    shutil.copy(os.path.join(ROOT, "samples", "gesture.blend"), path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects["metarig"]
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.relaxed_hand.detect()
+    assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+
+
+def _measure(path, frames=240, playback_frames=250, repeats=3):
+    import bpy
+
+    import relaxed_hand_addon
+
+    baking = _module("relaxed_hand_addon.blender.bake.baking", "relaxed_hand_addon.blender.baking")
+    relaxed_hand_addon.register()
+    out = {}
+
+    def scene_obj():
+        bpy.ops.wm.open_mainfile(filepath=path)  # the session's caches emptied (load handler)
+        return bpy.context.scene, bpy.data.objects["metarig"]
+
+    fresh = []
+    for _ in range(repeats):
+        scene, obj = scene_obj()
+        right = [h for h in obj.relaxed_hand.hands if h.side == "right"]
+        t = time.perf_counter()
+        baking.bake(scene, obj, hands=right, mode="kinematic", frames=(1, frames))
+        fresh.append((time.perf_counter() - t) / frames * 1e3)
+    out["fresh_kinematic_bake_ms_per_frame"] = min(fresh)
+
+    scene, obj = scene_obj()
+    right = [h for h in obj.relaxed_hand.hands if h.side == "right"]
+    dynamic = []
+    for _ in range(repeats):
+        report = baking.bake(scene, obj, hands=right, mode="dynamic", frames=(1, frames))
+        baking.restore_original(obj)
+        dynamic.append(report["seconds"] / frames * 1e3)
+    out["dynamic_bake_ms_per_frame"] = min(dynamic)
+
+    hands = obj.relaxed_hand.hands
+
+    def playback(enabled, mode):
+        for h in hands:
+            if h.live_mode != mode:
+                h.live_mode = mode  # a change of mode empties the hand's simulation cache
+            elif mode == "DYNAMIC" and enabled:
+                h.live_mode = "KINEMATIC"
+                h.live_mode = "DYNAMIC"
+            h.enabled = enabled
+        scene.frame_set(1)
+        t = time.perf_counter()
+        for f in range(1, playback_frames + 1):
+            scene.frame_set(f)
+        return (time.perf_counter() - t) / playback_frames * 1e3
+
+    for mode, key in (("KINEMATIC", "live_kinematic_ms_per_hand_per_frame"),
+                      ("DYNAMIC", "live_dynamic_ms_per_hand_per_frame")):
+        offs, ons = [playback(False, mode)], []
+        for _ in range(2 * repeats + 1):
+            ons.append(playback(True, mode))
+            offs.append(playback(False, mode))
+        shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
+        out[key] = shares[len(shares) // 2] / len(hands)
+        out[key.replace("_ms_per_hand_per_frame", "_handler_off_ms_per_frame")] = statistics.median(offs)
+    return out
+
+
+def _child(args):
+    sys.path.insert(0, args.tree)
+    os.chdir(args.tree)
+    if args.build:
+        _build(args.build)
+        return
+    print("FIGURES " + json.dumps(_measure(args.file)))
+
+
+def _run(tree, *extra):
+    env = {**os.environ, "PYTHONPATH": tree}
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", "--tree", tree, *extra]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree)
+    if res.returncode != 0:
+        raise RuntimeError(f"{tree}: {res.stderr[-3000:]}")
+    lines = [line for line in res.stdout.splitlines() if line.startswith("FIGURES ")]
+    return json.loads(lines[-1][len("FIGURES "):]) if lines else None
+
+
+def side_by_side(baseline, rounds=3):
+    """{"baseline": rev, "rounds": n, "baseline tree" / "this tree": {figure: the best of the
+    rounds, "runs": every round's figures}}."""
+    tmp = tempfile.mkdtemp(prefix="relaxed_hand_side_by_side_")
+    base_tree = os.path.join(tmp, "baseline")
+    subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", base_tree, baseline], check=True,
+                   capture_output=True)
+    trees = {"baseline tree": base_tree, "this tree": ROOT}
+    try:
+        files = {}
+        for label, tree in trees.items():
+            files[label] = os.path.join(tmp, label.replace(" ", "_") + ".blend")
+            _run(tree, "--build", files[label])
+        runs = {label: [] for label in trees}
+        for _ in range(rounds):
+            for label, tree in trees.items():
+                runs[label].append(_run(tree, "--file", files[label]))
+        out = {"baseline": baseline, "rounds": rounds}
+        for label, results in runs.items():
+            out[label] = {k: min(r[k] for r in results) for k in results[0]}
+            out[label]["runs"] = results
+        return out
+    finally:
+        subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", base_tree], capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--baseline", default="HEAD", help="the revision to compare against (default HEAD)")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--output", default="out/side_by_side.json")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--tree", help=argparse.SUPPRESS)
+    parser.add_argument("--build", help=argparse.SUPPRESS)
+    parser.add_argument("--file", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        _child(args)
+        return
+    result = side_by_side(args.baseline, args.rounds)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
+    with open(args.output, "w") as f:
+        json.dump(result, f, indent=2)
+    print(f"{'figure':42s} {'baseline ' + args.baseline:>22s} {'this tree':>12s}")
+    for key in FIGURES:
+        print(f"{key:42s} {result['baseline tree'][key]:22.3f} {result['this tree'][key]:12.3f}")
+
+if __name__ == "__main__":
+    main()
