@@ -431,13 +431,13 @@ def write_bases(obj, bases):
 
     Setting a pose bone's rotation through RNA tags the object and queues a
     notifier at every write; the live handler writes a whole hand each frame,
-    so it sets the raw arrays and tags the object once (a third of the cost).
+    so it sets the raw arrays and tags the object once.
     Any tag of the original copies it into the evaluated object, which then
     re-evaluates whole (its pose, and what depends on it: deformed meshes,
     other objects' constraints and drivers).  RNA's own pose update tags
-    geometry, which costs 0.1 ms a frame more on the sample rig for the same
-    evaluated result, so the object's transform is tagged instead (a test
-    reads the same frame's evaluated pose and deformed mesh).
+    geometry too, which costs more for the same evaluated result, so the
+    object's transform is tagged instead (a test reads the same frame's
+    evaluated pose and deformed mesh; docs/performance.md has the figures).
     """
     bones = obj.pose.bones
     for name, quat in bases.items():

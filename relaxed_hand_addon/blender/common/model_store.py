@@ -6,11 +6,11 @@ their SHA-1 (``model_id``).  Not in a property of the rig: Blender copies an obj
 properties (and its armature's) into the evaluated copy every time a pose bone changes,
 which with megabytes of model made every posed frame cost milliseconds.  Through the
 pointer the model travels with the rig through save/reload, append and link.  Raw bytes,
-not text: reading them is a copy (1.4 ms for a 2-degree grid), where the base64 lines
-earlier versions wrote into the text's body took 20 ms to join and decode; such texts
-are still read (and replaced by the binary form on the next build).  Decoding is cached
-per stored blob: the cache holds derived data only (rebuilt on demand from the text) and
-is emptied on file load and on unregister.
+not text: reading them is a copy, where the base64 lines earlier versions wrote into the
+text's body took over ten times longer to join and decode; such texts are still read (and
+replaced by the binary form on the next build).  Decoded models are kept per stored blob in
+the session registry: derived data only (rebuilt on demand from the text), emptied on file
+load and on unregister.
 """
 
 import base64

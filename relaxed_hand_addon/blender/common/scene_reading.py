@@ -2,7 +2,7 @@
 
 A bake needs the forearm's pose and a few bones' rotations at every frame.  Evaluating the
 scene for that (``frame_set``) re-evaluates everything in it, the character's deformed mesh
-included: about 0.5-0.7 ms a frame on the sample scene, most of a kinematic bake.  When the
+included: most of a kinematic bake's time (docs/performance.md).  When the
 armature's bones are moved by its action alone (no constraints, drivers, NLA, parent or object
 animation, no other add-on's frame handler, default bone inheritance), the same poses follow
 from the F-curves and the rest bones by Blender's own rule (:mod:`..rig.posing`).  Whether

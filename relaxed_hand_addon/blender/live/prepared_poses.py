@@ -3,10 +3,8 @@ Blender evaluates each frame, so that it evaluates the frame once.
 
 The live handler runs in ``frame_change_post``, after Blender has evaluated the frame; what it
 writes there must be tagged, and the tag makes Blender copy the whole armature into its
-evaluated copy and evaluate it again (its pose and every mesh it deforms).  On the sample
-scene that copy and second pass cost 2.4 M instructions a frame (callgrind), more than both
-hands' Python (2.1 M); the copy alone is half of it, so writing before the evaluation and
-tagging there would save only the other half.  Where the armature's bones follow its action
+evaluated copy and evaluate it again (its pose and every mesh it deforms): on the sample scene
+more than both hands' Python costs (docs/performance.md).  Where the armature's bones follow its action
 alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
 (:meth:`.armature.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
@@ -41,9 +39,8 @@ from ..common import scene_reading
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..session import SESSION, hand_key
 
-# Frames prepared in one batch (one F-curve reader, one bases_many): about 3 ms a hand for
-# 48 frames on this project's test machine, a third of it fixed (making the reader, numpy's
-# per-call cost), so a batch of 96 costs a frame about 50 us.
+# Frames prepared in one batch (one F-curve reader, one bases_many): a third of a batch's cost
+# is fixed, so long batches cost a frame little.
 BATCH_FRAMES = 96
 # A batch is prepared once fewer than this many frames after the current one are.
 MARGIN_FRAMES = 24

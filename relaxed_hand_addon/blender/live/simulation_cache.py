@@ -20,32 +20,19 @@ import numpy as np
 from ...core.physics.stepping import HandSimulator
 from ..session import SESSION, hand_key
 
-# A jump forward to a frame at most this far past the last simulated one resimulates the frames
-# in between (reading the scene at each where it must be evaluated: about 1.5 ms a frame, and
-# 1-2 ms a frame for the simulation on this project's test machine); farther, the hand restarts
-# from the static
-# equilibrium there.  After NEAR_FRAMES frames at 24 fps (2 s) a run has forgotten its start:
-# the paper's relaxation times are under 0.5 s, so two seconds settle any swing.
+# A jump forward at most this far past the last simulated frame resimulates the frames between;
+# farther, the hand restarts from rest (2 s at 24 fps settles any swing: Table 1's times are
+# under 0.5 s).  The figures behind these constants are in docs/performance.md.
 NEAR_FRAMES = 48
-# Played on from a simulated frame, the live mode simulates this many frames at once (the next
-# ones read straight from the F-curves, where they alone move the arm): one MuJoCo call for
-# half a second at 24 fps, so a frame costs its simulation, as in a bake, and the frame that
-# reads ahead about 12 frames of it (about 15 ms a hand on this project's test machine).
+# Played on from a simulated frame, this many frames are read from the F-curves and simulated
+# in one MuJoCo call, so a frame costs its simulation, as in a bake.
 READ_AHEAD_FRAMES = 12
-# While the animation plays on, once fewer than AHEAD_MARGIN frames after the current one are
-# simulated, the next AHEAD_FRAMES are simulated in a thread of their own (see
-# :func:`simulate_ahead`), so the frame handler finds them done instead of waiting for them.
-# Long runs: each costs the frame that starts it the reading of its frames from the F-curves
-# (about 10 ms a hand for 12 frames here, mostly making the reader), and where Blender keeps
-# Python busy (frames stepped by a script) the run shares the lock with it.  Measured on the
-# sample scene, both hands, frames stepped in a loop: 3.46 / 3.09 / 2.55 ms a hand a frame over
-# the handler-off playback with runs of 12 / 24 / 48 frames (the kinematic mode 1.63).
+# Once fewer than AHEAD_MARGIN simulated frames are left ahead, the next AHEAD_FRAMES are
+# simulated in a thread of their own (:func:`simulate_ahead`): the handler finds them done.
 AHEAD_FRAMES = 48
 AHEAD_MARGIN = AHEAD_FRAMES // 2
-# The left hand starts its runs this many frames sooner than the right, so that the two hands
-# of an armature plan their runs (read the F-curves, 10-15 ms a hand) on different frames and no
-# frame pays for both (measured paced at 24 fps: the worst frame after the start 34-40 ms with
-# both on one frame; see the README's *Measured figures*).
+# The left hand starts its runs this many frames sooner than the right, so that no frame pays
+# for planning both hands' runs.
 AHEAD_STAGGER = MappingProxyType({"left": AHEAD_FRAMES // 4, "right": 0})
 # A cached frame whose forearm reads farther than this from what it was simulated with is stale.
 POSE_TOLERANCE_M = 1e-5
