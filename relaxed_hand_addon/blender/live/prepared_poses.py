@@ -38,6 +38,7 @@ from ..common import armature
 from ..common import scene_reading
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..session import SESSION, hand_key
+from ...core.pipeline import kinematic_angles
 
 # Frames prepared in one batch (one F-curve reader, one bases_many): a third of a batch's cost
 # is fixed, so long batches cost a frame little.
@@ -244,13 +245,11 @@ def prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame):
             and scene_reading.capture_agrees(plan, plan.capture(obj, obj_eval), stacked, 0)):
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
-    from ... import core
-
     R = R[1:]
     capture = armature.StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
                                       {k: v[1:] for k, v in stacked.basis.items()}, len(R))
     for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(plan, R, capture,
-                                                                 km.lookup_many(*core.orientation(R)))):
+                                                                 kinematic_angles(km, R))):
         entry.frames[f] = Frame(written, forearm, ev, ba, None)
     # Frames F+1..first-1 were found prepared above, first..last are now.
     entry.ready_from, entry.ready_until = F + 1, last
