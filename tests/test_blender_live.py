@@ -436,3 +436,35 @@ def test_rigify_generated_rig_drives_the_fk_controls(tmp_path):
     assert out["bones"] == ["forearm_fk.R", "hand_fk.R", "f_index.02.R"]
     assert "IK mode" in out["ik_warning"]  # Rigify arms start in IK
     assert max(out["errors"]) < 3.0
+
+
+@pytest.mark.parametrize("mode,influence,additive", [("KINEMATIC", 0.5, False), ("DYNAMIC", 0.5, False),
+                                                     ("KINEMATIC", 1.0, False), ("KINEMATIC", 1.0, True),
+                                                     ("DYNAMIC", 0.25, True)])
+def test_playing_the_same_frames_twice_gives_the_same_poses(built_file, mode, influence, additive):
+    """Turning an already live hand on again (Blender runs the update on every assignment) keeps
+    the animator's pose it took when it was turned on: a second play of the same frames in the
+    same session shows the same poses, blended or not, in either mode."""
+    from blender_helpers import reopen
+
+    obj = reopen(built_file)
+    scene = bpy.context.scene
+    for h in obj.relaxed_hand.hands:
+        h.influence = influence
+        h.additive = additive
+
+    def play():
+        for h in obj.relaxed_hand.hands:
+            h.live_mode = mode
+            h.enabled = True  # the second time, on a hand that is live already
+        shown = {}
+        for f in range(1, 61):
+            scene.frame_set(f)
+            shown[f] = {pb.name: pb.matrix_basis.to_quaternion() for pb in obj.pose.bones}
+        return shown
+
+    first, second = play(), play()
+    worst = max(math.degrees(first[f][n].rotation_difference(second[f][n]).angle) for f in first for n in first[f])
+    assert worst < 1e-4
+    assert any(math.degrees(first[1][n].rotation_difference(Quaternion()).angle) > 1.0
+               for n in first[1] if n.startswith("f_index"))  # the hands are posed, not at rest

@@ -56,7 +56,11 @@ def on_toggle(hand, context):
         except Exception as exc:  # a clear sentence in the panel, never a traceback
             hand.last_error = str(exc)
             return
-        snapshot(obj, hand, rig_hand)
+        if not hand.snapshot:
+            # Blender runs the update on every assignment, also of the value it has: a hand
+            # already live keeps the animator's pose it took when it was turned on (its bones
+            # now hold the relaxed pose, which must never become "the animator's").
+            snapshot(obj, hand, rig_hand)
         hand.last_error = ""
         if context.scene:
             apply_scene(context.scene, context.evaluated_depsgraph_get())
