@@ -306,8 +306,7 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
                     up_to_date=built.up_to_date,
                     failed=built.failed, messages=list(built.messages))
     if not hands_now:
-        side, why = next(iter(built.failed.items()))
-        raise RelaxedHandError(f"No hand of {obj.name!r} could be baked: the {side} hand: {why}")
+        raise RelaxedHandError(f"No hand of {obj.name!r} could be baked: {failures(built.failed)}")
     done = part(0.5 if built.built else 0.0, 1.0)
     report = baking.bake(scene, obj, hands_now, mode, frames, preroll_s, progress=done)
     report["armature"] = obj.name
@@ -320,6 +319,15 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
     result.keys_written = report["keys_written"]
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def failures(failed: dict) -> str:
+    """Every failed hand in one sentence's tail: "the left hand: why; the right hand: why", or
+    "both hands: why" where they failed alike."""
+    reasons = list(failed.values())
+    if len(failed) == 2 and reasons[0] == reasons[1]:
+        return f"both hands: {reasons[0]}"
+    return "; ".join(f"the {side} hand: {why}" for side, why in failed.items())
 
 
 def _frame_pair(frames):

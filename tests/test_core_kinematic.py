@@ -370,3 +370,18 @@ def test_threaded_solves_equal_serial_ones(right_hand, monkeypatch):
     serial = solve(np.arange(n), levels, start)
     assert np.array_equal(threaded[0], serial[0]) and np.array_equal(threaded[1], serial[1])
     assert serial[1].all()
+
+
+@pytest.mark.parametrize("factor", [0.1, 0.12])
+def test_the_papers_hand_of_a_tiny_character_builds(factor):
+    """A character imported at a tenth of life size (a 1.9 cm hand, a Mixamo soldier at 0.18 m):
+    the paper's bistable hand builds, where Newton used to stall crossing a snap, and its lookup
+    agrees with its steady states."""
+    from relaxed_hand_addon.core.hand.geometry import scaled
+
+    hand = scaled(core.default_hand("right"), factor)
+    km = core.build(hand, passive="paper", rotation_step_deg=10)
+    inc, rot = np.radians([-60.0, 0.0, 30.0]), np.radians([0.0, 90.0, 45.0])
+    q = km.lookup_many(inc, rot)
+    assert np.all(np.isfinite(km.angles)) and np.all(np.isfinite(q))
+    assert np.degrees(np.max(np.abs(q - core.steady_states(km.hand, inc, rot)))) < 3.0

@@ -407,3 +407,12 @@ def test_model_cache_builds_a_hand_once_for_many_shots(built_file, tmp_path):
         p.write_bytes(p.read_bytes()[:1000])
     obj = reopen(built_file)
     assert list(api.build(obj, hands="right", force=True, model_cache=str(cache)).built) == ["right"]
+
+
+def test_a_failure_of_both_hands_names_both():
+    from relaxed_hand_addon import api
+
+    why = "The static equilibrium did not converge at inclination 32 deg."
+    assert api.failures({"left": why, "right": why}) == f"both hands: {why}"
+    assert api.failures({"left": "A.", "right": "B."}) == "the left hand: A.; the right hand: B."
+    assert api.failures({"right": "B."}) == "the right hand: B."

@@ -41,6 +41,9 @@ JUMP_RAD = math.radians(8.0)
 BRANCH_TOLERANCE = math.radians(0.1)
 FOLD_TOLERANCE = 1e-4  # rad (about 0.006 degree)
 MAX_SNAPS_PER_STEP = 8
+# A step whose solve stalled (crossing a snap, Newton steps get short where the Hessian is
+# indefinite) is solved again from the member's last pose with this budget: it is rare, so cheap.
+RETRY_ITERATIONS = 1000
 # A step with no history to extrapolate starts from the equilibrium's tangent
 # unless that moves the pose farther than this over the step (near a fold the
 # tangent grows without bound).
@@ -107,7 +110,15 @@ class Solver:
         batch = _batch(members, levels, q0)
         if radius is not None:
             batch += (np.broadcast_to(np.asarray(radius, dtype=float), batch[0].shape),)
-        return _in_parallel(solve, *batch)
+        out = _in_parallel(solve, *batch)
+        stalled = np.nonzero(~out[1])[0] if radius is None and max_iterations == MAX_ITERATIONS else []
+        if len(stalled):
+            # Newton went on from where each stalled member stopped, for longer (see RETRY_ITERATIONS).
+            more = self(batch[0][stalled], batch[1][stalled], out[0][stalled], max_iterations=RETRY_ITERATIONS,
+                        with_tangents=with_tangents)
+            for whole, part in zip(out, more):
+                whole[stalled] = part
+        return out
 
     def tangents(self, members, levels, q):
         """dq/d(inclination) (N,23) of equilibria q at these members' levels (NaN at a fold)."""
@@ -241,6 +252,12 @@ def climb(solve, q, members, levels, targets, path, snaps=None, tolerance=BRANCH
         reach = np.max(np.abs(np.nan_to_num(d, nan=np.inf)), axis=1)
         pred[fresh] = start[fresh] + np.where((reach < TANGENT_REACH_RAD)[:, None], np.nan_to_num(d), 0.0)
     x, ok = solve(members, targets, pred)
+    if not ok.all():
+        # A prediction can land where Newton stalls (beside a fold, against a limit; seen on
+        # small characters' hands): the step again from where the member stood, longer.
+        bad = np.nonzero(~ok)[0]
+        x_bad, ok_bad = solve(members[bad], targets[bad], start[bad], max_iterations=RETRY_ITERATIONS)
+        x[bad[ok_bad]], ok[bad] = x_bad[ok_bad], ok_bad
     pending = np.nonzero(_dist(x, pred) > DETECT_RAD)[0]
     if not locate:
         # Only note the steps that jumped (whole steps, folds not located).
