@@ -24,9 +24,17 @@ def hand_key(obj, side: str) -> HandKey:
     return (obj.session_uid, side)
 
 
-class Closable(Protocol):
+class SimulationEntry(Protocol):
+    """What the registry asks of a hand's simulation cache (the live mode's)."""
+
     def close(self) -> None:
         """Stop whatever runs in the background for this entry (waits for it)."""
+
+    def wait(self) -> None:
+        """Wait for a run in the background, if one is going."""
+
+    def keyed_angles(self, model_id, start, end, frames, positions, rotations):
+        """The cached angles at ``frames`` when the cache holds all of them, else None."""
 
 
 @dataclass
@@ -35,7 +43,7 @@ class Session:
 
     models: dict = field(default_factory=dict)  # sha1 of a stored model's bytes -> KinematicModel
     built: dict = field(default_factory=dict)  # (HandKey, model_id) -> BuiltHand
-    simulations: dict = field(default_factory=dict)  # HandKey -> the live mode's simulation cache (Closable)
+    simulations: dict[HandKey, SimulationEntry] = field(default_factory=dict)  # the live mode's caches
     prepared: dict = field(default_factory=dict)  # HandKey -> the live mode's prepared poses
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
 

@@ -7,7 +7,7 @@ from bpy.props import IntProperty
 
 from . import building
 from ..common import built_hands
-from ..common.operator_base import ModalProgress, OneHandOperator, armature, editable, sentence
+from ..common.operator_base import ModalProgress, OneHandOperator, armature, editable, polled_armature, sentence
 from ...core.hand.dofs import default_rest_angles
 from ...core.errors import RelaxedHandError
 
@@ -21,11 +21,7 @@ class RELAXEDHAND_OT_detect(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = armature(context)
-        if obj is None:
-            cls.poll_message_set("Select an armature")
-            return False
-        return True
+        return polled_armature(cls, context) is not None
 
     def execute(self, context):
         obj = armature(context)
@@ -61,14 +57,7 @@ class RELAXEDHAND_OT_build(ModalProgress, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = armature(context)
-        if obj is None:
-            cls.poll_message_set("Select an armature")
-            return False
-        if not editable(obj):
-            cls.poll_message_set("The armature is linked: make a library override first")
-            return False
-        return True
+        return polled_armature(cls, context, must_edit=True) is not None
 
     def _targets(self, obj):
         if not len(obj.relaxed_hand.hands):

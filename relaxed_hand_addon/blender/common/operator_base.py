@@ -18,6 +18,18 @@ def sentence(exc, doing):
     return f"The {doing} failed: {exc or type(exc).__name__}."
 
 
+def polled_armature(cls, context, must_edit=False):
+    """The active armature for an operator's ``poll``, or None with the reason shown in the UI."""
+    obj = armature(context)
+    if obj is None:
+        cls.poll_message_set("Select an armature")
+        return None
+    if must_edit and not editable(obj):
+        cls.poll_message_set("The armature is linked: make a library override first")
+        return None
+    return obj
+
+
 def editable(obj):
     return obj is not None and (obj.library is None or obj.override_library is not None)
 
@@ -62,4 +74,4 @@ class OneHandOperator:
 
 
 
-__all__ = ["ModalProgress", "OneHandOperator", "armature", "editable", "sentence"]
+__all__ = ["ModalProgress", "OneHandOperator", "armature", "editable", "polled_armature", "sentence"]
