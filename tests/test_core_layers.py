@@ -261,3 +261,17 @@ def test_the_default_path_imports_none_of_the_paper_fold_machinery():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_the_features_keep_to_themselves():
+    """The bake and the build import nothing of the live mode, and what the features share
+    imports none of them: a feature reaches another only through the session registry."""
+    graph = import_graph(PACKAGE)
+    features = {f"relaxed_hand_addon.blender.{f}" for f in ("build", "bake", "live")}
+    for module, edges in graph.items():
+        for feature in features:
+            if module == feature or module.startswith(feature + "."):
+                others = [e for e in edges for o in features - {feature} if e == o or e.startswith(o + ".")]
+                assert not others, (module, others)
+        if module.startswith("relaxed_hand_addon.blender.common") or module == "relaxed_hand_addon.blender.session":
+            assert not [e for e in edges if any(e == f or e.startswith(f + ".") for f in features)], module
