@@ -19,7 +19,7 @@ PYTEST_ARGS ?=
 help:
 	@echo "make demo   - build the sample hands, bake, write out/ (Blender 5.3 line)"
 	@echo "make test   - the whole test suite under Blender 5.3 and Blender 4.5 LTS"
-	@echo "make bench  - benchmarks -> out/bench.json"
+	@echo "make bench  - benchmarks -> out/bench.json, out/side_by_side.json (BASELINE=<rev>)"
 	@echo "make samples - rebuild samples/ (gesture.blend, the default model, the plot)"
 	@echo "make extension - the installable zips -> dist/ (Blender's own builder, validated)"
 
@@ -53,9 +53,12 @@ demo: $(VENV)/.ready
 	@mkdir -p $(BLENDER_USER_RESOURCES) out
 	$(VENV)/bin/python -m relaxed_hand_addon demo
 
+# BASELINE: the revision the bake and live figures are compared against, side by side.
+BASELINE ?= HEAD
 bench: $(VENV)/.ready
 	@mkdir -p $(BLENDER_USER_RESOURCES) out
 	$(VENV)/bin/python benchmarks/run.py --output out/bench.json
+	$(VENV)/bin/python benchmarks/side_by_side.py --baseline $(BASELINE) --output out/side_by_side.json
 
 samples: $(VENV)/.ready
 	@mkdir -p $(BLENDER_USER_RESOURCES)
