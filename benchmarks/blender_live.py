@@ -167,7 +167,8 @@ def _conventional_bake(scene, obj, hand, start, end):
     import bpy
 
     from relaxed_hand_addon.blender.common import armature
-    from relaxed_hand_addon.blender.common import built_hands, scene_reading
+    from relaxed_hand_addon.blender.common import pose_writing
+    from relaxed_hand_addon.blender.common import built_hands
     from relaxed_hand_addon.blender.common.handlers import frame_handlers_paused
     from relaxed_hand_addon import core
 
@@ -186,8 +187,8 @@ def _conventional_bake(scene, obj, hand, start, end):
                 bases = plan.bases(obj, obj_eval, q)
                 for name, _ in plan.mapped:
                     pb = obj.pose.bones[name]
-                    armature.set_basis(pb, bases[name])
-                    pb.keyframe_insert(armature.rotation_channels(pb)[0], frame=f)
+                    pose_writing.set_basis(pb, bases[name])
+                    pb.keyframe_insert(pose_writing.rotation_channels(pb)[0], frame=f)
             seconds = time.perf_counter() - t
         finally:
             ad.action = saved
@@ -219,7 +220,7 @@ def dynamic_bake_one_hand(scene, obj, frames=240):
 
     from relaxed_hand_addon import core
     from relaxed_hand_addon.blender.bake import baking
-    from relaxed_hand_addon.blender.common import built_hands
+    from relaxed_hand_addon.blender.common import built_hands, scene_reading
     from relaxed_hand_addon.blender.live import simulation_cache
     from relaxed_hand_addon.core.rotations import matrix_to_quat
 

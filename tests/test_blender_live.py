@@ -18,6 +18,7 @@ from blender_helpers import (  # noqa: E402
 )
 
 from relaxed_hand_addon.blender.common import armature
+from relaxed_hand_addon.blender.common import poser
 from relaxed_hand_addon.blender.common import built_hands
 from relaxed_hand_addon.blender.live import handlers as live
 from relaxed_hand_addon import core
@@ -153,7 +154,7 @@ def test_influence_and_toggle_keep_the_animators_pose(scene):
 
 def test_live_pose_is_the_same_in_every_rotation_mode(scene):
     # The handler writes a hand's rotations as raw arrays with one pose update
-    # (armature.write_bases): each bone in its own mode, and the evaluated
+    # (pose_writing.write_bases): each bone in its own mode, and the evaluated
     # pose of the same frame shows it.
     _, hand = hand_of(scene, "right")
     quaternion = relaxed_angles(scene, "right", 0.4, 2.5)
@@ -354,7 +355,7 @@ def _sample_plan(tmp_path):
     mapping = [m for m in armature.find_hands(obj) if m.side == "right"][0]
     rig_hand = armature.measure_hand(obj, mapping)
     tuned = core.tune(rig_hand.geometry, fit_damping=False, passive="paper")
-    return obj, tuned, armature.HandPoser(obj, rig_hand, tuned.tree)
+    return obj, tuned, poser.HandPoser(obj, rig_hand, tuned.tree)
 
 
 def test_pose_plan_kinematics_match_the_core_tree(tmp_path):

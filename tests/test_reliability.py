@@ -18,6 +18,8 @@ from blender_helpers import activate, file_state, open_sample, register_addon, r
 
 from relaxed_hand_addon.blender.common import anim_compat
 from relaxed_hand_addon.blender.common import armature
+from relaxed_hand_addon.blender.common import pose_writing
+from relaxed_hand_addon.blender.common import poser
 from relaxed_hand_addon.blender.bake import baking
 from relaxed_hand_addon.blender.build import building
 from relaxed_hand_addon.blender.common import built_hands
@@ -48,7 +50,7 @@ def one_line_error(argv, capsys):
 
 def mapped_pose(obj, side):
     rig_hand = built_hands.built_hand(obj, hand_of(obj, side))[1]
-    return {n: tuple(armature.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
+    return {n: tuple(pose_writing.get_basis(obj.pose.bones[n])) for n in rig_hand.mapping.bones()[1:]}
 
 
 def poses_close(a, b, tol=1e-5):
@@ -307,7 +309,7 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
     scene = bpy.context.scene
     hand = hand_of(obj, "right")
     scene.frame_set(80)
-    keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in obj.pose.bones}
+    keyed = {pb.name: tuple(pose_writing.get_basis(pb)) for pb in obj.pose.bones}
     edit, message = STORED[case]
     edit(hand)
     try:
@@ -319,7 +321,7 @@ def test_broken_stored_model_is_refused_and_the_rig_stays_as_keyed(built_file, c
     assert re_search(message, hand.last_error), hand.last_error
     scene.frame_set(80)
     assert re_search(message, hand.last_error), hand.last_error
-    assert {pb.name: tuple(armature.get_basis(pb)) for pb in obj.pose.bones} == keyed
+    assert {pb.name: tuple(pose_writing.get_basis(pb)) for pb in obj.pose.bones} == keyed
     with pytest.raises(RuntimeError, match=message):
         bpy.ops.relaxed_hand.bake(use_scene_range=False, frame_start=1, frame_end=5, hands="right")
 
@@ -347,11 +349,11 @@ def test_model_of_another_rig_is_flagged_not_used(built_file):
     ohand = hand_of(other, "right")
     ohand.model_data, ohand.model_id, ohand.model_fingerprint = hand.model_data, hand.model_id, hand.model_fingerprint
     built_hands.forget()
-    keyed = {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones}
+    keyed = {pb.name: tuple(pose_writing.get_basis(pb)) for pb in other.pose.bones}
     ohand.enabled = True
     bpy.context.scene.frame_set(10)
     assert "no longer fits" in ohand.last_error
-    assert {pb.name: tuple(armature.get_basis(pb)) for pb in other.pose.bones} == keyed
+    assert {pb.name: tuple(pose_writing.get_basis(pb)) for pb in other.pose.bones} == keyed
 
 
 # --- library data ------------------------------------------------------------------------------
@@ -459,8 +461,8 @@ def test_interrupted_bake_leaves_everything_as_before(built_file, monkeypatch, w
     actions = set(bpy.data.actions.keys())
     before = file_state()
     if where == "evaluating the scene":
-        interrupt = _Interrupt(armature.HandPoser.forearm_frame, 50, KeyboardInterrupt())
-        monkeypatch.setattr(armature.HandPoser, "forearm_frame", lambda self, ev: interrupt(self, ev))
+        interrupt = _Interrupt(poser.HandPoser.forearm_frame, 50, KeyboardInterrupt())
+        monkeypatch.setattr(poser.HandPoser, "forearm_frame", lambda self, ev: interrupt(self, ev))
         bpy.app.handlers.frame_change_post.append(_other_script)
     elif where == "reading the F-curves":
         monkeypatch.setattr(scene_reading.DirectPose, "read",

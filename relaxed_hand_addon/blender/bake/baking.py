@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 from mathutils import Quaternion
 
-from ..common import armature
+from ..common import pose_writing
 from ..common import scene_reading
 from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
@@ -237,7 +237,7 @@ def _write_channels(obj, action, per_hand):
         bases = plan.bases_many(track.captured, q)
         for name, _ in plan.mapped:
             pb = obj.pose.bones[name]
-            path_attr, size = armature.rotation_channels(pb)
+            path_attr, size = pose_writing.rotation_channels(pb)
             path = f'pose.bones["{name}"].{path_attr}'
             values = _channel_values(pb, bases[name])
             for i in range(size):

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import NamedTuple, Optional
 
 from . import armature, model_store
+from . import poser
 from .hand_props import mapping_from_props
 from ..session import MAX_BUILT, SESSION, hand_key
 from ...core.errors import ModelFileError
@@ -24,7 +25,7 @@ class BuiltHand(NamedTuple):
 
     model: KinematicModel
     rig: RigHand
-    poser: armature.HandPoser
+    poser: poser.HandPoser
 
 
 def forget(built=None) -> None:
@@ -45,7 +46,7 @@ def built_hand(obj, hand) -> BuiltHand:
         ok, why = model_store.fits(hand.model_fingerprint, rig_hand)
         if not ok:
             raise ModelFileError(f"The stored model no longer fits this rig ({why}); rebuild it.")
-        state = BuiltHand(km, rig_hand, armature.HandPoser(obj, rig_hand, km.hand.tree))
+        state = BuiltHand(km, rig_hand, poser.HandPoser(obj, rig_hand, km.hand.tree))
         key = (hand_key(obj, hand.side), hand.model_id or model_store.blob_key(hand.model_data))
         if len(SESSION.built) > MAX_BUILT:
             SESSION.built.clear()

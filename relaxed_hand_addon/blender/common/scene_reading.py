@@ -21,6 +21,7 @@ from ...core.errors import RelaxedHandError
 from ...core.pipeline import Track as CoreTrack, whole_frames
 from ...rig import posing
 from . import armature, built_hands
+from . import poser
 from .anim_compat import object_fcurves
 from .handlers import frame_handlers_paused, ours
 
@@ -181,7 +182,7 @@ def flat(m):
 
 def capture_agrees(plan, captured, stacked, row):
     """Whether an F-curve reading's bones (a StackedCapture, at ``row``) are what ``captured``
-    (:meth:`.armature.HandPoser.capture` of the evaluated frame) holds, as a bake's reading must
+    (:meth:`.poser.HandPoser.capture` of the evaluated frame) holds, as a bake's reading must
     be: what the pose is computed from, not the hand's own bones (just written, maybe not yet
     evaluated)."""
     mapped = {name for name, _ in plan.mapped}
@@ -195,7 +196,7 @@ def capture_agrees(plan, captured, stacked, row):
 
 
 def forearm_pose(scene, obj_eval, plan):
-    """:meth:`.armature.HandPoser.forearm_pose` in the scene's units."""
+    """:meth:`.poser.HandPoser.forearm_pose` in the scene's units."""
     return plan.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
 
 
@@ -221,7 +222,7 @@ def direct_reader(scene, obj, plan, at, captured=None):
     """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
     the module doc), or None where that does not apply or disagrees with ``at`` = (frame,
     position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
-    evaluation).  With ``captured`` (what :meth:`.armature.HandPoser.capture` gives at the current
+    evaluation).  With ``captured`` (what :meth:`.poser.HandPoser.capture` gives at the current
     frame), it reads the bones a pose depends on too, and ``read.last()`` gives the last call's
     (frames, forearm rotations (T,3,3), StackedCapture), or None where the reading of those bones
     disagrees with ``captured`` (then nothing is prepared from it, see :mod:`..live.prepared_poses`)."""
@@ -316,7 +317,7 @@ def _direct_reading(scene, obj, states, frames, whole):
     per_hand = []
     for _, _, _, plan in states:
         R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-        stacked = armature.StackedCapture({n: a[keys] for n, a in stacked.evaluated.items()},
+        stacked = poser.StackedCapture({n: a[keys] for n, a in stacked.evaluated.items()},
                                           {n: a[keys] for n, a in stacked.basis.items()}, len(keys))
         per_hand.append((R, heads, stacked))
     checks = sorted({0, len(whole) // 2, len(whole) - 1})

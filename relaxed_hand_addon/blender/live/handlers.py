@@ -19,14 +19,14 @@ from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
 from . import dynamic, prepared_poses, simulation_cache, syncing
-from ..common import armature
+from ..common import pose_writing
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..common.built_hands import built_hand
 from ..session import SESSION, snapshot_of
 
 
 def snapshot(obj, hand, rig_hand):
-    data = {name: list(armature.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
+    data = {name: list(pose_writing.get_basis(obj.pose.bones[name])) for name in rig_hand.mapping.bones()[1:]
             if name in obj.pose.bones}
     hand.snapshot = json.dumps(data)
 
@@ -43,7 +43,7 @@ def restore(obj, hand):
     for name, q in data.items():
         pb = obj.pose.bones.get(name)
         if pb is not None and name not in keyed:
-            armature.set_basis(pb, Quaternion(q))
+            pose_writing.set_basis(pb, Quaternion(q))
     hand.snapshot = ""
 
 
@@ -116,7 +116,7 @@ def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
     relaxed = plan.bases(obj, obj_eval, q)
     if weight >= 1.0 and not hand.additive:
         # The relaxed pose itself is finite (a finite forearm, a checked model).
-        armature.write_bases(obj, relaxed)
+        pose_writing.write_bases(obj, relaxed)
         return
     # Only the animator's pose, blended in, can bring a NaN.
     keyed = keyed()
@@ -127,13 +127,13 @@ def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
     blended = {}
     for name, target in relaxed.items():
         pb = bones[name]
-        animator = armature.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
+        animator = pose_writing.get_basis(pb) if name in keyed or name not in base else Quaternion(base[name])
         if hand.additive:
             target = animator @ (neutral[name].inverted() @ target)
         target = animator.slerp(target, weight) if weight < 1.0 else target
         if all(math.isfinite(c) for c in target):
             blended[name] = target  # else keep the animator's: never a NaN pose
-    armature.write_bases(obj, blended)
+    pose_writing.write_bases(obj, blended)
 
 
 def apply_scene(scene, depsgraph):

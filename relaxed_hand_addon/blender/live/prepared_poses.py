@@ -7,12 +7,12 @@ evaluated copy and evaluate it again (its pose and every mesh it deforms): on th
 more than both hands' Python costs (docs/performance.md).  Where the armature's bones follow its action
 alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
-(:meth:`.armature.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
+(:meth:`.poser.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
 lookup (:func:`prepare_ahead`), a dynamic hand's by each run ahead for its own frames, in its thread
 once they are simulated (:func:`for_run`, kept by :func:`keep_run` with the states they came
 from).  ``frame_change_pre`` writes the frame's prepared
 rotations into the original bones and into the evaluated armature's, tagging nothing
-(:func:`.armature.write_prepared`): the frame's one evaluation poses the evaluated armature
+(:func:`.pose_writing.write_prepared`): the frame's one evaluation poses the evaluated armature
 with them (its unanimated channels are not reset by a frame change), and should anything tag
 the rig meanwhile, the copy it makes holds the same values.
 
@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common import armature
+from ..common import pose_writing
+from ..common import poser
 from ..common import scene_reading
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..session import SESSION, hand_key
@@ -122,7 +124,7 @@ def write_frame(obj, obj_eval, hand, frame, state=None):
     prepared = entry.frames.get(frame)
     if prepared is None or entry.key != (hand.model_id, hand.live_mode) or prepared.state is not state:
         return
-    entry.written = (frame, armature.write_prepared(obj, obj_eval, prepared.written))
+    entry.written = (frame, pose_writing.write_prepared(obj, obj_eval, prepared.written))
 
 
 def verified(obj, obj_eval, hand, plan, frame, state, weight):
@@ -143,7 +145,7 @@ def verified(obj, obj_eval, hand, plan, frame, state, weight):
         eval_bones = obj_eval.pose.bones
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
         # from an original something else changed, would show here), to the bit.
-        ok = (armature.held_prepared(obj_eval, written)
+        ok = (pose_writing.held_prepared(obj_eval, written)
               and all(scene_reading.close_enough(scene_reading.flat(armature.rotation_part(eval_bones[n].matrix)), v, tol) for n, v in prepared.evaluated.items())
               and all(scene_reading.close_enough(scene_reading.flat(eval_bones[n].matrix_basis.to_3x3().normalized()), v, tol)
                       for n, v in prepared.basis.items()))
@@ -188,7 +190,7 @@ def for_run(plan, frames, rotations, capture):
     thread calls with the simulated angles, making the frames' prepared poses
     (:func:`keep_run` keeps them once the run is collected)."""
     n = len(frames)
-    capture = armature.StackedCapture({k: v[:n] for k, v in capture.evaluated.items()},
+    capture = poser.StackedCapture({k: v[:n] for k, v in capture.evaluated.items()},
                                       {k: v[:n] for k, v in capture.basis.items()}, n)
     return lambda Q: _frames(plan, rotations, capture, Q)
 
@@ -246,7 +248,7 @@ def prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame):
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
     R = R[1:]
-    capture = armature.StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
+    capture = poser.StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
                                       {k: v[1:] for k, v in stacked.basis.items()}, len(R))
     for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(plan, R, capture,
                                                                  kinematic_angles(km, R))):

@@ -3,7 +3,7 @@ saving a file with live hands (it holds the animator's pose, not the relaxed one
 
 from mathutils import Quaternion
 
-from ..common import armature
+from ..common import pose_writing
 from ..common.anim_compat import action_fcurves, bone_rotation_fcurves, object_fcurves
 from ..session import snapshot_of
 
@@ -104,7 +104,7 @@ def animators_pose(scene):
             for name, q in base.items():
                 pb = obj.pose.bones.get(name)
                 if pb is not None and name not in keyed:
-                    armature.set_basis(pb, Quaternion(q))
+                    pose_writing.set_basis(pb, Quaternion(q))
         for name, prop, fc in channels:
             pb = obj.pose.bones.get(name)
             if name in names and pb is not None and not fc.mute:
