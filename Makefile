@@ -20,7 +20,7 @@ help:
 	@echo "make demo   - build the sample hands, bake, write out/ (Blender 5.3 line)"
 	@echo "make test   - the whole test suite under Blender 5.3 and Blender 4.5 LTS"
 	@echo "make bench  - benchmarks -> out/bench.json, out/side_by_side.json (BASELINE=<rev>)"
-	@echo "make samples - rebuild samples/ (gesture.blend, the default model, the plot)"
+	@echo "make samples - rebuild samples/ (gesture.blend, the default model) and docs/'s plot and animation"
 	@echo "make extension - the installable zips -> dist/ (Blender's own builder, validated)"
 
 $(VENV)/.ready: constraints.txt
@@ -60,9 +60,16 @@ bench: $(VENV)/.ready
 	$(VENV)/bin/python benchmarks/run.py --output out/bench.json
 	$(VENV)/bin/python benchmarks/side_by_side.py --baseline $(BASELINE) --output out/side_by_side.json
 
-samples: $(VENV)/.ready
-	@mkdir -p $(BLENDER_USER_RESOURCES)
+# The sample tools' plotting (never shipped with the add-on): matplotlib and Pillow.
+$(VENV)/.samples-ready: constraints.txt $(VENV)/.ready
+	$(VENV)/bin/pip install -q -c constraints.txt matplotlib pillow
+	touch $@
+
+samples: $(VENV)/.samples-ready
+	@mkdir -p $(BLENDER_USER_RESOURCES) docs
 	$(VENV)/bin/python samples/build_samples.py
+	$(VENV)/bin/python samples/plot_relaxed_angles.py
+	$(VENV)/bin/python samples/animate_flick.py
 
 # Each Python line's zips are built and validated by that line's own Blender builder.
 extension: $(VENV)/.ready $(VENV_LTS)/.ready

@@ -1,4 +1,5 @@
-"""Rebuild samples/: gesture.blend, the default hand's model file, the grid plot.
+"""Rebuild samples/: gesture.blend and the default hand's model file (``make samples`` also
+draws docs/relaxed_angles.png and docs/flick_and_twist.gif with the scripts beside this one).
 
 Run with the pip bpy (``make samples``).  The model file is the counterpart of
 the sample file the paper published: the default adult hand with the default
@@ -19,7 +20,6 @@ import bpy  # noqa: E402,F401  (imported first: the pip module sets up mathutils
 import build_gesture  # noqa: E402
 
 from relaxed_hand_addon import core
-from relaxed_hand_addon.demo.grid_plot import grid_picture, save_png
 
 
 def main():
@@ -28,8 +28,6 @@ def main():
     km = core.sample(core.tune(core.default_hand("right")))
     path = km.save(os.path.join(HERE, "default_right.rhand"))
     print(f"wrote {path} ({os.path.getsize(path) // 1024} KiB)")
-    png = save_png(grid_picture(km), os.path.join(HERE, "default_right_grid.png"))
-    print(f"wrote {png}")
 
 
 if __name__ == "__main__":

@@ -94,7 +94,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     from mathutils import Matrix
 
     from ..blender.common.anim_compat import assign_action
-    from .grid_plot import save_png
+    from .images import save_png
 
     active = obj.animation_data.action
     render = scene.render
@@ -153,3 +153,70 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     save_png(np.concatenate(stack, axis=0), path)
     log(f"picture -> {path}")
     return path
+
+
+def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=print):
+    """{(label, frame): (pixels, pixels, 4) RGBA} renders of the hand ``mapping`` at ``frames``
+    for each of ``rows`` [(label, action)], by a camera that follows the hand: centred on it at
+    every frame (both rows' poses), one view direction (from the scene's camera at the first
+    frame, world up kept up) and one scale for the whole run, so the motion reads as motion."""
+    import bpy
+    from mathutils import Matrix
+
+    from ..blender.common.anim_compat import assign_action
+
+    active = obj.animation_data.action
+    render = scene.render
+    saved = (render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage,
+             render.filepath, scene.frame_current, scene.camera)
+    bones = mapping.bones()[1:]
+    centres, extents = {}, []
+    towards = np.array(saved[6].matrix_world.translation) if saved[6] is not None else np.array([0.0, -5.0, 1.5])
+    try:
+        for f in frames:
+            pts = []
+            for _, action in rows:
+                _show(obj, action, bones, scene, f)
+                pts.append(_hand_points(obj, bones))
+            pts = np.concatenate(pts)
+            centres[f] = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            extents.append(float(np.max(np.ptp(pts, axis=0))))
+        first = centres[frames[0]]
+        view = (towards - first) / max(np.linalg.norm(towards - first), 1e-12)
+        up = np.array([0.0, 0.0, 1.0]) - view * view[2]
+        up /= max(np.linalg.norm(up), 1e-12)
+        right = np.cross(up, view)
+        R = np.column_stack([right, up, view])
+        scale = max(extents) / FILL
+        cam_data = bpy.data.cameras.new(".relaxed_hand animation")
+        cam_data.type = "ORTHO"
+        cam_data.ortho_scale = float(scale)
+        cam_data.clip_end = float(8.0 * scale + 10.0)
+        cam = bpy.data.objects.new(".relaxed_hand animation", cam_data)
+        scene.collection.objects.link(cam)
+        render.engine = "CYCLES"
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = samples
+        render.resolution_x = render.resolution_y = pixels
+        render.resolution_percentage = 100
+        scene.camera = cam
+        tmp = tempfile.mkdtemp(prefix="relaxed_hand_animation_")
+        out = {}
+        try:
+            for f in frames:
+                location = centres[f] + view * (3.0 * max(extents) + 0.5)
+                cam.matrix_world = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]),
+                                                           np.append(location, 1.0)]).tolist())
+                for label, action in rows:
+                    _show(obj, action, bones, scene, f)
+                    out[label, f] = _render(scene, os.path.join(tmp, f"{len(out)}.png"))
+                log(f"rendered frame {f}")
+        finally:
+            bpy.data.objects.remove(cam)
+            bpy.data.cameras.remove(cam_data)
+    finally:
+        assign_action(obj, active)
+        (render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage,
+         render.filepath, frame, scene.camera) = saved
+        scene.frame_set(frame)
+    return out
