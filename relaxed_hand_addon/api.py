@@ -36,12 +36,11 @@ SIDES = ("left", "right")
 
 @dataclass
 class Result:
-    """What a call did.  ``hands``: per side, the figures of the hand (the report entry the
-    README documents); ``built``: per side built in this call, its build time in seconds;
+    """What a call did.  ``hands``: per side, the figures of the hand (the report's entry, see
+    docs/command-line.md); ``built``: per side built in this call, its build time in seconds;
     ``from_cache``: the sides loaded from a model cache instead; ``up_to_date``: the sides whose
     stored model was kept; ``failed``: per side that could not be built (with ``keep_going``),
-    its sentence;
-    ``messages``: lines worth showing (rebuild reasons, warnings, cuts)."""
+    its sentence; ``messages``: lines worth showing (rebuild reasons, warnings, cuts)."""
 
     armature: str
     hands: dict = field(default_factory=dict)
@@ -247,7 +246,7 @@ def build(armature: Armature, hands: Hands = "both", *, passive: Optional[str] =
 
 
 def hand_figures(obj, hand, build_seconds: Optional[float] = None) -> dict:
-    """The figures of one built hand (the report entry the README documents).  ``build_seconds``
+    """The figures of one built hand (the report entry docs/command-line.md documents).  ``build_seconds``
     is there only for a hand built in this run (None otherwise)."""
     from .blender.common import built_hands
 

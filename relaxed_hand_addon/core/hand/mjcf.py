@@ -27,7 +27,7 @@ from ..rotations import axis_angle_matrix, matrix_to_quat, orthonormal_frame
 # degree past it; the stiffest mode (a finger at its stiffened range end) has omega * dt = 1.0,
 # half the explicit bound, with the joints' damping implicit on top (Euler).  Half the steps of 1 ms
 # is half the cost of every dynamic run; the error it adds is of the order of that of interpolating the
-# forearm between frames (see the README's *The two live modes*).
+# forearm between frames (docs/blender-guide.md: the two live modes).
 TIMESTEP = 0.002
 
 LIMIT_MODES = ("mujoco", "penalty")
