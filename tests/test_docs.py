@@ -64,3 +64,59 @@ def test_the_scripting_reference_is_the_codes():
     block = text.split("<!-- api-reference -->", 1)[1].split("<!-- /api-reference -->", 1)[0].strip()
     expected = api_reference()
     assert block == expected, "docs/scripting-api.md's reference block should read:\n" + expected
+
+
+def python_blocks(path):
+    return re.findall(r"```python\n(.*?)```", path.read_text(), re.S)
+
+
+def test_the_core_example_in_the_docs_runs_as_written(tmp_path):
+    import subprocess
+    import sys
+
+    blocks = python_blocks(ROOT / "docs" / "scripting-api.md")
+    assert blocks
+    for code in blocks:
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                             env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+        assert out.returncode == 0, out.stderr[-2000:]
+
+
+def command_lines():
+    """Every command-line example of the README and docs/: (file, the arguments after the
+    command's name)."""
+    out = []
+    for doc in DOCS:
+        for block in re.findall(r"```\n(.*?)```", doc.read_text(), re.S):
+            joined = re.sub(r"\\\n\s*", " ", block)
+            for line in joined.splitlines():
+                line = line.split("#", 1)[0].strip()
+                for prefix in ("python -m relaxed_hand_addon ", "blender -b -c relaxed_hand "):
+                    if line.startswith(prefix):
+                        out.append((doc.name, line[len(prefix):]))
+    return out
+
+
+# A usage line's placeholders, as a user would fill them in.
+METAVARS = {"N": "2", "D": "24f", "P": "physiological", "DEG": "2", "A:B": "1:10", "CMD": "python"}
+
+
+def test_the_command_line_examples_parse():
+    """The examples use options the command line has (a usage line's [optional] parts and
+    alternatives are read as written, one alternative each)."""
+    import shlex
+
+    from relaxed_hand_addon import cli
+
+    parser = cli.build_parser()
+    examples = command_lines()
+    assert len(examples) >= 5
+    for name, args in examples:
+        words = re.sub(r"\[([^\]]*)\]", r"\1", args)  # usage lines: take the optional parts
+        words = re.sub(r"(\S+)\|\S+", r"\1", words)  # and the first of each alternative
+        words = words.replace("...", "")
+        argv = [METAVARS.get(w, w) for w in shlex.split(words)]
+        try:
+            parser.parse_args(argv)
+        except (SystemExit, cli.CliError) as exc:
+            raise AssertionError(f"{name}: {args!r} does not parse ({exc})") from None
