@@ -14,13 +14,13 @@ VENV_LTS := .venv-lts
 export BLENDER_USER_RESOURCES := $(CURDIR)/.blender-user
 PYTEST_ARGS ?=
 
-.PHONY: help venv venv-lts test test-53 test-lts demo bench samples extension clean
+.PHONY: help venv venv-lts test test-53 test-lts demo demo-lts bench samples samples-lts extension clean
 
 help:
-	@echo "make demo   - build the sample hands, bake, write out/ (Blender 5.3 line)"
+	@echo "make demo   - build the sample hands, bake, write out/ (Blender 5.3 line; demo-lts: 4.5 LTS)"
 	@echo "make test   - the whole test suite under Blender 5.3 and Blender 4.5 LTS"
 	@echo "make bench  - benchmarks -> out/bench.json, out/side_by_side.json (BASELINE=<rev>)"
-	@echo "make samples - rebuild samples/ (gesture.blend, the default model) and docs/'s plot and animation"
+	@echo "make samples - rebuild samples/ (gesture.blend, the default model) and docs/'s plot and animation (samples-lts: 4.5 LTS)"
 	@echo "make extension - the installable zips -> dist/ (Blender's own builder, validated)"
 
 $(VENV)/.ready: constraints.txt
@@ -53,6 +53,10 @@ demo: $(VENV)/.ready
 	@mkdir -p $(BLENDER_USER_RESOURCES) out
 	$(VENV)/bin/python -m relaxed_hand_addon demo
 
+demo-lts: $(VENV_LTS)/.ready
+	@mkdir -p $(BLENDER_USER_RESOURCES) out
+	$(VENV_LTS)/bin/python -m relaxed_hand_addon demo
+
 # BASELINE: the revision the bake and live figures are compared against, side by side.
 BASELINE ?= HEAD
 bench: $(VENV)/.ready
@@ -65,11 +69,21 @@ $(VENV)/.samples-ready: constraints.txt $(VENV)/.ready
 	$(VENV)/bin/pip install -q -c constraints.txt matplotlib pillow
 	touch $@
 
+$(VENV_LTS)/.samples-ready: constraints.txt $(VENV_LTS)/.ready
+	$(VENV_LTS)/bin/pip install -q -c constraints.txt matplotlib pillow
+	touch $@
+
 samples: $(VENV)/.samples-ready
 	@mkdir -p $(BLENDER_USER_RESOURCES) docs
 	$(VENV)/bin/python samples/build_samples.py
 	$(VENV)/bin/python samples/plot_relaxed_angles.py
 	$(VENV)/bin/python samples/animate_flick.py
+
+samples-lts: $(VENV_LTS)/.samples-ready
+	@mkdir -p $(BLENDER_USER_RESOURCES) docs
+	$(VENV_LTS)/bin/python samples/build_samples.py
+	$(VENV_LTS)/bin/python samples/plot_relaxed_angles.py
+	$(VENV_LTS)/bin/python samples/animate_flick.py
 
 # Each Python line's zips are built and validated by that line's own Blender builder.
 extension: $(VENV)/.ready $(VENV_LTS)/.ready

@@ -5,7 +5,8 @@ model; columns: frames of the sample where the hand hangs, is palm down, palm
 up, and raised palm up.  Each column has its own orthographic camera framed on
 the hand (the union of its poses in every row, so the rows compare at one
 scale), looking along the hand's side so the fingers' curl shows, world up
-kept up so gravity points down in every tile.  Rendered with Cycles on the
+kept up so gravity points down in every tile; the rows and columns titled on the picture, the
+hand shown with a smooth skin built over its bones (:class:`SmoothSkin`).  Rendered with Cycles on the
 CPU at low samples, which works headless with the pip bpy on a machine
 without a GPU.
 """
@@ -18,6 +19,10 @@ import numpy as np
 # Frames of samples/gesture.blend: hanging, palm down, palm up, raised palm up (twice:
 # the frames where the paper's kinematic and dynamic bakes disagree).
 FRAMES = (1, 55, 105, 126, 136)
+COLUMN_TITLES = {1: "Hanging", 55: "Palm down", 105: "Palm up", 126: "Raised, palm up", 136: "Raised, turning"}
+ROW_TITLES = {"rest": "Animator's rest pose", "paper": "Paper 2006 model", "physiological": "Physiological model"}
+LABEL_PIXELS = 44  # the height of the column titles' strip
+ROW_LABEL_PIXELS = 190  # the width of the row titles' strip
 TILE_PIXELS = 240
 FILL = 0.72  # share of the tile the hand's bones span (the mesh reaches past them)
 
@@ -113,6 +118,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     scene.camera = cam
     tmp = tempfile.mkdtemp(prefix="relaxed_hand_render_")
     tiles = {}
+    skin = SmoothSkin(scene, obj, mapping)
     try:
         bones = mapping.bones()[1:]
         bases = [mapping.digits[d][0] for d in ("little", "ring", "middle", "index") if mapping.digits.get(d)]
@@ -129,9 +135,15 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
             cam_data.clip_end = float(8.0 * scale + 10.0)
             for label, action in rows:
                 _show(obj, action, bones, scene, f)
+                skin.update()
                 tiles[label, f] = _render(scene, os.path.join(tmp, f"{label}_{f}.png"))
             log(f"rendered frame {f}: {', '.join(label for label, _ in rows)}")
+        column_titles = label_tiles(scene, [COLUMN_TITLES.get(f, f"frame {f}") for f in frames], TILE_PIXELS,
+                                    LABEL_PIXELS)
+        row_titles = label_tiles(scene, [ROW_TITLES.get(label, label) for label, _ in rows], ROW_LABEL_PIXELS,
+                                 TILE_PIXELS // 3)
     finally:
+        skin.close()
         assign_action(obj, active)
         (render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage,
          render.filepath, frame, scene.camera) = saved
@@ -139,17 +151,29 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
         bpy.data.cameras.remove(cam_data)
         scene.frame_set(frame)
     gap = np.ones((TILE_PIXELS, 4, 4), dtype=np.float32)
+    white = np.ones((TILE_PIXELS, ROW_LABEL_PIXELS, 4), dtype=np.float32)
+
+    def row_of(cells, height):
+        out = [cells[0]]
+        for c in cells[1:]:
+            out += [np.ones((height, 4, 4), dtype=np.float32), c]
+        return np.concatenate(out, axis=1)
+
     lines = []
-    for label, _ in rows:
-        row = [tiles[label, frames[0]]]
-        for f in frames[1:]:
-            row += [gap, tiles[label, f]]
-        lines.append(np.concatenate(row, axis=1))
+    for (label, _), title in zip(rows, row_titles):
+        side = white.copy()
+        h = title.shape[0]
+        top = (TILE_PIXELS - h) // 2
+        side[top:top + h] = title
+        lines.append(np.concatenate([side, gap, row_of([tiles[label, f] for f in frames], TILE_PIXELS)], axis=1))
+    header = np.concatenate([np.ones((LABEL_PIXELS, ROW_LABEL_PIXELS + 4, 4), dtype=np.float32),
+                             row_of(column_titles, LABEL_PIXELS)], axis=1)
     spacer = np.ones((4, lines[0].shape[1], 4), dtype=np.float32)
-    # Blender images start at the bottom row: the first row goes last.
+    # Blender images start at the bottom row: the first row goes last, the titles on top.
     stack = [lines[-1]]
     for line in reversed(lines[:-1]):
         stack += [spacer, line]
+    stack += [spacer, header]
     save_png(np.concatenate(stack, axis=0), path)
     log(f"picture -> {path}")
     return path
@@ -202,6 +226,7 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
         scene.camera = cam
         tmp = tempfile.mkdtemp(prefix="relaxed_hand_animation_")
         out = {}
+        skin = SmoothSkin(scene, obj, mapping)
         try:
             for f in frames:
                 location = centres[f] + view * (3.0 * max(extents) + 0.5)
@@ -209,9 +234,11 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
                                                            np.append(location, 1.0)]).tolist())
                 for label, action in rows:
                     _show(obj, action, bones, scene, f)
+                    skin.update()
                     out[label, f] = _render(scene, os.path.join(tmp, f"{len(out)}.png"))
                 log(f"rendered frame {f}")
         finally:
+            skin.close()
             bpy.data.objects.remove(cam)
             bpy.data.cameras.remove(cam_data)
     finally:
@@ -220,3 +247,151 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
          render.filepath, frame, scene.camera) = saved
         scene.frame_set(frame)
     return out
+
+
+# The smooth skin's radii, as fractions of the palm's length (a finger's phalanges thin toward
+# the tip; the thumb is thicker), and the metaball's threshold.
+FINGER_RADII = (0.15, 0.135, 0.12)
+THUMB_RADII = (0.19, 0.17, 0.15)
+SKIN_THRESHOLD = 0.6
+PALM_RADIUS = 0.16
+
+
+class SmoothSkin:
+    """A smooth skin over a hand's bones for the demo's pictures: a metaball of one capsule per
+    finger segment, an ellipsoid palm and the forearm's distal end, rebuilt from the evaluated
+    bones before each render (so it needs no weights, and follows any pose), with the rig's own
+    meshes hidden from the render meanwhile.  Nothing of it is saved in a file."""
+
+    def __init__(self, scene, obj, mapping):
+        import bpy
+
+        self.scene, self.obj, self.mapping = scene, obj, mapping
+        self.data = bpy.data.metaballs.new(".relaxed_hand skin")
+        self.data.threshold = SKIN_THRESHOLD
+        self.skin = bpy.data.objects.new(".relaxed_hand skin", self.data)
+        material = bpy.data.materials.new(".relaxed_hand skin")
+        material.diffuse_color = (0.80, 0.62, 0.52, 1.0)
+        material.use_nodes = True
+        bsdf = material.node_tree.nodes.get("Principled BSDF")
+        if bsdf is not None:
+            bsdf.inputs["Base Color"].default_value = (0.80, 0.58, 0.47, 1.0)
+            bsdf.inputs["Roughness"].default_value = 0.55
+        self.material = material
+        self.data.materials.append(material)
+        scene.collection.objects.link(self.skin)
+        self.hidden = [o for o in scene.objects if o.type == "MESH" and not o.hide_render]
+        for o in self.hidden:
+            o.hide_render = True
+
+    def _bone(self, ev, M, name):
+        pb = ev.pose.bones[name]
+        return M[:3, :3] @ np.array(pb.head) + M[:3, 3], M[:3, :3] @ np.array(pb.tail) + M[:3, 3]
+
+    def update(self):
+        """Place the skin on the hand as the scene now poses it."""
+        import bpy
+        from mathutils import Quaternion, Vector
+
+        ev = self.obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        M = np.array(ev.matrix_world)
+        m = self.mapping
+        self.data.elements.clear()
+        wrist, _ = self._bone(ev, M, m.hand)
+        knuckles = [self._bone(ev, M, m.digits[f][0])[0] for f in ("index", "middle", "ring", "little")
+                    if m.digits.get(f)]
+        palm_end = np.mean(knuckles, axis=0) if knuckles else self._bone(ev, M, m.hand)[1]
+        palm_length = float(np.linalg.norm(palm_end - wrist)) or 0.08
+        self.data.resolution = self.data.render_resolution = 0.06 * palm_length
+
+        def capsule(a, b, r):
+            d = b - a
+            length = float(np.linalg.norm(d))
+            if length < 1e-9:
+                return
+            e = self.data.elements.new(type="CAPSULE")
+            e.co = Vector(0.5 * (a + b))
+            e.radius = r / SKIN_THRESHOLD ** 0.5
+            e.size_x = 0.5 * length
+            e.rotation = Quaternion(Vector((1.0, 0.0, 0.0)).rotation_difference(Vector(d / length)))
+
+        for digit, radii in (("thumb", THUMB_RADII), *((f, FINGER_RADII) for f in ("index", "middle", "ring", "little"))):
+            for name, r in zip(m.digits.get(digit, ()), radii):
+                a, b = self._bone(ev, M, name)
+                capsule(a, b, r * palm_length)
+        # The palm: one capsule per metacarpal, from the wrist (where they gather) to each knuckle.
+        for k in knuckles:
+            capsule(wrist + 0.45 * (k - palm_end), k, PALM_RADIUS * palm_length)
+        fa, fb = self._bone(ev, M, m.forearm)
+        capsule(fa + 0.55 * (fb - fa), fb, 0.24 * palm_length)
+
+    def close(self):
+        import bpy
+
+        for o in self.hidden:
+            o.hide_render = False
+        bpy.data.objects.remove(self.skin)
+        bpy.data.metaballs.remove(self.data)
+        bpy.data.materials.remove(self.material)
+
+
+
+def label_tiles(scene, texts, width, height, size=0.5):
+    """[(height, width, 4) RGBA, row 0 at the bottom] per text: dark grey on white, centred, at one
+    type size for all of them (the largest that fits the longest), rendered by Blender itself (a
+    text object far from the scene, its own orthographic camera)."""
+    import bpy
+    from mathutils import Matrix
+
+    render = scene.render
+    saved = (render.resolution_x, render.resolution_y, scene.camera, render.film_transparent, scene.cycles.samples)
+    curve = bpy.data.curves.new(".relaxed_hand label", type="FONT")
+    curve.align_x, curve.align_y = "CENTER", "CENTER"
+    curve.size = size
+    label = bpy.data.objects.new(".relaxed_hand label", curve)
+    material = bpy.data.materials.new(".relaxed_hand label")
+    material.use_nodes = True
+    nodes = material.node_tree.nodes
+    nodes.clear()
+    emission = nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (0.08, 0.08, 0.08, 1.0)
+    out = nodes.new("ShaderNodeOutputMaterial")
+    material.node_tree.links.new(emission.outputs[0], out.inputs[0])
+    curve.materials.append(material)
+    far = np.array([0.0, 0.0, 1000.0])
+    label.location = tuple(far)
+    scene.collection.objects.link(label)
+    cam_data = bpy.data.cameras.new(".relaxed_hand label")
+    cam_data.type = "ORTHO"
+    cam = bpy.data.objects.new(".relaxed_hand label", cam_data)
+    cam.matrix_world = Matrix.Translation(tuple(far + np.array([0.0, 0.0, 5.0])))
+    cam_data.clip_start, cam_data.clip_end = 1.0, 10.0
+    scene.collection.objects.link(cam)
+    tiles = []
+    try:
+        widest = 0.0
+        for text in texts:
+            curve.body = text
+            bpy.context.view_layer.update()
+            widest = max(widest, label.dimensions[0])
+        # The orthographic scale spans the image's width: the longest text with a margin, and no
+        # type taller than half the strip.
+        cam_data.ortho_scale = max(widest * 1.15, size * 2.0 * width / height)
+        render.resolution_x, render.resolution_y = width, height
+        scene.camera = cam
+        render.film_transparent = True
+        scene.cycles.samples = 4
+        folder = tempfile.mkdtemp(prefix="relaxed_hand_label_")
+        for n, text in enumerate(texts):
+            curve.body = text
+            px = _render(scene, os.path.join(folder, f"{n}.png"))
+            alpha = px[..., 3:4]
+            tiles.append(np.concatenate([px[..., :3] * alpha + (1.0 - alpha), np.ones_like(alpha)], axis=2))
+    finally:
+        (render.resolution_x, render.resolution_y, scene.camera, render.film_transparent, scene.cycles.samples) = saved
+        for thing in (label, cam):
+            bpy.data.objects.remove(thing)
+        bpy.data.curves.remove(curve)
+        bpy.data.cameras.remove(cam_data)
+        bpy.data.materials.remove(material)
+    return tiles
