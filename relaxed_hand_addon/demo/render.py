@@ -23,6 +23,7 @@ COLUMN_TITLES = {1: "Hanging", 55: "Palm down", 105: "Palm up", 126: "Raised, pa
 ROW_TITLES = {"rest": "Animator's rest pose", "paper": "Paper 2006 model", "physiological": "Physiological model"}
 LABEL_PIXELS = 44  # the height of the column titles' strip
 ROW_LABEL_PIXELS = 190  # the width of the row titles' strip
+KEY_LIGHT_W_PER_M2 = 25.0  # the demo key light's power over the square of its distance to the hand
 TILE_PIXELS = 240
 FILL = 0.72  # share of the tile the hand's bones span (the mesh reaches past them)
 
@@ -119,6 +120,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     tmp = tempfile.mkdtemp(prefix="relaxed_hand_render_")
     tiles = {}
     skin = SmoothSkin(scene, obj, mapping)
+    studio = Studio(scene)
     try:
         bones = mapping.bones()[1:]
         bases = [mapping.digits[d][0] for d in ("little", "ring", "middle", "index") if mapping.digits.get(d)]
@@ -133,6 +135,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
             cam.matrix_world = M
             cam_data.ortho_scale = float(scale)
             cam_data.clip_end = float(8.0 * scale + 10.0)
+            studio.follow(location, R, 0.5 * (np.concatenate(pts).min(axis=0) + np.concatenate(pts).max(axis=0)), scale)
             for label, action in rows:
                 _show(obj, action, bones, scene, f)
                 skin.update()
@@ -143,6 +146,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
         row_titles = label_tiles(scene, [ROW_TITLES.get(label, label) for label, _ in rows], ROW_LABEL_PIXELS,
                                  TILE_PIXELS // 3)
     finally:
+        studio.close()
         skin.close()
         assign_action(obj, active)
         (render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage,
@@ -227,17 +231,20 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
         tmp = tempfile.mkdtemp(prefix="relaxed_hand_animation_")
         out = {}
         skin = SmoothSkin(scene, obj, mapping)
+        studio = Studio(scene)
         try:
             for f in frames:
                 location = centres[f] + view * (3.0 * max(extents) + 0.5)
                 cam.matrix_world = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]),
                                                            np.append(location, 1.0)]).tolist())
+                studio.follow(location, R, centres[f], scale)
                 for label, action in rows:
                     _show(obj, action, bones, scene, f)
                     skin.update()
                     out[label, f] = _render(scene, os.path.join(tmp, f"{len(out)}.png"))
                 log(f"rendered frame {f}")
         finally:
+            studio.close()
             skin.close()
             bpy.data.objects.remove(cam)
             bpy.data.cameras.remove(cam_data)
@@ -255,6 +262,63 @@ FINGER_RADII = (0.15, 0.135, 0.12)
 THUMB_RADII = (0.19, 0.17, 0.15)
 SKIN_THRESHOLD = 0.6
 PALM_RADIUS = 0.16
+
+
+class Studio:
+    """A product picture's lighting for the demo's renders: a light, even backdrop (the world's
+    colour) and a soft key light above and beside the camera, moved with it (:meth:`follow`);
+    the scene's own world colour is put back on :meth:`close`."""
+
+    BACKDROP = (0.78, 0.80, 0.83)
+
+    def __init__(self, scene):
+        import bpy
+
+        self.scene = scene
+        world = scene.world
+        self.world_color = None
+        self.background = None
+        if world is not None:
+            self.world_color = tuple(world.color)
+            world.color = self.BACKDROP
+            node = world.node_tree.nodes.get("Background") if world.use_nodes and world.node_tree else None
+            if node is not None:
+                self.background = tuple(node.inputs["Color"].default_value)
+                node.inputs["Color"].default_value = (*self.BACKDROP, 1.0)
+        self.light_data = bpy.data.lights.new(".relaxed_hand key", type="AREA")
+        self.light_data.energy = KEY_LIGHT_W_PER_M2
+        self.light = bpy.data.objects.new(".relaxed_hand key", self.light_data)
+        scene.collection.objects.link(self.light)
+
+    def follow(self, camera_location, camera_rotation, target, scale):
+        """Put the key light up and to the left of a camera at ``camera_location`` with rotation
+        ``camera_rotation`` (3,3) looking at ``target``, sized for a view ``scale`` wide."""
+        from mathutils import Matrix
+
+        right, up = camera_rotation[:, 0], camera_rotation[:, 1]
+        distance = float(np.linalg.norm(np.asarray(camera_location) - target))
+        position = target + (np.asarray(camera_location) - target) * 0.7 + (up * 0.8 - right * 0.6) * distance
+        back = position - target
+        back /= max(np.linalg.norm(back), 1e-12)  # an area light shines along its -Z
+        side = np.cross(up, back)
+        side /= max(np.linalg.norm(side), 1e-12)
+        R = np.column_stack([side, np.cross(back, side), back])
+        self.light.matrix_world = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]),
+                                                          np.append(position, 1.0)]).tolist())
+        self.light_data.size = float(2.0 * scale)
+        self.light_data.energy = float(KEY_LIGHT_W_PER_M2 * distance ** 2)
+
+    def close(self):
+        import bpy
+
+        world = self.scene.world
+        if world is not None and self.world_color is not None:
+            world.color = self.world_color
+            node = world.node_tree.nodes.get("Background") if world.use_nodes and world.node_tree else None
+            if node is not None and self.background is not None:
+                node.inputs["Color"].default_value = self.background
+        bpy.data.objects.remove(self.light)
+        bpy.data.lights.remove(self.light_data)
 
 
 class SmoothSkin:
