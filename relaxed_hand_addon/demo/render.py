@@ -93,11 +93,36 @@ def _show(obj, action, bones, scene, frame):
     scene.frame_set(frame)
 
 
+def _camera(scene, name, pixels, samples):
+    """(camera object, its data): an orthographic camera made the scene's, and the scene set to
+    render square ``pixels`` images with Cycles on the CPU at ``samples``."""
+    import bpy
+
+    cam_data = bpy.data.cameras.new(name)
+    cam_data.type = "ORTHO"
+    cam = bpy.data.objects.new(name, cam_data)
+    scene.collection.objects.link(cam)
+    render = scene.render
+    render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    render.resolution_x = render.resolution_y = pixels
+    render.resolution_percentage = 100
+    scene.camera = cam
+    return cam, cam_data
+
+
+def _placed(R, location):
+    """A mathutils 4x4 matrix of rotation ``R`` (3,3) at ``location`` (3,)."""
+    from mathutils import Matrix
+
+    return Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]), np.append(location, 1.0)]).tolist())
+
+
 def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8, log=print):
     """Render ``rows`` [(label, action)] x ``frames`` of the hand ``mapping`` (a HandMapping)
     into one PNG."""
     import bpy
-    from mathutils import Matrix
 
     from ..blender.common.anim_compat import assign_action
     from .images import save_png
@@ -106,17 +131,8 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     render = scene.render
     saved = (render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage,
              render.filepath, scene.frame_current, scene.camera)
-    cam_data = bpy.data.cameras.new(".relaxed_hand demo")
-    cam_data.type = "ORTHO"
-    cam = bpy.data.objects.new(".relaxed_hand demo", cam_data)
-    scene.collection.objects.link(cam)
     towards = np.array(saved[6].matrix_world.translation) if saved[6] is not None else np.array([0.0, -5.0, 1.5])
-    render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    render.resolution_x = render.resolution_y = TILE_PIXELS
-    render.resolution_percentage = 100
-    scene.camera = cam
+    cam, cam_data = _camera(scene, ".relaxed_hand demo", TILE_PIXELS, samples)
     tmp = tempfile.mkdtemp(prefix="relaxed_hand_render_")
     tiles = {}
     skin = SmoothSkin(scene, obj, mapping)
@@ -131,8 +147,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
                 pts.append(_hand_points(obj, bones))
             base = _hand_points(obj, [bases[0], bases[-1]])
             location, R, scale = _camera_frame(np.concatenate(pts), base[2] - base[0], towards)
-            M = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]), np.append(location, 1.0)]).tolist())
-            cam.matrix_world = M
+            cam.matrix_world = _placed(R, location)
             cam_data.ortho_scale = float(scale)
             cam_data.clip_end = float(8.0 * scale + 10.0)
             studio.follow(location, R, 0.5 * (np.concatenate(pts).min(axis=0) + np.concatenate(pts).max(axis=0)), scale)
@@ -189,7 +204,6 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
     every frame (both rows' poses), one view direction (from the scene's camera at the first
     frame, world up kept up) and one scale for the whole run, so the motion reads as motion."""
     import bpy
-    from mathutils import Matrix
 
     from ..blender.common.anim_compat import assign_action
 
@@ -216,18 +230,9 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
         right = np.cross(up, view)
         R = np.column_stack([right, up, view])
         scale = max(extents) / FILL
-        cam_data = bpy.data.cameras.new(".relaxed_hand animation")
-        cam_data.type = "ORTHO"
+        cam, cam_data = _camera(scene, ".relaxed_hand animation", pixels, samples)
         cam_data.ortho_scale = float(scale)
         cam_data.clip_end = float(8.0 * scale + 10.0)
-        cam = bpy.data.objects.new(".relaxed_hand animation", cam_data)
-        scene.collection.objects.link(cam)
-        render.engine = "CYCLES"
-        scene.cycles.device = "CPU"
-        scene.cycles.samples = samples
-        render.resolution_x = render.resolution_y = pixels
-        render.resolution_percentage = 100
-        scene.camera = cam
         tmp = tempfile.mkdtemp(prefix="relaxed_hand_animation_")
         out = {}
         skin = SmoothSkin(scene, obj, mapping)
@@ -235,8 +240,7 @@ def hand_frames(scene, obj, rows, mapping, frames, samples=6, pixels=200, log=pr
         try:
             for f in frames:
                 location = centres[f] + view * (3.0 * max(extents) + 0.5)
-                cam.matrix_world = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]),
-                                                           np.append(location, 1.0)]).tolist())
+                cam.matrix_world = _placed(R, location)
                 studio.follow(location, R, centres[f], scale)
                 for label, action in rows:
                     _show(obj, action, bones, scene, f)
@@ -293,7 +297,6 @@ class Studio:
     def follow(self, camera_location, camera_rotation, target, scale):
         """Put the key light up and to the left of a camera at ``camera_location`` with rotation
         ``camera_rotation`` (3,3) looking at ``target``, sized for a view ``scale`` wide."""
-        from mathutils import Matrix
 
         right, up = camera_rotation[:, 0], camera_rotation[:, 1]
         distance = float(np.linalg.norm(np.asarray(camera_location) - target))
@@ -303,8 +306,7 @@ class Studio:
         side = np.cross(up, back)
         side /= max(np.linalg.norm(side), 1e-12)
         R = np.column_stack([side, np.cross(back, side), back])
-        self.light.matrix_world = Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]),
-                                                          np.append(position, 1.0)]).tolist())
+        self.light.matrix_world = _placed(R, position)
         self.light_data.size = float(2.0 * scale)
         self.light_data.energy = float(KEY_LIGHT_W_PER_M2 * distance ** 2)
 
