@@ -146,11 +146,11 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             lambda done: 0.7 + 0.2 * done)
         solved = {**dict(zip(todo, solved)), **cached}
         per_hand = []
-        for i, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
+        for i, (track, (hand, km, rig_hand, poser)) in enumerate(zip(tracks, states)):
             q = solved[i]
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
-            per_hand.append((hand, plan, track, q))
+            per_hand.append((hand, poser, track, q))
         yield 0.9
         t_sim = time.perf_counter() - t_sim
         t_write = time.perf_counter()
@@ -233,9 +233,9 @@ def _write_channels(obj, action, per_hand):
     """Replace the mapped bones' rotation channels in ``action``; returns the keys written."""
     existing = {(fc.data_path, fc.array_index): fc for fc in object_fcurves(obj)}
     keys = 0
-    for hand, plan, track, q in per_hand:
-        bases = plan.bases_many(track.captured, q)
-        for name, _ in plan.mapped:
+    for hand, poser, track, q in per_hand:
+        bases = poser.bases_many(track.captured, q)
+        for name, _ in poser.mapped:
             pb = obj.pose.bones[name]
             path_attr, size = pose_writing.rotation_channels(pb)
             path = f'pose.bones["{name}"].{path_attr}'

@@ -21,7 +21,7 @@ from ...core.errors import RelaxedHandError
 from ...core.pipeline import Track as CoreTrack, whole_frames
 from ...rig import posing
 from . import armature, built_hands
-from . import poser
+from .poser import StackedCapture
 from .anim_compat import object_fcurves
 from .handlers import frame_handlers_paused, ours
 
@@ -180,12 +180,12 @@ def flat(m):
     return (*m[0], *m[1], *m[2])
 
 
-def capture_agrees(plan, captured, stacked, row):
+def capture_agrees(poser, captured, stacked, row):
     """Whether an F-curve reading's bones (a StackedCapture, at ``row``) are what ``captured``
     (:meth:`.poser.HandPoser.capture` of the evaluated frame) holds, as a bake's reading must
     be: what the pose is computed from, not the hand's own bones (just written, maybe not yet
     evaluated)."""
-    mapped = {name for name, _ in plan.mapped}
+    mapped = {name for name, _ in poser.mapped}
     ev, ba = captured
     tol = CHECK_TOLERANCE
     return (all(close_enough(flat(m), stacked.evaluated[n][row].ravel().tolist(), tol) for n, m in ev.items() if n not in mapped)
@@ -195,30 +195,30 @@ def capture_agrees(plan, captured, stacked, row):
 # --- the scene as tracks: a bake's frames, the live mode's frames ahead ------------------------
 
 
-def forearm_pose(scene, obj_eval, plan):
+def forearm_pose(scene, obj_eval, poser):
     """:meth:`.poser.HandPoser.forearm_pose` in the scene's units."""
-    return plan.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
+    return poser.forearm_pose(obj_eval, scene.unit_settings.scale_length or 1.0)
 
 
-def evaluated_forearms(scene, obj, plans, frames, back_to):
-    """Per poser in ``plans``, the forearm poses [(position, rotation)] at ``frames`` (sub-frames
+def evaluated_forearms(scene, obj, posers, frames, back_to):
+    """Per poser in ``posers``, the forearm poses [(position, rotation)] at ``frames`` (sub-frames
     allowed) read from the evaluated scene (the view layer's depsgraph, each frame evaluated once
     for all hands), the add-on's handlers paused; then the scene put back at ``back_to``."""
-    out = [[] for _ in plans]
+    out = [[] for _ in posers]
     with frame_handlers_paused():
         try:
             for f in frames:
                 whole = int(math.floor(f + 1e-9))
                 scene.frame_set(whole, subframe=float(f - whole))
                 obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-                for poses, plan in zip(out, plans):
-                    poses.append(forearm_pose(scene, obj_eval, plan))
+                for poses, poser in zip(out, posers):
+                    poses.append(forearm_pose(scene, obj_eval, poser))
         finally:
             scene.frame_set(back_to)
     return out
 
 
-def direct_reader(scene, obj, plan, at, captured=None):
+def direct_reader(scene, obj, poser, at, captured=None):
     """``read(frames)`` -> forearm poses at ``frames`` straight from the F-curves (see
     the module doc), or None where that does not apply or disagrees with ``at`` = (frame,
     position, rotation), the pose the depsgraph gave at the current frame (a check that costs no
@@ -228,7 +228,7 @@ def direct_reader(scene, obj, plan, at, captured=None):
     disagrees with ``captured`` (then nothing is prepared from it, see :mod:`..live.prepared_poses`)."""
     from ..common import scene_reading
 
-    pose_bones, basis_bones = plan.direct_bones() if captured is not None else ([plan.forearm, plan.hand], [])
+    pose_bones, basis_bones = poser.direct_bones() if captured is not None else ([poser.forearm, poser.hand], [])
     reader, _ = fcurve_reader(scene, obj, pose_bones, basis_bones)
     if reader is None:
         return None
@@ -238,10 +238,10 @@ def direct_reader(scene, obj, plan, at, captured=None):
     def read(frames):
         poses, basis = reader.read(frames)
         if captured is not None:
-            R, heads, stacked = plan.from_poses(reader.world, poses, basis)
+            R, heads, stacked = poser.from_poses(reader.world, poses, basis)
             last[0] = (list(frames), R, stacked)
         else:
-            R, heads = plan.forearm_poses(reader.world, poses)
+            R, heads = poser.forearm_poses(reader.world, poses)
         heads = heads * unit
         return [(heads[i], R[i]) for i in range(len(frames))]
 
@@ -249,7 +249,7 @@ def direct_reader(scene, obj, plan, at, captured=None):
     (seen_position, seen_rotation), = read([frame])
     if not scene_reading.agrees(seen_rotation, seen_position, rotation, position):
         return None
-    agrees = captured is not None and capture_agrees(plan, captured, last[0][2], 0)
+    agrees = captured is not None and capture_agrees(poser, captured, last[0][2], 0)
     read.last = lambda: last[0] if agrees else None
     return read
 
@@ -305,8 +305,8 @@ def _direct_reading(scene, obj, states, frames, whole):
     straight from the F-curves, or (None, reason) where that does not apply or disagrees with
     the evaluated scene at the first, middle or last frame (see the module doc)."""
     pose_bones, basis_bones = set(), set()
-    for _, _, _, plan in states:
-        p, b = plan.direct_bones()
+    for _, _, _, poser in states:
+        p, b = poser.direct_bones()
         pose_bones |= set(p)
         basis_bones |= set(b)
     reader, reason = fcurve_reader(scene, obj, sorted(pose_bones), sorted(basis_bones))
@@ -315,9 +315,9 @@ def _direct_reading(scene, obj, states, frames, whole):
     poses, basis = reader.read(frames)
     keys = np.nonzero(whole_frames(frames))[0]
     per_hand = []
-    for _, _, _, plan in states:
-        R, heads, stacked = plan.from_poses(reader.world, poses, basis)
-        stacked = poser.StackedCapture({n: a[keys] for n, a in stacked.evaluated.items()},
+    for _, _, _, poser in states:
+        R, heads, stacked = poser.from_poses(reader.world, poses, basis)
+        stacked = StackedCapture({n: a[keys] for n, a in stacked.evaluated.items()},
                                           {n: a[keys] for n, a in stacked.basis.items()}, len(keys))
         per_hand.append((R, heads, stacked))
     checks = sorted({0, len(whole) // 2, len(whole) - 1})
@@ -326,12 +326,12 @@ def _direct_reading(scene, obj, states, frames, whole):
         scene.frame_set(f)
         obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
         row = int(np.nonzero(np.abs(frames - f) < 1e-9)[0][0])
-        for (_, _, _, plan), (R, heads, stacked) in zip(states, per_hand):
-            ev, ba = plan.capture(obj, obj_eval)
-            head = obj_eval.matrix_world @ obj_eval.pose.bones[plan.hand].head
+        for (_, _, _, poser), (R, heads, stacked) in zip(states, per_hand):
+            ev, ba = poser.capture(obj, obj_eval)
+            head = obj_eval.matrix_world @ obj_eval.pose.bones[poser.hand].head
             errors = [np.max(np.abs(np.array(ev[n]) - stacked.evaluated[n][j])) for n in ev]
             errors += [np.max(np.abs(np.array(ba[n]) - stacked.basis[n][j])) for n in ba]
-            if not (agrees(R[row], heads[row], plan.forearm_frame(obj_eval), head)
+            if not (agrees(R[row], heads[row], poser.forearm_frame(obj_eval), head)
                     and max(errors, default=0.0) <= CHECK_TOLERANCE):
                 return None, f"reading the F-curves disagreed with the scene at frame {f}"
     return reader, per_hand
@@ -350,8 +350,8 @@ def read_tracks_steps(scene, obj, hands, start, end, *, substeps=1):
     tracks = []
     states = []
     for hand in hands:
-        km, rig_hand, plan = built_hands.built_hand(obj, hand)
-        states.append((hand, km, rig_hand, plan))
+        km, rig_hand, poser = built_hands.built_hand(obj, hand)
+        states.append((hand, km, rig_hand, poser))
         tracks.append(SceneTrack(hand.side, frames, (frames - start) / fps, np.empty((len(frames), 3)),
                             np.empty((len(frames), 3, 3))))
     original_frame = scene.frame_current
@@ -380,11 +380,11 @@ def read_tracks_steps(scene, obj, hands, start, end, *, substeps=1):
             scene.frame_set(i, subframe=float(f - i))
             obj_eval = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
             at_frame = abs(f - i) < 1e-9
-            for k, (track, (hand, km, rig_hand, plan)) in enumerate(zip(tracks, states)):
-                frames_read[k].append(plan.forearm_frame(obj_eval))
+            for k, (track, (hand, km, rig_hand, poser)) in enumerate(zip(tracks, states)):
+                frames_read[k].append(poser.forearm_frame(obj_eval))
                 heads_read[k].append(obj_eval.matrix_world @ obj_eval.pose.bones[rig_hand.mapping.hand].head)
                 if at_frame:
-                    track.captured.append(plan.capture(obj, obj_eval))
+                    track.captured.append(poser.capture(obj, obj_eval))
             if at_frame:
                 yield (i - start + 1) / len(whole)
     finally:

@@ -100,13 +100,13 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     from the scene's start, so that it renders what the bake gives; otherwise a restart from
     the static equilibrium there, which the panel says.  ``built``: the hand's
     :class:`..common.built_hands.BuiltHand`; ``index``: its place in the armature's hands."""
-    km, plan = built.model, built.poser
+    km, poser = built.model, built.poser
     fps = scene.render.fps / scene.render.fps_base
     cache = simulation_cache.cache_for(obj, hand, km, fps)
     if cache.animation is None:
         cache.animation = simulation_cache.animation_fingerprint(obj, hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
-    position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
+    position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), poser)
     start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)
@@ -114,18 +114,18 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     def preparing():
         """Whether the runs ahead prepare their frames' poses (see :mod:`.prepared_poses`): asked
         when a reader is made, not every frame (it scans the action's keys)."""
-        return can_read and not rendering and prepared_poses.eligible(obj, index, hand, plan)
+        return can_read and not rendering and prepared_poses.eligible(obj, index, hand, poser)
 
     def read_direct(frames):
         if not direct:
-            captured = plan.capture(obj, obj.evaluated_get(depsgraph)) if preparing() else None
-            direct.append(scene_reading.direct_reader(scene, obj, plan, (frame, position, rotation), captured))
+            captured = poser.capture(obj, obj.evaluated_get(depsgraph)) if preparing() else None
+            direct.append(scene_reading.direct_reader(scene, obj, poser, (frame, position, rotation), captured))
         return direct[0](frames) if direct[0] is not None else None
 
     read_direct.last = lambda: direct[0].last() if direct and direct[0] is not None else None
 
     def poses_for_run(frames, rotations, capture):
-        return prepared_poses.for_run(plan, frames, rotations, capture)
+        return prepared_poses.for_run(poser, frames, rotations, capture)
 
     def keep(frames, states, prepared):
         prepared_poses.keep_run(obj, hand, frames, states, prepared)
@@ -148,7 +148,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
 
     def read_scene(frames):
         poses = read_direct(frames)
-        return poses if poses is not None else scene_reading.evaluated_forearms(scene, obj, [plan], frames, F)[0]
+        return poses if poses is not None else scene_reading.evaluated_forearms(scene, obj, [poser], frames, F)[0]
 
     read = read_scene if can_read else None  # a UI render's thread may not move the scene
 
@@ -165,7 +165,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
                 _step_frames(cache, frames[0], poses, read, end, after=(position, rotation))
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
-            position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), plan)
+            position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), poser)
     if F - 1 in cache.states:
         poses, after = [(position, rotation)], None
         # Played on from the frame before: where the F-curves alone give the arm, the next

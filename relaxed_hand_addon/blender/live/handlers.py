@@ -91,7 +91,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
     """Pose one hand for the current frame.  ``keyed()``: the names of the bones whose
     rotation the active action keys (asked only when the animator's pose is blended in)."""
     built = built_hand(obj, hand)
-    km, plan = built.model, built.poser
+    km, poser = built.model, built.poser
     rendering = depsgraph is not None and getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
     state = None
     if hand.live_mode == "DYNAMIC" and depsgraph is not None:
@@ -99,21 +99,21 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
                                       can_read=can_read, rendering=rendering)
         obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
     weight = _influence(obj, index, hand, frame)
-    prepared = not rendering and prepared_poses.verified(obj, obj_eval, hand, plan, frame, state, weight)
+    prepared = not rendering and prepared_poses.verified(obj, obj_eval, hand, poser, frame, state, weight)
     if not prepared:
-        _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, state.q if state is not None else None)
+        _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, state.q if state is not None else None)
     if can_read and not rendering and scene is not None and state is None:
         # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
-        prepared_poses.prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame)
+        prepared_poses.prepare_ahead(scene, obj, obj_eval, index, hand, km, poser, frame)
 
 
-def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
+def _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, q=None):
     """Write the hand's pose at the evaluated frame: its relaxed pose at the angles ``q`` (None:
     the lookup's at the evaluated forearm), blended with the animator's by ``weight`` (and
     added to it, for an additive hand)."""
     if q is None:
-        q = km.lookup(*plan.orientation(obj_eval))
-    relaxed = plan.bases(obj, obj_eval, q)
+        q = km.lookup(*poser.orientation(obj_eval))
+    relaxed = poser.bases(obj, obj_eval, q)
     if weight >= 1.0 and not hand.additive:
         # The relaxed pose itself is finite (a finite forearm, a checked model).
         pose_writing.write_bases(obj, relaxed)
@@ -122,7 +122,7 @@ def _pose_hand(obj, obj_eval, hand, km, plan, keyed, weight, q=None):
     keyed = keyed()
     base = snapshot_of(hand.snapshot)
     if hand.additive:
-        neutral = plan.bases(obj, obj_eval, km.hand.set_points)
+        neutral = poser.bases(obj, obj_eval, km.hand.set_points)
     bones = obj.pose.bones
     blended = {}
     for name, target in relaxed.items():

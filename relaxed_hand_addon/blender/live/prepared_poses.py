@@ -7,7 +7,7 @@ evaluated copy and evaluate it again (its pose and every mesh it deforms): on th
 more than both hands' Python costs (docs/performance.md).  Where the armature's bones follow its action
 alone (see :mod:`..common.scene_reading`), the forearm and the few bones a pose depends on are read from
 the F-curves for the frames ahead, and the hand's pose at each is computed in one batch
-(:meth:`.poser.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
+(:meth:`..common.poser.HandPoser.bases_many`): a kinematic hand's for the next BATCH_FRAMES from the
 lookup (:func:`prepare_ahead`), a dynamic hand's by each run ahead for its own frames, in its thread
 once they are simulated (:func:`for_run`, kept by :func:`keep_run` with the states they came
 from).  ``frame_change_pre`` writes the frame's prepared
@@ -36,7 +36,7 @@ import numpy as np
 
 from ..common import armature
 from ..common import pose_writing
-from ..common import poser
+from ..common.poser import StackedCapture
 from ..common import scene_reading
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..session import SESSION, hand_key
@@ -127,7 +127,7 @@ def write_frame(obj, obj_eval, hand, frame, state=None):
     entry.written = (frame, pose_writing.write_prepared(obj, obj_eval, prepared.written))
 
 
-def verified(obj, obj_eval, hand, plan, frame, state, weight):
+def verified(obj, obj_eval, hand, poser, frame, state, weight):
     """In ``frame_change_post``: whether the frame was evaluated with the pose written for it
     in ``frame_change_pre`` and that pose is the one the handler would compute now (see the
     module doc); a failed check forgets the hand's prepared frames for a while."""
@@ -140,7 +140,7 @@ def verified(obj, obj_eval, hand, plan, frame, state, weight):
     if written_frame != frame or prepared is None or prepared.state is not state:
         return False
     tol = scene_reading.CHECK_TOLERANCE
-    ok = weight >= 1.0 and not hand.additive and scene_reading.close_enough(scene_reading.flat(plan.forearm_frame(obj_eval)), prepared.forearm, tol)
+    ok = weight >= 1.0 and not hand.additive and scene_reading.close_enough(scene_reading.flat(poser.forearm_frame(obj_eval)), prepared.forearm, tol)
     if ok:
         eval_bones = obj_eval.pose.bones
         # What the evaluated bones hold is what was written (a keyed bone's F-curve, or a copy
@@ -159,7 +159,7 @@ def verified(obj, obj_eval, hand, plan, frame, state, weight):
     return False
 
 
-def eligible(obj, index, hand, plan):
+def eligible(obj, index, hand, poser):
     """Whether the hand's pose at a frame is its relaxed pose alone (influence 1, unanimated,
     not additive) written over bones no F-curve of the action sets: the only poses prepared
     (it scans the action's keys: asked once a batch or a run, not every frame)."""
@@ -167,16 +167,16 @@ def eligible(obj, index, hand, plan):
         return False
     if find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is not None:
         return False
-    return not keyed_rotation_bones(obj) & {name for name, _ in plan.mapped}
+    return not keyed_rotation_bones(obj) & {name for name, _ in poser.mapped}
 
 
-def _frames(plan, rotations, capture, Q):
+def _frames(poser, rotations, capture, Q):
     """The prepared poses (as plain data, see :class:`Frame`) of frames whose forearm rotations
     (T,3,3), StackedCapture and angles Q (T,23) are given: numpy only, no Blender data (a
     dynamic hand's run calls it in its thread)."""
     n = len(Q)
-    mapped = {name for name, _ in plan.mapped}
-    quats = {name: q.tolist() for name, q in plan.bases_many(capture, Q).items()}
+    mapped = {name for name, _ in poser.mapped}
+    quats = {name: q.tolist() for name, q in poser.bases_many(capture, Q).items()}
     forearms = np.asarray(rotations)[:n].reshape(n, 9).tolist()
     evs = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.evaluated.items() if k not in mapped}
     bas = {k: v[:n].reshape(n, 9).tolist() for k, v in capture.basis.items()}
@@ -184,15 +184,15 @@ def _frames(plan, rotations, capture, Q):
              {k: v[j] for k, v in evs.items()}, {k: v[j] for k, v in bas.items()}) for j in range(n)]
 
 
-def for_run(plan, frames, rotations, capture):
+def for_run(poser, frames, rotations, capture):
     """For a dynamic hand's run ahead over ``frames`` (their forearm rotations and the
     StackedCapture of the run's reading, from :func:`.live._direct_reader`): the function its
     thread calls with the simulated angles, making the frames' prepared poses
     (:func:`keep_run` keeps them once the run is collected)."""
     n = len(frames)
-    capture = poser.StackedCapture({k: v[:n] for k, v in capture.evaluated.items()},
+    capture = StackedCapture({k: v[:n] for k, v in capture.evaluated.items()},
                                       {k: v[:n] for k, v in capture.basis.items()}, n)
-    return lambda Q: _frames(plan, rotations, capture, Q)
+    return lambda Q: _frames(poser, rotations, capture, Q)
 
 
 def keep_run(obj, hand, frames, states, prepared):
@@ -210,7 +210,7 @@ def _trim(entry):
             del entry.frames[f]
 
 
-def prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame):
+def prepare_ahead(scene, obj, obj_eval, index, hand, km, poser, frame):
     """In ``frame_change_post``, after a kinematic hand's frame: once fewer than MARGIN_FRAMES
     frames after ``frame`` are prepared, prepare the next BATCH_FRAMES, where the F-curves alone
     move the arm (the reading checked against this frame's evaluated scene).  (A dynamic hand's
@@ -231,26 +231,26 @@ def prepare_ahead(scene, obj, obj_eval, index, hand, km, plan, frame):
     last = min(first + BATCH_FRAMES - 1, scene.frame_end)
     if first > last:
         return
-    if not eligible(obj, index, hand, plan):
+    if not eligible(obj, index, hand, poser):
         entry.cooldown_until = frame + COOLDOWN_FRAMES  # asked again after a while, not every frame
         return
-    pose_bones, basis_bones = plan.direct_bones()
+    pose_bones, basis_bones = poser.direct_bones()
     reader, _ = scene_reading.fcurve_reader(scene, obj, pose_bones, basis_bones)
     if reader is None:
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
     frames = [F, *range(first, last + 1)]
     poses, basis = reader.read(frames)
-    R, heads, stacked = plan.from_poses(reader.world, poses, basis)
+    R, heads, stacked = poser.from_poses(reader.world, poses, basis)
     # The reading must give this frame's evaluated scene, as a bake's reading must.
-    if not (scene_reading.close_enough(scene_reading.flat(plan.forearm_frame(obj_eval)), R[0].ravel().tolist(), scene_reading.CHECK_TOLERANCE)
-            and scene_reading.capture_agrees(plan, plan.capture(obj, obj_eval), stacked, 0)):
+    if not (scene_reading.close_enough(scene_reading.flat(poser.forearm_frame(obj_eval)), R[0].ravel().tolist(), scene_reading.CHECK_TOLERANCE)
+            and scene_reading.capture_agrees(poser, poser.capture(obj, obj_eval), stacked, 0)):
         entry.cooldown_until = frame + COOLDOWN_FRAMES
         return
     R = R[1:]
-    capture = poser.StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
+    capture = StackedCapture({k: v[1:] for k, v in stacked.evaluated.items()},
                                       {k: v[1:] for k, v in stacked.basis.items()}, len(R))
-    for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(plan, R, capture,
+    for f, (written, forearm, ev, ba) in zip(frames[1:], _frames(poser, R, capture,
                                                                  kinematic_angles(km, R))):
         entry.frames[f] = Frame(written, forearm, ev, ba, None)
     # Frames F+1..first-1 were found prepared above, first..last are now.
