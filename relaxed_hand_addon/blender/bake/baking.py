@@ -46,17 +46,17 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     cache = SESSION.simulations.get(hand_key(obj, hand.side))
     if cache is None or preroll > 0 or cut_frames:
         return None
-    key = track.key_track()
+    key = track.key_track
     return cache.keyed_angles(hand.model_id, start, end, key.frames, key.positions, key.rotations)
 
 
-def plan_track(track, fps, mode):
-    """The track's :class:`core.pipeline.FramePlan` for a ``mode`` bake: a dynamic bake's cuts
-    and sub-frames, as the live preview plans them; a kinematic bake plans nothing."""
+def plan_track(track, fps):
+    """The track's :class:`core.pipeline.FramePlan` for a dynamic bake: its cuts and sub-frames,
+    as the live preview plans them (a kinematic bake plans nothing)."""
     from ...core.pipeline import plan_frames
 
-    key = track.key_track()
-    return plan_frames(key.frames, key.positions, key.rotations, fps=fps, cuts=mode == "dynamic")
+    key = track.key_track
+    return plan_frames(key.frames, key.positions, key.rotations, fps=fps)
 
 
 def solve(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps=24.0):
@@ -71,7 +71,7 @@ def solve_steps(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps
     frames), returns the angles."""
     from ...core import pipeline
 
-    key = track.key_track()
+    key = track.key_track
     if mode == "kinematic":
         return pipeline.kinematic_angles(km, key.rotations)
     if mode == "dynamic":
@@ -119,11 +119,12 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
         tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
-        plans = [plan_track(track, fps, mode) for track in tracks]
+        dynamic = mode == "dynamic"
+        plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
-                                    for i, track in enumerate(tracks)) if q is not None} if mode == "dynamic" else {}
+                                    for i, track in enumerate(tracks)) if q is not None} if dynamic else {}
         wanted = {i: dict(plans[i].subframes) for i in range(len(tracks))
-                  if i not in cached} if mode == "dynamic" else {}
+                  if i not in cached} if dynamic else {}
         direct = tracks[0].direct if tracks else None
         between = scene_reading.read_subframes(scene, obj, states, wanted, start, direct) if any(wanted.values()) else {}
         t_eval = time.perf_counter() - t_eval
@@ -131,7 +132,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         restarts = {}
         subframes = {}
         for i, (track, (hand, *_)) in enumerate(zip(tracks, states)):
-            if plans[i].cuts:
+            if plans[i] is not None and plans[i].cuts:
                 restarts[hand.side] = sorted(plans[i].cuts)
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])

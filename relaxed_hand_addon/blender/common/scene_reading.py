@@ -11,6 +11,7 @@ the first, middle and last frame before it is used: where they differ the bake e
 scene as before, so an unforeseen rig costs time, never a wrong pose.
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -268,8 +269,10 @@ class SceneTrack:
     reading: str = ""  # how the scene was read: "direct" or "evaluated (the reason)"
     direct: object = None  # the checked direct reader (DirectPose) when "direct"
 
+    @functools.cached_property
     def key_track(self):
-        """The whole frames as the frame pipeline's :class:`core.pipeline.Track`."""
+        """The whole frames as the frame pipeline's :class:`core.pipeline.Track` (made once: the
+        bake's planning, the live cache's check and the solve all read it)."""
         at = whole_frames(self.frames)
         return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at])
 

@@ -45,12 +45,26 @@ def is_cut(step: Step, around: Sequence[Step]) -> bool:
     return big_turn or big_move
 
 
+def _turns(rotations: np.ndarray) -> np.ndarray:
+    """(N-1, 3) rotation vectors (radians) from each of N forearm rotations to the next."""
+    return rotation_log(rotations[1:] @ np.swapaxes(rotations[:-1], 1, 2))
+
+
+def _steps(w: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.degrees(np.linalg.norm(w, axis=-1)), np.linalg.norm(np.diff(P, axis=0), axis=-1)
+
+
+def _fast(w: np.ndarray, P: np.ndarray) -> np.ndarray:
+    turn = np.degrees(np.linalg.norm(w[1:] - w[:-1], axis=-1))
+    travel = np.linalg.norm(P[2:] - 2 * P[1:-1] + P[:-2], axis=-1)
+    return (turn > SUBFRAME_TURN_DEG) | (travel > SUBFRAME_MOVE_M)
+
+
 def frame_steps(positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(turn in degrees (N-1,), wrist travel in metres (N-1,)) from each of N consecutive poses
     (positions (N, 3), rotations (N, 3, 3)) to the next, in one pass."""
     P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
-    turn = np.degrees(np.linalg.norm(rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2)), axis=-1))
-    return turn, np.linalg.norm(np.diff(P, axis=0), axis=-1)
+    return _steps(_turns(R), P)
 
 
 def frame_step(a: Pose, b: Pose) -> Step:
@@ -71,10 +85,7 @@ def subframes_needed(positions: np.ndarray, rotations: np.ndarray) -> np.ndarray
     P, R = np.asarray(positions, dtype=float), np.asarray(rotations, dtype=float)
     if len(P) < 3:
         return np.zeros(0, dtype=bool)
-    w = rotation_log(R[1:] @ np.swapaxes(R[:-1], 1, 2))
-    turn = np.degrees(np.linalg.norm(w[1:] - w[:-1], axis=-1))
-    travel = np.linalg.norm(P[2:] - 2 * P[1:-1] + P[:-2], axis=-1)
-    return (turn > SUBFRAME_TURN_DEG) | (travel > SUBFRAME_MOVE_M)
+    return _fast(_turns(R), P)
 
 
 def needs_subframes(before: Optional[Pose], previous: Optional[Pose], current: Pose) -> bool:
@@ -139,9 +150,11 @@ def plan_frames(frames: Sequence[int], positions: np.ndarray, rotations: np.ndar
         R.append(np.asarray(after[1], dtype=float))
         span.append(last + 1)
     pose = dict(zip(span, zip(P, R)))
-    turns, moves = frame_steps(P, R) if len(P) > 1 else (np.zeros(0), np.zeros(0))
+    P, R = np.asarray(P), np.asarray(R)
+    w = _turns(R) if len(P) > 1 else np.zeros((0, 3))  # once, for the cuts and the sub-frames both
+    turns, moves = _steps(w, P)
     step_into = {g: (float(t), float(m)) for g, t, m in zip(span[1:], turns, moves)}
-    fast = dict(zip(span[2:], subframes_needed(P, R).tolist()))
+    fast = dict(zip(span[2:], _fast(w, P).tolist())) if len(P) > 2 else {}
 
     def step_after(f):
         if f + 1 not in pose and lazy_after and f == last:
