@@ -46,7 +46,7 @@ def register(cli_command=None):
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Object.relaxed_hand = bpy.props.PointerProperty(type=properties.RelaxedHandSettings)
-    remove_ours()
+    remove_ours({name for name, _ in handlers})
     for name, fn in handlers:
         getattr(bpy.app.handlers, name).append(fn)
     atexit.unregister(SESSION.join_runs)  # once, however often registered
@@ -61,8 +61,8 @@ def unregister():
 
     while _CLI:
         bpy.utils.unregister_cli_command(_CLI.pop())
-    classes, _ = _registered()
-    remove_ours()
+    classes, handlers = _registered()
+    remove_ours({name for name, _ in handlers})
     atexit.unregister(SESSION.join_runs)
     SESSION.clear()
     del bpy.types.Object.relaxed_hand

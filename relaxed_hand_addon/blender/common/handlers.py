@@ -17,15 +17,11 @@ def ours(handler):
     return getattr(handler, "__module__", "").startswith(_TOP + ".")
 
 
-# Every handler list the add-on appends to.
-HANDLER_LISTS = ("frame_change_pre", "frame_change_post", "depsgraph_update_post", "load_post", "save_pre",
-                 "save_post", "render_complete", "render_cancel")
-
-
-def remove_ours():
-    """Take every handler of the add-on's out of Blender's lists (a reloaded module brings new
-    function objects: they are recognised by module, not by identity)."""
-    for name in HANDLER_LISTS:
+def remove_ours(lists):
+    """Take every handler of the add-on's out of Blender's handler ``lists`` (their names; a
+    reloaded module brings new function objects: they are recognised by module, not by
+    identity)."""
+    for name in lists:
         handlers = getattr(bpy.app.handlers, name)
         for h in [h for h in handlers if ours(h)]:
             handlers.remove(h)

@@ -22,8 +22,6 @@ from ... import core
 from ...core.errors import ModelFileError
 from ..session import MAX_MODELS, SESSION
 
-
-
 TEXT_PREFIX = ".relaxed_hand "  # the leading dot keeps it out of most ID menus
 MODEL_PROPERTY = "relaxed_hand_model"  # the text's custom property holding the model file's bytes
 NOTE = ("Relaxed Hand: the stored model of a hand of {rig} ({size:.1f} MB), in this text's custom property "
