@@ -144,7 +144,7 @@ def body_layout(g):
 
 
 def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None,
-               springs=None):
+               springs=None, muscles=None):
     """MJCF text of the hand.
 
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
@@ -153,8 +153,14 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     ``springs``: the physiological passive law (:class:`..physics.passive.PassiveSprings`)
     as tendon springs; the joints then carry no spring of their own but the law's first
     (linear, about the rest angle) where tenodesis couples nothing.
+    ``muscles``: (stiffness (23,), damping (23,)) of the active muscles at tension 1
+    (:mod:`..physics.muscles`), for a free forearm: two actuators per DOF after the drive's
+    (see :func:`_muscle_actuators`), and the implicit-in-velocity integrator, which takes
+    their damping implicitly as Euler's takes the joints'.
     """
     validate(geometry)
+    if muscles is not None and forearm != "free":
+        raise ValueError("muscles need a free (driven) forearm")
     if limit_mode not in LIMIT_MODES:
         raise ValueError(f"limit_mode must be one of {LIMIT_MODES}, not {limit_mode!r}")
     set_points = np.asarray(set_points, dtype=float)
@@ -236,11 +242,14 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
         raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
     tendons = springs.mjcf_tendons(DOF_NAMES) if springs is not None else []
     drive = _drive_actuators() if forearm == "free" else []
+    if muscles is not None:
+        drive += _muscle_actuators(*muscles)
+    integrator = "implicitfast" if muscles is not None else "Euler"
     return "\n".join(
         [
             f'<mujoco model="relaxed_hand_{g.side}">',
             '<compiler angle="radian" autolimits="true"/>',
-            f'<option timestep="{TIMESTEP}" integrator="Euler" '
+            f'<option timestep="{TIMESTEP}" integrator="{integrator}" '
             f'gravity="0 0 {-paper_data.GRAVITY_M_S2}">',
             '<flag contact="disable"/>',
             "</option>",
@@ -284,6 +293,16 @@ def _drive_actuators():
             f'biastype="affine" biasprm="0 {-scale * kp:.9g} 0"/>'
         )
     return lines
+
+
+def _muscle_actuators(stiffness, damping):
+    """The active muscles of every DOF (DOF_NAMES order) as two actuators: ``hold_<dof>``, force
+    = control x (-K q - B q'), its control the DOF's tension; and ``feed_<dof>``, a motor whose
+    control is the feed-forward (tension x (K k - P(k)), see :mod:`..physics.muscles`).  Their
+    controls follow the drive's: ctrl[6:29] the tensions, ctrl[29:52] the feed-forward."""
+    hold = [f'<general name="hold_{n}" joint="{n}" gaintype="affine" '
+            f'gainprm="0 {-float(k)!r} {-float(b)!r}"/>' for n, k, b in zip(DOF_NAMES, stiffness, damping)]
+    return hold + [f'<motor name="feed_{n}" joint="{n}"/>' for n in DOF_NAMES]
 
 
 def compile_model(xml):

@@ -233,16 +233,21 @@ class ForearmDrive:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, substeps=1, model=None, shared=None):
+    def __init__(self, hand, substeps=1, model=None, shared=None, muscles=False):
         """``shared``: a drive of the same hand whose MuJoCo model, data and rollout runner this
         one uses at its own step (every run sets the step and the limits' time constant), so a
-        finer drive costs no model copy and continues from whatever state the data holds."""
+        finer drive costs no model copy and continues from whatever state the data holds.
+        ``muscles``: the model with the hand's active muscles (:mod:`.muscles`), whose controls
+        follow the drive's in every control row (see :meth:`with_activation`)."""
         self.substeps = substeps
+        self.muscles = shared.muscles if shared is not None else bool(muscles)
         self.dt = mjcf.TIMESTEP / substeps
         if shared is not None:
             self.sim, self._base_solref, self._nstate = shared.sim, shared._base_solref, shared._nstate
             self._runner = shared._runner
         else:
+            if model is None:
+                model = hand.compiled("free", muscles=self.muscles)
             self.sim = HandSim(hand, forearm="free", model=model)
             self._base_solref = self.sim.model.jnt_solref[:, 0].copy()
             self._nstate = mujoco.mj_stateSize(self.sim.model, self.STATE_SPEC)
@@ -255,9 +260,10 @@ class ForearmDrive:
         self.body = m.body("forearm").id
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
         self.kv = 2.0 * DRIVE_BANDWIDTH
-        if (m.nu != 6 or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != 13
+        self.nu = 6 + (2 * N_DOF if self.muscles else 0)
+        if (m.nu != self.nu or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != self.nu + 7
                 or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]):
-            raise SimulationError("The driven hand model lacks its drive (six servos, no other actuator, a target).")
+            raise SimulationError("The driven hand model lacks its drive (six servos, a target) or has other actuators.")
 
     def _set_step(self, timestep):
         m = self.sim.model
@@ -312,6 +318,21 @@ class ForearmDrive:
         return self._control_rows(rows(pos), rows(vel), rows(acc), rows(quats), rows(omega),
                                   rows(alpha)).reshape(K, n, 13)
 
+    def with_activation(self, controls, start, end):
+        """Drive controls (n, 13) with the muscles' controls between them: per step the
+        activation (46,: the DOFs' tensions, then their feed-forward) interpolated linearly from
+        ``start`` at the first step's start toward ``end`` at the run's end; (n, nu + 7).
+        Without muscles the controls as they are."""
+        if not self.muscles:
+            return controls
+        n = len(controls)
+        s = (np.arange(n) / n)[:, None]
+        out = np.empty((n, self.nu + 7))
+        out[:, 0:6] = controls[:, 0:6]
+        out[:, 6:self.nu] = start + s * (np.asarray(end) - start)
+        out[:, self.nu:] = controls[:, 6:13]
+        return out
+
     def _control_rows(self, pos, vel, acc, quats, omega, alpha, R=None):
         if R is None:
             R = quat_to_matrix(quats)
@@ -350,10 +371,11 @@ class ForearmDrive:
             return self._rollout_states(controls)
         # The paper's penalty limits are torques read from the state: one step at a time.
         qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
+        nu = self.nu
         for k in range(n):
-            d.ctrl[0:6] = controls[k, 0:6]
-            d.mocap_pos[0] = controls[k, 6:9]
-            d.mocap_quat[0] = controls[k, 9:13]
+            d.ctrl[0:nu] = controls[k, 0:nu]
+            d.mocap_pos[0] = controls[k, nu:nu + 3]
+            d.mocap_quat[0] = controls[k, nu + 3:nu + 7]
             sim.apply_penalty()
             mujoco.mj_step(m, d)
             qpos[k], qvel[k] = d.qpos, d.qvel

@@ -55,6 +55,7 @@ def equilibrium(
     bound=None,
     gravity_rate=None,
     springs=None,
+    extra=None,
 ):
     """Local static equilibria (the minimum of V nearest ``q0``) for N gravity vectors.
 
@@ -69,6 +70,9 @@ def equilibrium(
     springs: the physiological passive law (:class:`.passive.TendonSprings`) in
     place of the paper's linear springs (``stiffness`` is then unused; the set
     points are still the default start).
+    extra: a term of these N rows added to the potential (its ``evaluate(q, rows)`` gives
+    (torques (n,23), their Jacobian (n,23,23), energy (n,)) of the rows asked), such as the
+    active muscles of :mod:`.muscles`; or None.
     Returns (q (N,23), converged (N,) bool, residual (N,) max free-joint torque[, tangents]).
     """
     G_all = np.atleast_2d(np.asarray(gravity, dtype=float))
@@ -86,13 +90,15 @@ def equilibrium(
     if hard:
         q_all = np.where(fixed, q_all, np.clip(q_all, lo, hi))
 
-    statics = tree.statics
+    statics = _by_rows(tree.statics)
     if springs is not None:
         # The physiological law joins gravity in the tree's outputs (torques, their
         # Jacobian, the potential), evaluated once per pose with them; the linear
         # springs' terms below then vanish.
-        statics = with_springs(tree, springs)
+        statics = _by_rows(with_springs(tree, springs))
         ks = np.zeros(N_DOF)
+    if extra is not None:
+        statics = _with_extra(statics, extra)
 
     def V_of(qq, U):
         V = U + 0.5 * np.sum(ks * (qq - qd) ** 2, axis=-1)
@@ -104,11 +110,12 @@ def equilibrium(
     # search evaluates all three at its trial point, so an accepted step has
     # them ready for the next iteration: one tree evaluation per Newton step.
     rated = gravity_rate is not None
+    every = np.arange(N)
     if rated:
         Gr_all = np.broadcast_to(np.asarray(gravity_rate, dtype=float), (N, 3))
-        tau_all, J_all, U_all, R_all = statics(q_all, G_all, Gr_all)
+        tau_all, J_all, U_all, R_all = statics(q_all, G_all, Gr_all, rows=every)
     else:
-        tau_all, J_all, U_all = statics(q_all, G_all)
+        tau_all, J_all, U_all = statics(q_all, G_all, rows=every)
     tolerance = GRADIENT_TOLERANCE * tree.torque_scale
     todo = np.arange(N)  # samples still iterating
     definite = np.ones(N, dtype=bool)  # Hessian positive definite at the last iteration
@@ -142,9 +149,9 @@ def equilibrium(
             if hard:
                 trial = np.where(fixed, trial, np.clip(trial, lo, hi)) if any_fixed else np.clip(trial, lo, hi)
             if rated:
-                t_tau, t_J, t_U, t_R = statics(trial, G[idx], Gr_all[todo[idx]])
+                t_tau, t_J, t_U, t_R = statics(trial, G[idx], Gr_all[todo[idx]], rows=todo[idx])
             else:
-                t_tau, t_J, t_U = statics(trial, G[idx])
+                t_tau, t_J, t_U = statics(trial, G[idx], rows=todo[idx])
             ok = V_of(trial, t_U) <= V0[idx] + 1e-4 * alpha[idx] * slope[idx] + 1e-13 * np.abs(V0[idx])
             took = idx[ok]
             moved[took] = np.max(np.abs(trial[ok] - q[took]), axis=1)
@@ -176,6 +183,24 @@ def with_springs(tree, springs):
         return (out[0] + torques, out[1] - hessian, out[2] + energy) + tuple(out[3:])
 
     return statics
+
+
+def _by_rows(statics):
+    """``statics`` taking (and ignoring) the rows of the batch it is asked about."""
+    def by_rows(q, gravity, *rate, rows=None):
+        return statics(q, gravity, *rate)
+
+    return by_rows
+
+
+def _with_extra(statics, extra):
+    """``statics`` with the ``extra`` term of those rows added in (see :func:`equilibrium`)."""
+    def with_extra(q, gravity, *rate, rows=None):
+        out = statics(q, gravity, *rate, rows=rows)
+        torques, jacobian, energy = extra.evaluate(q, rows)
+        return (out[0] + torques, out[1] + jacobian, out[2] + energy) + tuple(out[3:])
+
+    return with_extra
 
 
 def _free_gradient(tau, q, qd, ks, lo, hi, hard, k_lim, fixed):

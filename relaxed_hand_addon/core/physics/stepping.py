@@ -57,6 +57,9 @@ class SimState:
     # continued from this state is then the very run continued (live runs split otherwise
     # than a bake's give the bake's frames exactly).
     warmstart: np.ndarray = None
+    # The muscles' controls at ``time`` ((46,), see .muscles.activation) where the hand is
+    # simulated with its muscles; None: none (no tension).
+    activation: np.ndarray = None
 
 
 @lru_cache(maxsize=64)
@@ -165,13 +168,16 @@ def _segments(state, points):
 class HandSimulator:
     """Advances a tuned hand's driven simulation frame by frame; holds MuJoCo models only."""
 
-    def __init__(self, hand, guess=None):
+    def __init__(self, hand, guess=None, muscles=False):
         """``guess(inclination, rotation)``: a relaxed pose near the static equilibrium (a
         :class:`KinematicModel`'s lookup) that a (re)start solves it from, where the hand has
         one rest pose per orientation (the physiological model): a few Newton steps instead of
         a dozen from the set points, the same pose to the solver's tolerance.  The paper's
-        model always starts from its set points (its branch depends on where it starts)."""
+        model always starts from its set points (its branch depends on where it starts).
+        ``muscles``: simulate the hand with its active muscles (:mod:`.muscles`); the points
+        advanced through then carry each its muscles' activation."""
         self.hand = hand
+        self.muscles = bool(muscles)
         self.guess = guess if hand.passive == "physiological" else None
         self._drives = {}
         self.ranges = np.asarray(hand.ranges, dtype=float)
@@ -180,28 +186,36 @@ class HandSimulator:
     def _drive(self, substeps):
         if substeps not in self._drives:
             # A finer drive is the same model and data at a shorter step.
-            self._drives[substeps] = ForearmDrive(self.hand, substeps,
-                                                  shared=None if substeps == 1 else self._drive(1))
+            self._drives[substeps] = ForearmDrive(self.hand, substeps, shared=None if substeps == 1 else self._drive(1),
+                                                  muscles=self.muscles)
         return self._drives[substeps]
 
-    def start(self, time, position, rotation, q=None):
+    def start(self, time, position, rotation, q=None, tension=None):
         """The state at rest in the static equilibrium of this forearm pose (or at ``q``): where a
-        bake starting at this frame starts."""
+        bake starting at this frame starts.  ``tension``: (per-DOF tensions (23,), keyed pose
+        (23,)) of a hand simulated with its muscles: the equilibrium is then theirs too."""
         from ..forearm import gravity_vector, orientation
+        from .muscles import activation, tensed_poses
         from .statics import equilibrium
 
         position, rotation = _checked(position, rotation)
         drive = self._drive(1)
+        act = None
+        if self.muscles:
+            t, k = (np.zeros(len(self.ranges)), np.asarray(self.hand.set_points)) if tension is None else tension
+            act = activation(self.hand, t, k)[0]
         if q is None:
             inc, rot = orientation(rotation)
             G = gravity_vector(inc, rot) * abs(drive.sim.model.opt.gravity[2])
             args, kwargs = self.hand.statics_args()
             q0 = None if self.guess is None else np.asarray(self.guess(inc, rot), dtype=float)
             q = equilibrium(self.hand.tree, G, *args, q0=q0, **kwargs)[0][0]
+            if act is not None and np.any(act[:len(q)] > 0.0):
+                q = tensed_poses(self.hand, G[None], tension[0][None], tension[1][None], q[None])[0]
         drive.place(position, rotation, np.zeros(3), np.zeros(3), q)
         qpos, qvel = drive.state()
         state = SimState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
-                          np.zeros(3), np.zeros(4), None, True)
+                          np.zeros(3), np.zeros(4), None, True, activation=act)
         self._last = state
         return state
 
@@ -224,7 +238,8 @@ class HandSimulator:
     def advance_points_steps(self, state, points):
         """:meth:`advance_points` as a generator: yields the number of points done after each
         one, returns the states (a bake shows its progress and can stop between frames)."""
-        segments = _segments(state, points)  # (t0, t1, p0, p1, q0, q1, d0, d1) of each
+        acts = self._activations(state, points)
+        segments = _segments(state, [p[:3] for p in points])  # (t0, t1, p0, p1, q0, q1, d0, d1) of each
         drive = self._drive(1)
         steps = [max(1, int(math.ceil((b - a) / drive.dt - 1e-9))) for a, b, *_ in segments]
         controls = [None] * len(segments)
@@ -237,7 +252,7 @@ class HandSimulator:
                 np.array([g[6] for g in seg]), np.array([g[7] for g in seg]))
             batch = drive.controls_many(*targets)
             for j, k in enumerate(ks):
-                controls[k] = batch[j]
+                controls[k] = drive.with_activation(batch[j], acts[k], acts[k + 1])
 
         out = []
         k = 0
@@ -265,9 +280,10 @@ class HandSimulator:
                     n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
-                    (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, finer.controls_many(*targets)[:1],
-                                                                      (t1 - t0) / n)
-                state = SimState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm)
+                    fine = finer.with_activation(finer.controls_many(*targets)[0], acts[k + m], acts[k + m + 1])
+                    (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, [fine], (t1 - t0) / n)
+                state = SimState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm,
+                                 activation=acts[k + m + 1])
                 out.append(state)
                 if substeps > 1:
                     self._last = state
@@ -282,6 +298,28 @@ class HandSimulator:
                 continue
             yield len(out)
         return out
+
+    def _activations(self, state, points):
+        """The muscles' activation at ``state`` and at each of ``points`` (len(points) + 1 rows,
+        None each without muscles): a point's fourth item, (per-DOF tensions (23,), keyed pose
+        (23,)), made into actuator controls; a point without one (a sub-frame reading) takes
+        the activation interpolated in time between its neighbours that have one."""
+        if not self.muscles:
+            return [None] * (len(points) + 1)
+        from .muscles import activation
+
+        start = state.activation if state.activation is not None else np.zeros(2 * len(self.ranges))
+        times = np.array([state.time] + [float(p[0]) for p in points])
+        known = [0] + [k + 1 for k, p in enumerate(points) if len(p) > 3 and p[3] is not None]
+        rows = np.empty((len(known), len(start)))
+        rows[0] = start
+        if len(known) > 1:
+            given = [points[k - 1][3] for k in known[1:]]
+            rows[1:] = activation(self.hand, np.array([t for t, _ in given]), np.array([k for _, k in given]))
+        out = np.empty((len(points) + 1, len(start)))
+        for c in range(len(start)):
+            out[:, c] = np.interp(times, times[known], rows[:, c])
+        return list(out)
 
     def _simulate(self, drive, state, controls, step):
         """[(qpos, qvel, DOF angles at the end, overshoot, warm start or None)] of consecutive

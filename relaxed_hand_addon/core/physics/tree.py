@@ -22,7 +22,12 @@ import numpy as np
 
 from ..hand.dofs import DOF_NAMES, N_DOF
 from ..hand.paper_data import GRAVITY_M_S2
-from ..rotations import quat_to_matrix
+from ..rotations import axis_angle_matrix, quat_to_matrix, rotation_log
+
+
+def _turns(axis, angles):
+    """(N,3,3) rotations about one ``axis`` by each of ``angles`` (N,)."""
+    return np.moveaxis(axis_angle_matrix(axis, np.asarray(angles, dtype=float)), -1, 0)
 
 
 def _cross(a, b):
@@ -324,6 +329,58 @@ class Tree:
         """(rotations (N,B,3,3), origins (N,B,3)) of every body in the forearm frame."""
         _, _, _, R, p = self.forward(q, with_frames=True)
         return R, p
+
+    def angles_of(self, rotations: np.ndarray, known: np.ndarray, fallback: np.ndarray,
+                  iterations: int = 12) -> np.ndarray:
+        """DOF angles (N,23) that put the bodies at ``rotations`` (N,B,3,3), forearm frame: the
+        inverse of :meth:`body_frames`' rotations.  ``known`` (B,) bool: the bodies whose
+        rotations are given; the others, and the DOFs no known body pins, take ``fallback``
+        (23,).  A body's joints (one to three hinges) are fitted to its rotation relative to its
+        parent by Gauss-Newton on the rotation's log (a rotation no hinge set reaches exactly,
+        a twist the joint has not, is met as nearly as the hinges allow)."""
+        R = np.asarray(rotations, dtype=float)
+        N = R.shape[0]
+        fallback = np.asarray(fallback, dtype=float)
+        q = np.broadcast_to(fallback, (N, N_DOF)).copy()
+        world = [None] * len(self.parent)
+        for b, p in enumerate(self.parent):
+            if not known[b]:
+                continue
+            parent = np.broadcast_to(np.eye(3), (N, 3, 3)) if p < 0 else world[p]
+            if parent is None:
+                continue
+            world[b] = R[:, b]
+            joints = self.body_joints[b]
+            if not joints:
+                continue
+            # The joints' product Rot(q1, a1) Rot(q2, a2) ... = R0^T parent^T R
+            local = np.swapaxes(self.body_R0[b], -1, -2) @ np.swapaxes(parent, -1, -2) @ R[:, b]
+            axes = self.joint_axis[list(joints)]
+            x = np.zeros((N, len(joints)))
+            for _ in range(iterations):
+                turns = [_turns(axes[j], x[:, j]) for j in range(len(joints))]
+                M = np.broadcast_to(np.eye(3), (N, 3, 3))
+                for T in turns:
+                    M = M @ T
+                r = rotation_log(np.swapaxes(M, -1, -2) @ local)  # (N,3), in the body frame
+                # d(M)/dq_j in the body frame: the axis a_j carried through the joints after it
+                J = np.empty((N, 3, len(joints)))
+                after = np.broadcast_to(np.eye(3), (N, 3, 3))
+                for j in range(len(joints) - 1, -1, -1):
+                    J[:, :, j] = np.einsum("nji,j->ni", after, axes[j])
+                    after = turns[j] @ after
+                JT = np.swapaxes(J, 1, 2)
+                step = np.linalg.solve(JT @ J + 1e-12 * np.eye(len(joints)), JT @ r[:, :, None])[..., 0]
+                x = x + step
+                if float(np.max(np.abs(step))) < 1e-12:
+                    break
+            q[:, list(joints)] = x
+            # The body as its fitted joints put it (what its children are measured from).
+            M = np.broadcast_to(np.eye(3), (N, 3, 3))
+            for j in range(len(joints)):
+                M = M @ _turns(axes[j], x[:, j])
+            world[b] = parent @ self.body_R0[b] @ M
+        return q
 
     def _levers(self, q):
         """(axes, COMs depth by depth, u (N,23,3)) for q: gravity's torque on joint j is u_j . G,

@@ -8,6 +8,7 @@ from typing import Generator, Optional, Sequence
 import numpy as np
 
 from ..forearm import orientation
+from ..hand.paper_data import GRAVITY_M_S2
 from ..physics.dynamics import validate_trajectory
 from ..physics.stepping import HandSimulator, SimState
 from ..rotations import quat_to_matrix
@@ -19,11 +20,23 @@ from .track import Track
 PROGRESS_EVERY = 10
 
 
-def kinematic_angles(model, rotations: np.ndarray) -> np.ndarray:
+def kinematic_angles(model, rotations: np.ndarray, tension: Optional[np.ndarray] = None,
+                     keys: Optional[np.ndarray] = None, start: Optional[np.ndarray] = None) -> np.ndarray:
     """(N, 23) relaxed DOF angles of a :class:`~..lookup.kinematic_model.KinematicModel` at the
-    forearm ``rotations`` (N, 3, 3), world."""
+    forearm ``rotations`` (N, 3, 3), world.  With ``tension`` (N, 23) per-DOF tensions about the
+    keyed poses ``keys`` (N, 23): the static equilibria of the hand's blended muscles there
+    (:func:`..physics.muscles.tensed_poses`, solved from ``start`` (N, 23) where given, e.g. a
+    frame's pose a moment before, else from the lookup); frames without tension are the
+    lookup's, exactly."""
+    from ..forearm import gravity_vectors
+    from ..physics.muscles import tensed_poses
+
     inc, rot = orientation(np.asarray(rotations, dtype=float))
-    return model.lookup_many(inc, rot)
+    relaxed = model.lookup_many(inc, rot)
+    if tension is None or not np.any(np.asarray(tension) > 0.0):
+        return relaxed
+    G = gravity_vectors(np.atleast_1d(inc), np.atleast_1d(rot)) * GRAVITY_M_S2
+    return tensed_poses(model.hand, G, tension, keys, relaxed, start=start)
 
 
 def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, between: Optional[dict] = None, *,
@@ -36,22 +49,24 @@ def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, betwe
     at the plan's cuts.  The frames between two cuts run in one MuJoCo call.  Yields the
     fraction of the window done every PROGRESS_EVERY frames; returns the states (N)."""
     between = between or {}
+    if track.tension is not None and not sim.muscles:
+        raise ValueError("A track with tension needs a HandSimulator with muscles.")
     frames = list(plan.frames)
     n = len(frames)
     out: list = []
     k = 0
     if state is None:
         if preroll > 0:
-            state = sim.start(track.times[0] - preroll, *track.pose(0))
-            state = sim.advance(state, track.times[0], *track.pose(0))
+            state = sim.start(track.times[0] - preroll, *track.pose(0), tension=track.tensed(0))
+            state = sim.advance_points(state, [(track.times[0], *track.pose(0), track.tensed(0))])[-1]
         else:
-            state = sim.start(track.times[0], *track.pose(0))
+            state = sim.start(track.times[0], *track.pose(0), tension=track.tensed(0))
         out.append(state)
         k = 1
     cut_index = sorted(frames.index(f) for f in plan.cuts)
     while k < n:
         if frames[k] in plan.cuts:
-            state = sim.start(track.times[k], *track.pose(k))
+            state = sim.start(track.times[k], *track.pose(k), tension=track.tensed(k))
             out.append(state)
             k += 1
             continue
@@ -59,7 +74,7 @@ def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, betwe
         points, ends = [], []
         for j in range(k, stop):
             points += between.get(frames[j], ())
-            points.append((track.times[j], *track.pose(j)))
+            points.append((track.times[j], *track.pose(j), track.tensed(j)))
             ends.append(len(points) - 1)
         run = sim.advance_points_steps(state, points)
         frame_of = {e: k + i for i, e in enumerate(ends)}
@@ -91,7 +106,8 @@ def simulate_track_steps(hand, track: Track, between: Optional[dict] = None, *, 
     when not given; its sub-frames then go unread); ``guess`` as :class:`HandSimulator`'s."""
     if plan is None:
         plan = plan_frames(track.frames, track.positions, track.rotations, fps=fps)
-    states = yield from simulate_plan_steps(HandSimulator(hand, guess), plan, track, between, preroll=preroll)
+    sim = HandSimulator(hand, guess, muscles=track.tension is not None)
+    states = yield from simulate_plan_steps(sim, plan, track, between, preroll=preroll)
     return np.array([s.q for s in states]).reshape(len(track), len(hand.ranges))
 
 

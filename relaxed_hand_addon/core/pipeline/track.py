@@ -23,12 +23,16 @@ class Track:
     ``frames`` (N,) whole frame numbers, each one after the one before; ``times`` (N,) seconds;
     ``positions`` (N, 3) the wrist joint centre in world space, metres; ``rotations`` (N, 3, 3)
     the forearm frame in world space (columns: distal, lateral = dorsal x distal, dorsal; Z up).
+    ``tension`` (N, 23) per-DOF tensions 0..1 and ``keys`` (N, 23) the keyed pose they hold
+    (:mod:`..physics.muscles`), or None: the relaxed hand.
     """
 
     frames: np.ndarray
     times: np.ndarray
     positions: np.ndarray
     rotations: np.ndarray
+    tension: np.ndarray = None
+    keys: np.ndarray = None
 
     def __post_init__(self):
         n = len(self.frames)
@@ -36,6 +40,16 @@ class Track:
             raise TrajectoryError("A track needs one time, position (3) and rotation (3x3) per frame.")
         if n > 1 and not np.all(np.diff(np.asarray(self.frames)) == 1):
             raise TrajectoryError("A track's frames must be consecutive whole frames.")
+        if (self.tension is None) != (self.keys is None):
+            raise TrajectoryError("A track's tension needs its keyed pose, and the other way round.")
+        if self.tension is not None:
+            from ..physics.muscles import checked_tension
+
+            t, k = checked_tension(self.tension, self.keys)
+            if len(t) != n:
+                raise TrajectoryError("A track needs one tension and keyed pose per frame.")
+            object.__setattr__(self, "tension", t)
+            object.__setattr__(self, "keys", k)
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -43,6 +57,10 @@ class Track:
     def pose(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,), rotation (3, 3)) at the track's k-th frame."""
         return self.positions[k], self.rotations[k]
+
+    def tensed(self, k: int):
+        """(per-DOF tensions (23,), keyed pose (23,)) at the track's k-th frame, or None."""
+        return None if self.tension is None else (self.tension[k], self.keys[k])
 
     def finite(self) -> bool:
         """Whether every pose is finite."""

@@ -89,14 +89,21 @@ class TunedHand:
         return (self.set_points, self.stiffness, self.ranges, self.limit_mode, self.limit_stiffness), \
             {"springs": self.springs}
 
-    def mjcf(self, forearm="fixed"):
-        """MJCF text of this hand (``forearm`` 'fixed' or 'free')."""
+    def mjcf(self, forearm="fixed", muscles=False):
+        """MJCF text of this hand (``forearm`` 'fixed' or 'free'; ``muscles``: with the active
+        muscles of :mod:`..physics.muscles`, for a free forearm)."""
+        held = None
+        if muscles:
+            from ..physics.muscles import hold_muscles
+
+            m = hold_muscles(self)
+            held = (m.stiffness, m.damping)
         return mjcf.build_mjcf(
             self.geometry, self.set_points, self.stiffness, self.damping, self.limit_mode, forearm, self.ranges,
-            springs=self.springs,
+            springs=self.springs, muscles=held,
         )
 
-    def compiled(self, forearm="fixed"):
+    def compiled(self, forearm="fixed", muscles=False):
         """This hand's compiled MuJoCo model (``forearm`` 'fixed' or 'free'), compiled once per
         hand and kind (cached on the instance; a derived hand, with other damping say, compiles
         its own).  Shared: callers that change it copy it first (``copy.copy``, a fraction of a
@@ -105,9 +112,9 @@ class TunedHand:
         if models is None:
             models = {}
             object.__setattr__(self, "_compiled", models)
-        model = models.get(forearm)
+        model = models.get((forearm, muscles))
         if model is None:
-            model = models[forearm] = mjcf.compile_model(self.mjcf(forearm=forearm))
+            model = models[(forearm, muscles)] = mjcf.compile_model(self.mjcf(forearm=forearm, muscles=muscles))
         return model
 
     @property
