@@ -10,6 +10,7 @@ import bpy
 from .live import simulation_cache
 from .build.building import settings_differ
 from .common.built_hands import cached
+from ..core.physics.muscles import HOLD_GROUPS
 from .properties import DOF_LABELS, MAPPING_FIELDS
 
 
@@ -122,6 +123,10 @@ class VIEW3D_PT_relaxed_hand_live(_HandSubPanel, bpy.types.Panel):
         col.prop(hand, "live_mode")
         col.prop(hand, "influence")
         col.prop(hand, "additive")
+        col.prop(hand, "tension")
+        hold = layout.column(heading="Hold", align=True)
+        for i, group in enumerate(HOLD_GROUPS):
+            hold.prop(hand, "hold", index=i, text=group.title())
         if hand.live_mode != "DYNAMIC":
             return
         cache = simulation_cache.existing(obj, hand)

@@ -16,6 +16,7 @@ from bpy.props import (
 
 from ..core import DOF_NAMES, N_DOF
 from ..core.hand.dofs import default_rest_angles
+from ..core.physics.muscles import HOLD_GROUPS
 from ..rig.mapping import DIGITS, SEGMENTS
 from .live import handlers as live
 
@@ -65,6 +66,29 @@ class RelaxedHandHand(bpy.types.PropertyGroup):
         max=1.0,
         subtype="FACTOR",
         options={"ANIMATABLE"},
+    )
+    tension: FloatProperty(
+        name="Tension",
+        description="0 = relaxed; 1 = the muscles hold the animator's keyed hand pose, sagging a little under "
+                    "gravity. Key it: a release from 1 to 0 falls into the relaxed pose with the measured timing",
+        default=0.0,
+        min=0.0,
+        max=1.0,
+        subtype="FACTOR",
+        options={"ANIMATABLE"},
+        update=_mode_update,
+    )
+    hold: FloatVectorProperty(
+        name="Hold",
+        description="How much of the tension each part takes: wrist, thumb, index, middle, ring, little "
+                    "(0 = that part hangs relaxed while the rest is held)",
+        size=len(HOLD_GROUPS),
+        default=(1.0,) * len(HOLD_GROUPS),
+        min=0.0,
+        max=1.0,
+        subtype="NONE",
+        options={"ANIMATABLE"},
+        update=_mode_update,
     )
     additive: BoolProperty(
         name="Additive",

@@ -1,7 +1,7 @@
 """What one Blender session holds for the add-on, in one typed registry.
 
-Decoded models, built hands (model, rig measurement, poser), the live mode's simulation caches
-and prepared poses are derived data: rebuilt from the .blend on demand, never saved.  They are
+Decoded models, built hands (model, rig measurement, poser), the live mode's simulation caches,
+prepared poses and tension readers are derived data: rebuilt from the .blend on demand, never saved.  They are
 keyed by the armature's ``session_uid``, which survives renaming the armature (its name does
 not), and forgotten together by :meth:`Session.clear` on file load and unregister.
 """
@@ -33,8 +33,9 @@ class SimulationEntry(Protocol):
     def wait(self) -> None:
         """Wait for a run in the background, if one is going."""
 
-    def keyed_angles(self, model_id, start, end, frames, positions, rotations):
-        """The cached angles at ``frames`` when the cache holds all of them, else None."""
+    def keyed_angles(self, model_id, start, end, frames, positions, rotations, muscles=False):
+        """The cached angles at ``frames`` when the cache holds all of them (simulated with the
+        hand's muscles or without, as ``muscles`` says), else None."""
 
 
 @dataclass
@@ -46,6 +47,8 @@ class Session:
     simulations: dict[HandKey, SimulationEntry] = field(default_factory=dict)  # the live mode's caches
     prepared: dict = field(default_factory=dict)  # HandKey -> the live mode's prepared poses
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
+    tension: dict = field(default_factory=dict)  # HandKey -> (what it was made for, its TensionReader)
+    tensed: dict = field(default_factory=dict)  # HandKey -> (frame, DOF angles): the live hand's last tensed pose
 
     def clear(self) -> None:
         """Forget everything (file load, unregister); background runs are waited for first."""
@@ -54,6 +57,8 @@ class Session:
         self.built.clear()
         self.prepared.clear()
         self.snapshots.clear()
+        self.tension.clear()
+        self.tensed.clear()
 
     def close_simulations(self, armature_uid: Optional[int] = None, side: Optional[str] = None) -> None:
         """Forget the simulation caches of one hand, one armature (its ``session_uid``) or all."""

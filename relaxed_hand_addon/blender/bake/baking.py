@@ -15,7 +15,7 @@ import numpy as np
 from mathutils import Quaternion
 
 from ..common import pose_writing
-from ..common import scene_reading
+from ..common import scene_reading, tension
 from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
 from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
@@ -47,7 +47,23 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     if cache is None or preroll > 0 or cut_frames:
         return None
     key = track.key_track
-    return cache.keyed_angles(hand.model_id, start, end, key.frames, key.positions, key.rotations)
+    return cache.keyed_angles(hand.model_id, start, end, key.frames, key.positions, key.rotations,
+                              muscles=key.tension is not None)
+
+
+def _read_tension(obj, tracks, states):
+    """Give each track of a hand under tension its per-DOF tensions and keyed poses at the whole
+    frames (read from the F-curves, see :mod:`..common.tension`); the sides of the hands whose
+    tension is animated."""
+    hands = list(obj.relaxed_hand.hands)
+    keyed = []
+    for track, (hand, _, _, poser) in zip(tracks, states):
+        reader = tension.reader_for(obj, hands.index(hand), hand, poser)
+        if reader.keyed():
+            keyed.append(hand.side)
+        if reader.active(hand):
+            track.tension, track.keys = reader.read(hand, track.key_frames)
+    return keyed
 
 
 def plan_track(track, fps):
@@ -73,7 +89,7 @@ def solve_steps(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps
 
     key = track.key_track
     if mode == "kinematic":
-        return pipeline.kinematic_angles(km, key.rotations)
+        return pipeline.kinematic_angles(km, key.rotations, key.tension, key.keys)
     if mode == "dynamic":
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
@@ -119,6 +135,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         t_eval = time.perf_counter()
         fps = scene.render.fps / scene.render.fps_base
         tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
+        tensed = _read_tension(obj, tracks, states)
         dynamic = mode == "dynamic"
         plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
@@ -175,6 +192,9 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "subframe_frames": subframes,
         # the hands whose keys are the live dynamic preview's cached frames (complete and valid)
         "from_live_cache": [states[i][0].side for i in sorted(cached)],
+        # the hands whose tension is animated (held, released), and those under any tension
+        "tension_keyed": tensed,
+        "tensed": [t.side for t in tracks if t.tension is not None],
         # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
         "scene_reading": tracks[0].reading if tracks else "",
     }

@@ -262,6 +262,29 @@ class HandPoser:
         return {name: quats[:, j] for j, (name, _) in enumerate(self.mapped)}
 
 
+    def angles_from_poses(self, poses):
+        """DOF angles (T,23) that :meth:`bases_many` would turn into these poses: the inverse of the
+        poser, from armature-space pose matrices {bone: (T,4,4)} of the forearm and every mapped
+        bone (what the animator's keys put there).  Bodies whose bones are not given, and the
+        DOFs only they pin, take the rig's rest angles."""
+        from ...rig.posing import column_normalized
+
+        c = self._stacked_constants()
+        A = column_normalized(np.asarray(poses[self.forearm], dtype=float)[:, :3, :3]) @ c["forearm"]
+        T = len(A)
+        B = len(self.tree.body_names)
+        seg = np.broadcast_to(np.eye(3), (T, B, 3, 3)).copy()
+        known = np.zeros(B, dtype=bool)
+        A_T = np.swapaxes(A, -1, -2)
+        for j, (name, k) in enumerate(self.mapped):
+            if name not in poses:
+                continue
+            R = column_normalized(np.asarray(poses[name], dtype=float)[:, :3, :3])
+            seg[:, k] = A_T @ R @ c["from_rest"][j].T
+            known[k] = True
+        return self.tree.angles_of(seg, known, np.asarray(self.rig_hand.rest_angles, dtype=float))
+
+
 def _under_any(bone, names):
     p = bone.parent
     while p is not None:

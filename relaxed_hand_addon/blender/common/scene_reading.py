@@ -96,7 +96,10 @@ class DirectPose:
     the active action's F-curves; ``reason`` is set (and nothing can be read) when a bone on the
     chains does not inherit the default way."""
 
-    def __init__(self, obj, pose_bones, basis_bones):
+    def __init__(self, obj, pose_bones, basis_bones, held=None):
+        """``held``: {bone: quaternion (w, x, y, z)} the rotation of a bone whose rotation no
+        F-curve keys, in place of its current one (a live hand's bones hold the relaxed pose;
+        the animator's is the one stored when it was turned on)."""
         bones = obj.data.bones
         self.parent = {}  # of the bones on the chains only (a character has hundreds)
         for name in (*pose_bones, *basis_bones):
@@ -129,7 +132,10 @@ class DirectPose:
             mode = obj.pose.bones[name].rotation_mode
             # A connected bone's head stays on its parent's tail: Blender ignores its location.
             location = [(None, 0.0)] * 3 if bones[name].use_connect else channel(name, "location")
-            self.channels[name] = (location, channel(name, _rotation_prop(mode)), channel(name, "scale"), mode)
+            rotation = channel(name, _rotation_prop(mode))
+            if held and name in held and all(fc is None for fc, _ in rotation):
+                rotation, mode = [(None, float(v)) for v in held[name]], "QUATERNION"
+            self.channels[name] = (location, rotation, channel(name, "scale"), mode)
         self.offsets = posing.rest_offsets(self.parent, self.rest, self.order)
         # A bone none of whose channels is keyed has one basis at every frame: computed once,
         # for all such bones of one rotation mode together.
@@ -268,13 +274,16 @@ class SceneTrack:
     key_frames: np.ndarray = None  # the whole frames keys are written at
     reading: str = ""  # how the scene was read: "direct" or "evaluated (the reason)"
     direct: object = None  # the checked direct reader (DirectPose) when "direct"
+    tension: np.ndarray = None  # (K,23) per-DOF tensions at the whole frames, or None (relaxed)
+    keys: np.ndarray = None  # (K,23) the keyed pose they hold
 
     @functools.cached_property
     def key_track(self):
         """The whole frames as the frame pipeline's :class:`core.pipeline.Track` (made once: the
         bake's planning, the live cache's check and the solve all read it)."""
         at = whole_frames(self.frames)
-        return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at])
+        return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at], self.tension,
+                         self.keys)
 
 
 def read_subframes(scene, obj, states, wanted, start, direct=None):

@@ -11,16 +11,28 @@ import numpy as np
 from . import prepared_poses, simulation_cache
 from ..common import scene_reading
 from ..common.built_hands import BuiltHand
+from ..common.anim_compat import find_object_fcurve
 from ..common.hand_props import mapping_from_props
+from ..common import tension
 from ...core.physics.stepping import SimState
 
 
 def hand_bones(obj) -> set:
-    """The names of every bone any hand of the armature poses."""
-    return {name for hand in obj.relaxed_hand.hands for name in mapping_from_props(hand).bones()[1:]}
+    """The names of every bone a hand of the armature poses and its simulation does not read:
+    those of the hands under no tension (a tensed hand's keyed pose is read from its bones'
+    F-curves, so their edits reach its simulation)."""
+    return {name for hand in obj.relaxed_hand.hands if not _may_tense(hand)
+            for name in mapping_from_props(hand).bones()[1:]}
 
 
-def _window(cache, first, poses, read, end, after=None):
+def _may_tense(hand) -> bool:
+    """Whether a hand may be under tension (its tension keyed, or above 0)."""
+    obj = hand.id_data
+    index = list(obj.relaxed_hand.hands).index(hand)
+    return hand.tension > 0.0 or find_object_fcurve(obj, f"relaxed_hand.hands[{index}].tension") is not None
+
+
+def _window(cache, first, poses, read, end, after=None, tensed=None):
     """The frame pipeline's plan for simulating the frames ``first``, ``first`` + 1, ... (their
     forearm ``poses``) on from the cached frame before ``first``: (plan, track, sub-frame
     readings).  ``after`` is the pose after the last frame when the caller has it, else it is
@@ -38,16 +50,17 @@ def _window(cache, first, poses, read, end, after=None):
                        before=[cache.poses[f] for f in (first - 2, first - 1) if f in cache.poses], after=after)
     wanted = plan.wanted() if read is not None else []
     between = plan.between(read(wanted), cache.time) if wanted else {}
-    return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R), between
+    t, k = tensed(frames) if tensed is not None else (None, None)
+    return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R, t, k), between
 
 
-def _step_frames(cache, first, poses, read, end, after=None):
+def _step_frames(cache, first, poses, read, end, after=None, tensed=None):
     """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
     frame before ``first`` as the frame pipeline plans them (:func:`_window`); a cut restarts the
     simulation there from the relaxed pose, as the bake does.  Stores and returns the states."""
     from ...core.pipeline import simulate_plan
 
-    plan, track, between = _window(cache, first, poses, read, end, after)
+    plan, track, between = _window(cache, first, poses, read, end, after, tensed)
     states = simulate_plan(cache.sim, plan, track, between, state=cache.states[first - 1])
     for k, (f, state) in enumerate(zip(plan.frames, states)):
         cache.record(f, state, *track.pose(k), plan.run_start[f])
@@ -57,7 +70,8 @@ def _step_frames(cache, first, poses, read, end, after=None):
     return states
 
 
-def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD_FRAMES, poses_for_run=None):
+def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD_FRAMES, poses_for_run=None,
+                    tensed=None):
     """While the animation plays on from ``frame``: once fewer than the cache's margin of frames
     after it (AHEAD_MARGIN, the left hand AHEAD_STAGGER sooner) are simulated, start simulating
     the next ``count`` (AHEAD_FRAMES) in the background
@@ -82,7 +96,7 @@ def _simulate_ahead(cache, frame, read_direct, end, count=simulation_cache.AHEAD
     reading = read_direct.last() if poses_for_run is not None else None
     finish = poses_for_run(frames, reading[1][:len(frames)], reading[2]) if reading is not None else None
     plan, track, between = _window(cache, frames[0], poses[:len(frames)], read_direct, end,
-                                   poses[len(frames)] if len(poses) > len(frames) else None)
+                                   poses[len(frames)] if len(poses) > len(frames) else None, tensed)
     if plan.cuts:
         return
     simulation_cache.simulate_ahead(cache, plan, track, between, finish)
@@ -102,7 +116,18 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     :class:`..common.built_hands.BuiltHand`; ``index``: its place in the armature's hands."""
     km, poser = built.model, built.poser
     fps = scene.render.fps / scene.render.fps_base
-    cache = simulation_cache.cache_for(obj, hand, km, fps)
+    reader = tension.reader_for(obj, index, hand, poser)
+    muscles = reader.active(hand)
+    cache = simulation_cache.cache_for(obj, hand, km, fps, muscles=muscles)
+
+    def tensed(frames):
+        """(per-DOF tensions, keyed poses) at ``frames`` when the hand may be tensed, else None."""
+        return reader.read(hand, frames) if muscles else (None, None)
+
+    def tensed_at(f):
+        t, k = tensed([f])
+        return None if t is None else (t[0], k[0])
+
     if cache.animation is None:
         cache.animation = simulation_cache.animation_fingerprint(obj, hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
@@ -142,7 +167,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
             cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
         else:
             if can_read and not rendering:
-                _simulate_ahead(cache, F, read_direct, end, poses_for_run=poses_for_run)
+                _simulate_ahead(cache, F, read_direct, end, poses_for_run=poses_for_run, tensed=tensed)
             return state
     simulation_cache.collect(cache, keep=keep)  # what a run ahead has done counts before this thread simulates
 
@@ -159,10 +184,11 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
             frames = list(range(first, F))
             poses = read(frames)
             if first - 1 not in cache.states:
-                cache.record(first, cache.sim.start(cache.time(first), *poses[0]), *poses[0], first)
+                cache.record(first, cache.sim.start(cache.time(first), *poses[0], tension=tensed_at(first)), *poses[0],
+                             first)
                 frames, poses = frames[1:], poses[1:]
             if frames:
-                _step_frames(cache, frames[0], poses, read, end, after=(position, rotation))
+                _step_frames(cache, frames[0], poses, read, end, after=(position, rotation), tensed=tensed)
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
             position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), poser)
@@ -179,9 +205,9 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         if ahead is not None:
             poses = ahead[: last - F + 1]
             after = ahead[last - F + 1] if len(ahead) > last - F + 1 else None
-        state = _step_frames(cache, F, poses, read, end, after)[0]
+        state = _step_frames(cache, F, poses, read, end, after, tensed)[0]
     else:
-        state = cache.sim.start(cache.time(F), position, rotation)
+        state = cache.sim.start(cache.time(F), position, rotation, tension=tensed_at(F))
         cache.record(F, state, position, rotation, F)
         if F != start:
             cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "
@@ -189,7 +215,8 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         if can_read and not rendering:
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
-            _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES, poses_for_run=poses_for_run)
+            _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES,
+                            poses_for_run=poses_for_run, tensed=tensed)
     return state
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from ..common import armature
 from ..common import pose_writing
 from ..common.poser import StackedCapture
-from ..common import scene_reading
+from ..common import scene_reading, tension
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..session import SESSION, hand_key
 from ...core.pipeline import kinematic_angles
@@ -167,6 +167,8 @@ def eligible(obj, index, hand, poser):
         return False
     if find_object_fcurve(obj, f"relaxed_hand.hands[{index}].influence") is not None:
         return False
+    if tension.reader_for(obj, index, hand, poser).active(hand):
+        return False  # its pose is the tensed equilibrium, solved when the frame is shown
     return not keyed_rotation_bones(obj) & {name for name, _ in poser.mapped}
 
 

@@ -68,13 +68,14 @@ class SimulationCache:
         """Stop using the cache: no run outlives it (file load, unregister, a new model)."""
         self.wait()
 
-    def keyed_angles(self, model_id, start, end, frames, positions, rotations):
+    def keyed_angles(self, model_id, start, end, frames, positions, rotations, muscles=False):
         """(K, 23) DOF angles at the whole ``frames`` (K,) when this cache holds every frame of
         ``start``..``end`` for the model ``model_id``, in one run from ``start``, each simulated
-        with the forearm pose given ((K, 3) positions, (K, 3, 3) rotations); else None.  What a
-        bake writes instead of simulating again: exactly what the preview showed."""
+        with the forearm pose given ((K, 3) positions, (K, 3, 3) rotations), and with the hand's
+        muscles or without them as ``muscles`` says; else None.  What a bake writes instead of
+        simulating again: exactly what the preview showed."""
         collect(self)  # frames being simulated ahead count once done
-        if model_id != self.model_id or not self.complete(start, end):
+        if model_id != self.model_id or not self.complete(start, end) or self.sim.muscles != muscles:
             return None
         if not all(self.matches(int(f), positions[k], rotations[k]) for k, f in enumerate(frames)):
             return None
@@ -155,7 +156,7 @@ def simulate_ahead(cache, plan, track, between, finish=None):
     poses = {f: track.pose(k) for k, f in enumerate(frames)}
     job = Ahead(frames, poses, cache.run_start[frames[0] - 1], start, cache.generation)
     if cache.ahead_sim is None:
-        cache.ahead_sim = HandSimulator(cache.sim.hand, cache.sim.guess)
+        cache.ahead_sim = HandSimulator(cache.sim.hand, cache.sim.guess, muscles=cache.sim.muscles)
     sim = cache.ahead_sim
 
     def work():
@@ -194,17 +195,19 @@ def collect(cache, wait=True, keep=None):
         keep(job.frames, states, job.outcome["finished"])
 
 
-def cache_for(obj, hand, km, fps):
-    """The hand's cache (a new, empty one when the model or the frame rate changed)."""
+def cache_for(obj, hand, km, fps, muscles=False):
+    """The hand's cache (a new, empty one when the model, the frame rate or whether the hand is
+    simulated with its muscles (under tension) changed)."""
     key = hand_key(obj, hand.side)
     cache = SESSION.simulations.get(key)
-    if cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps):
+    if (cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps)
+            or cache.sim.muscles != muscles):
         if cache is not None:
             cache.close()  # no run outlives its cache
-        cache = SimulationCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup),
+        cache = SimulationCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup, muscles=muscles),
                                 ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
         if key in SESSION.simulations:
-            cache.note = "The model or the frame rate changed: simulating again."
+            cache.note = "The model, the frame rate or the hand's tension changed: simulating again."
         SESSION.simulations[key] = cache
     return cache
 

@@ -334,8 +334,8 @@ class Tree:
                   iterations: int = 12) -> np.ndarray:
         """DOF angles (N,23) that put the bodies at ``rotations`` (N,B,3,3), forearm frame: the
         inverse of :meth:`body_frames`' rotations.  ``known`` (B,) bool: the bodies whose
-        rotations are given; the others, and the DOFs no known body pins, take ``fallback``
-        (23,).  A body's joints (one to three hinges) are fitted to its rotation relative to its
+        rotations are given (a body without joints sits where its parent puts it); the others,
+        and the DOFs no known body pins, take ``fallback`` (23,).  A body's joints (one to three hinges) are fitted to its rotation relative to its
         parent by Gauss-Newton on the rotation's log (a rotation no hinge set reaches exactly,
         a twist the joint has not, is met as nearly as the hinges allow)."""
         R = np.asarray(rotations, dtype=float)
@@ -344,10 +344,12 @@ class Tree:
         q = np.broadcast_to(fallback, (N, N_DOF)).copy()
         world = [None] * len(self.parent)
         for b, p in enumerate(self.parent):
-            if not known[b]:
-                continue
             parent = np.broadcast_to(np.eye(3), (N, 3, 3)) if p < 0 else world[p]
             if parent is None:
+                continue
+            if not known[b]:
+                if not self.body_joints[b]:  # a body no joint turns (the forearm): where it sits
+                    world[b] = parent @ self.body_R0[b]
                 continue
             world[b] = R[:, b]
             joints = self.body_joints[b]
