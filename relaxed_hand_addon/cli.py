@@ -424,7 +424,7 @@ def run_info(args, log=print):
 
     from .blender.common import armature
     from .blender.build import building
-    from .blender.common import built_hands
+    from .blender.common import built_hands, tension
 
     _open(args.input)
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -445,12 +445,13 @@ def run_info(args, log=print):
                 log(f"    {digit}: {', '.join(chain)}")
             if m.skipped:
                 log(f"    skipped: {', '.join(m.skipped)}")
-        for hand in obj.relaxed_hand.hands:
+        for index, hand in enumerate(obj.relaxed_hand.hands):
             if hand.model_id:
                 try:
                     km = built_hands.built_hand(obj, hand)[0]
                     log(f"  stored model, {hand.side}: {hand.status}")
                     log(f"    passive model: {building.model_label(km.hand)}")
+                    log(f"    {tension.describe(obj, index, hand)}")
                 except Exception as exc:
                     log(f"  stored model, {hand.side}: unusable: {exc}")
     return 0

@@ -90,6 +90,18 @@ def _values(fc, static, frames):
     return np.array([evaluate(f) for f in frames], dtype=float)
 
 
+def describe(obj, index, hand) -> str:
+    """One phrase for reports: whether and how the hand is under tension."""
+    keyed = _curve(obj, index, "tension") is not None
+    held = [g for i, g in enumerate(HOLD_GROUPS) if _curve(obj, index, "hold", i) is not None or hand.hold[i] != 1.0]
+    parts = "" if not held else f", hold set for {', '.join(held)}"
+    if keyed:
+        return f"tension keyed{parts}"
+    if hand.tension > 0.0:
+        return f"tension {hand.tension:g} (not keyed){parts}"
+    return "relaxed (tension 0)"
+
+
 def reader_for(obj, index, hand, poser) -> TensionReader:
     """The hand's :class:`TensionReader`, made once and kept until the armature's action is
     edited (:func:`forget`), its hand turned on or off, or its rig rebuilt."""
@@ -108,4 +120,4 @@ def forget(obj=None) -> None:
         del SESSION.tension[key]
 
 
-__all__ = ["TensionReader", "forget", "reader_for"]
+__all__ = ["TensionReader", "describe", "forget", "reader_for"]

@@ -1,24 +1,31 @@
 """Active muscles: a hand under tension holds the animator's keyed pose, released it relaxes.
 
-At tension ``t_j`` (0..1, per DOF: the hand's tension times its group's hold) the muscles add
-to the passive joint torque ``P(q)`` (the paper's linear springs or the physiological law)::
+At tension ``t_j`` (0..1, per DOF: the hand's tension times its part's hold) the muscles pull
+each joint toward a set point that moves from the relaxed pose ``r`` (the lookup's, at the
+forearm's orientation) to the keyed pose ``k``, with a stiffness that rises from nothing to
+the held hand's, and balance the passive tissue there::
 
-    tau_active = t_j (K_j (k_j - q_j) - B_j qdot_j - P_j(k))
+    s = r + t (k - r)
+    tau_active = t (K (s - q) - B qdot) - (P(s) - P(r)) - t P(r)
 
-with ``k`` the keyed pose.  The last term is the muscles' feed-forward: the torque that balances
-the passive tissue at the keyed pose, so that at tension 1 without gravity the key is an
-equilibrium exactly, and under gravity the hand sags from it by gravity's torque over the
-stiffness ``K + K_passive``.  At tension 0 nothing is added (the relaxed hand, as it was);
-between, the equilibrium and the stiffness move continuously from the relaxed hand to the held
-one.  Stiffness and damping rise in proportion to tension: muscle stiffness is proportional to
-muscle force, through the origin ([Hop13] in :mod:`..hand.paper_data`), and both stiffness and
-damping of a finger joint rise with isometric contraction ([BM90]).
+``P`` is the passive joint torque (the paper's linear springs or the physiological law): the
+muscles balance what the tissue pulls more at the set point than at the relaxed pose, and in
+proportion to the tension what it held there (gravity, at the relaxed pose).  At
+tension 1 the muscles balance the tissue at the key, so without gravity the key is an
+equilibrium exactly and under gravity the hand sags from it by gravity's torque over its
+stiffness ``K + K_passive`` (a few degrees, see below); at tension 0 nothing is added (the
+relaxed hand, as it was); between, the hand moves nearly in proportion to the tension (the set
+point moves linearly and the tissue is balanced along the way), so a linear ramp of tension
+is an even motion, not one that waits and then snaps.  Stiffness and damping rise in
+proportion to tension: muscle stiffness is proportional to muscle force, through the origin
+([Hop13] in :mod:`..hand.paper_data`), and both the stiffness and the damping of a finger
+joint rise with isometric contraction ([BM90]).
 
 What tension 1 is (:func:`hold_muscles`): each joint stiff enough that gravity, in the worst
 forearm orientation, turns it at most :data:`HOLD_SAG_DEG` from its key (its subtree's
 largest gravity torque over that angle), and never less stiff than its passive mid-range
 stiffness (the hold at least doubles it).  For the default adult hand that is about 6 N m/rad
-at the wrist and 0.1 N m/rad at an index MCP.  The damping keeps the passive joint's damping
+at the wrist and 0.3 N m/rad at an index MCP.  The damping keeps the passive joint's damping
 ratio ([Tsa23]: 0.56-0.69 in free release) as the stiffness rises, ``B = B_p (sqrt(1 + K /
 K_p) - 1)``, so a held hand is neither springier nor more sluggish than a relaxed one; a
 release (tension to 0) leaves the passive damping fitted to Table 1's release times alone.
@@ -97,19 +104,32 @@ def clamped_keys(hand, keys: np.ndarray) -> np.ndarray:
     return np.clip(np.atleast_2d(np.asarray(keys, dtype=float)), lo, hi)
 
 
-def feed_forward(hand, keys: np.ndarray) -> np.ndarray:
-    """(N,23): the torque the muscles add at tension 1 beyond their stiffness about the keys,
-    ``K k - P(k)`` (the motor part of the active torque, the stiffness part being ``-K q``)."""
-    k = clamped_keys(hand, keys)
-    return hold_muscles(hand).stiffness * k - passive_torques(hand, k)
+def set_points(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
+    """The muscles' set points (N,23): from the relaxed poses (N,23) toward the keys (N,23),
+    by each DOF's tension (N,23)."""
+    r = np.atleast_2d(np.asarray(relaxed, dtype=float))
+    return r + np.atleast_2d(tension) * (clamped_keys(hand, keys) - r)
 
 
-def activation(hand, tension: np.ndarray, keys: np.ndarray) -> np.ndarray:
+def activation(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
     """The muscles' actuator controls (N,46) of the simulated hand (see
     :func:`..hand.mjcf._muscle_actuators`): the DOFs' tensions (N,23), then their feed-forward
-    ``t (K k - P(k))``."""
+    ``t (K s - P(s))`` about the set points ``s`` (:func:`set_points`)."""
     t = np.atleast_2d(np.asarray(tension, dtype=float))
-    return np.concatenate([t, t * feed_forward(hand, keys)], axis=1)
+    r = np.atleast_2d(np.asarray(relaxed, dtype=float))
+    return np.concatenate([t, t * hold_muscles(hand).stiffness * set_points(hand, t, keys, r) + feed_forward(hand, t, keys, r)],
+                          axis=1)
+
+
+def feed_forward(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
+    """The muscles' torque (N,23) that balances the passive tissue along the way from the relaxed
+    poses to the keys: ``-(P(s) - P(r)) - t P(r)``, the tissue's change at the set points ``s``
+    and, in proportion to the tension, what it held at the relaxed pose ``r``.  Zero at tension 0,
+    ``-P(k)`` at tension 1 (the key an equilibrium without gravity)."""
+    t = np.atleast_2d(np.asarray(tension, dtype=float))
+    r = np.atleast_2d(np.asarray(relaxed, dtype=float))
+    at_relaxed = passive_torques(hand, r)
+    return at_relaxed - passive_torques(hand, set_points(hand, t, keys, r)) - t * at_relaxed
 
 
 def checked_tension(tension, keys):
@@ -128,12 +148,12 @@ def checked_tension(tension, keys):
 @dataclass(frozen=True)
 class ActiveTerm:
     """The muscles' potential for N rows, for :func:`.statics.equilibrium`'s ``extra``:
-    ``sum_j 1/2 S_j (q_j - k_j)^2 + b_j q_j`` with ``S = t K`` and ``b = t P(k) - r``, where ``r``
-    is a constant torque (N,23) the caller may add (the lookup's residual, see
-    :func:`tensed_poses`)."""
+    ``sum_j 1/2 S_j (q_j - s_j)^2 + b_j q_j`` with ``S = t K`` about the set points ``s`` and
+    ``b`` minus the feed-forward torque (:func:`feed_forward`), plus a constant torque the caller
+    may add (the lookup's residual, see :func:`tensed_poses`)."""
 
     stiffness: np.ndarray  # (N,23) t K
-    keys: np.ndarray  # (N,23)
+    keys: np.ndarray  # (N,23) the set points s
     linear: np.ndarray  # (N,23) b
 
     def evaluate(self, q, rows):
@@ -174,9 +194,12 @@ def tensed_poses(hand, gravity: np.ndarray, tension: np.ndarray, keys: np.ndarra
         residual = with_springs(hand.tree, springs)(q0, G)[0]
     else:
         residual = hand.tree.statics(q0, G)[0] + np.asarray(hand.stiffness) * (np.asarray(hand.set_points) - q0)
-    muscles = hold_muscles(hand)
-    term = ActiveTerm(t * muscles.stiffness, k, t * passive_torques(hand, k) + residual)
-    start = q0 + t * (k - q0) if start is None else np.atleast_2d(np.asarray(start, dtype=float))[rows]
+    target = set_points(hand, t, k, q0)
+    # The residual balanced as far as the hand is relaxed: tension 0 gives the lookup exactly,
+    # tension 1 the muscles' own equilibrium.
+    term = ActiveTerm(t * hold_muscles(hand).stiffness, target,
+                      (1.0 - t) * residual - feed_forward(hand, t, k, q0))
+    start = target if start is None else np.atleast_2d(np.asarray(start, dtype=float))[rows]
     q, converged, _ = equilibrium(hand.tree, G, *args, q0=start, extra=term, **kwargs)
     if not np.all(converged):
         # From the relaxed pose itself where the start nearer the key did not converge.
@@ -188,5 +211,5 @@ def tensed_poses(hand, gravity: np.ndarray, tension: np.ndarray, keys: np.ndarra
     return out
 
 
-__all__ = ["ActiveTerm", "HOLD_GROUPS", "activation", "checked_tension", "HOLD_SAG_DEG", "Muscles", "clamped_keys", "dof_tension", "feed_forward",
+__all__ = ["ActiveTerm", "HOLD_GROUPS", "activation", "checked_tension", "set_points", "HOLD_SAG_DEG", "Muscles", "clamped_keys", "dof_tension", "feed_forward",
            "hold_group", "hold_muscles", "passive_torques", "tensed_poses"]

@@ -175,9 +175,13 @@ class HandSimulator:
         a dozen from the set points, the same pose to the solver's tolerance.  The paper's
         model always starts from its set points (its branch depends on where it starts).
         ``muscles``: simulate the hand with its active muscles (:mod:`.muscles`); the points
-        advanced through then carry each its muscles' activation."""
+        advanced through then carry each its muscles' activation, whose set points start from
+        ``guess``'s relaxed poses (needed then, whatever the passive model)."""
         self.hand = hand
         self.muscles = bool(muscles)
+        if self.muscles and guess is None:
+            raise ValueError("A hand simulated with its muscles needs its relaxed poses (guess).")
+        self.relaxed = guess  # the muscles' set points start from the relaxed pose
         self.guess = guess if hand.passive == "physiological" else None
         self._drives = {}
         self.ranges = np.asarray(hand.ranges, dtype=float)
@@ -200,12 +204,12 @@ class HandSimulator:
 
         position, rotation = _checked(position, rotation)
         drive = self._drive(1)
+        inc, rot = orientation(rotation)
         act = None
         if self.muscles:
             t, k = (np.zeros(len(self.ranges)), np.asarray(self.hand.set_points)) if tension is None else tension
-            act = activation(self.hand, t, k)[0]
+            act = activation(self.hand, t, k, np.asarray(self.relaxed(inc, rot), dtype=float))[0]
         if q is None:
-            inc, rot = orientation(rotation)
             G = gravity_vector(inc, rot) * abs(drive.sim.model.opt.gravity[2])
             args, kwargs = self.hand.statics_args()
             q0 = None if self.guess is None else np.asarray(self.guess(inc, rot), dtype=float)
@@ -314,8 +318,12 @@ class HandSimulator:
         rows = np.empty((len(known), len(start)))
         rows[0] = start
         if len(known) > 1:
+            from ..forearm import orientation
+
             given = [points[k - 1][3] for k in known[1:]]
-            rows[1:] = activation(self.hand, np.array([t for t, _ in given]), np.array([k for _, k in given]))
+            inc, rot = orientation(np.array([points[k - 1][2] for k in known[1:]], dtype=float))
+            relaxed = np.array([self.relaxed(a, b) for a, b in zip(np.atleast_1d(inc), np.atleast_1d(rot))])
+            rows[1:] = activation(self.hand, np.array([t for t, _ in given]), np.array([k for _, k in given]), relaxed)
         out = np.empty((len(points) + 1, len(start)))
         for c in range(len(start)):
             out[:, c] = np.interp(times, times[known], rows[:, c])
