@@ -1,4 +1,4 @@
-"""The four speed figures of the bake and the live mode, this tree against a baseline revision,
+"""The speed figures of the bake and the live mode (and, where the tree has it, under tension), this tree against a baseline revision,
 side by side in one run (``make bench``; ``BASELINE=<rev>`` picks the revision).
 
 A git worktree of the baseline is made in a temporary folder; then, round after round, a fresh
@@ -27,7 +27,10 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIGURES = ("fresh_kinematic_bake_ms_per_frame", "dynamic_bake_ms_per_frame", "live_kinematic_ms_per_hand_per_frame",
-           "live_dynamic_ms_per_hand_per_frame")
+           "live_dynamic_ms_per_hand_per_frame", "tension_fresh_kinematic_bake_ms_per_frame",
+           "tension_dynamic_bake_ms_per_frame", "tension_live_kinematic_ms_per_hand_per_frame")
+# Tension keyed on both hands over the shot (a gesture held, released, held again in part).
+TENSION_KEYS = ((1, 1.0), (60, 1.0), (72, 0.0), (120, 0.0), (132, 0.8), (200, 0.8), (212, 0.2))
 
 
 def _module(*names):
@@ -55,9 +58,29 @@ def _build(path):
     bpy.ops.relaxed_hand.detect()
     assert bpy.ops.relaxed_hand.build(hand_index=-1) == {"FINISHED"}
     bpy.ops.wm.save_as_mainfile(filepath=path)
+    if hasattr(obj.relaxed_hand.hands[0], "tension"):  # a tree with tension: the same scene, tensed
+        for hand in obj.relaxed_hand.hands:
+            for frame, value in TENSION_KEYS:
+                hand.tension = value
+                hand.keyframe_insert("tension", frame=frame)
+        bpy.ops.wm.save_as_mainfile(filepath=_tensed(path))
+
+
+def _tensed(path):
+    return path[:-len(".blend")] + "_tensed.blend"
 
 
 def _measure(path, frames=240, playback_frames=250, repeats=3):
+    """The figures of the scene at ``path``; where the tree has tension, those of its tensed
+    copy too (``tension_`` figures)."""
+    out = _figures(path, frames, playback_frames, repeats)
+    if os.path.exists(_tensed(path)):
+        tensed = _figures(_tensed(path), frames, playback_frames, repeats, dynamic_live=False)
+        out.update({f"tension_{k}": v for k, v in tensed.items() if not k.endswith("handler_off_ms_per_frame")})
+    return out
+
+
+def _figures(path, frames, playback_frames, repeats, dynamic_live=True):
     import bpy
 
     import relaxed_hand_addon
@@ -104,8 +127,8 @@ def _measure(path, frames=240, playback_frames=250, repeats=3):
             scene.frame_set(f)
         return (time.perf_counter() - t) / playback_frames * 1e3
 
-    for mode, key in (("KINEMATIC", "live_kinematic_ms_per_hand_per_frame"),
-                      ("DYNAMIC", "live_dynamic_ms_per_hand_per_frame")):
+    modes = (("KINEMATIC", "live_kinematic_ms_per_hand_per_frame"), ("DYNAMIC", "live_dynamic_ms_per_hand_per_frame"))
+    for mode, key in modes if dynamic_live else modes[:1]:
         offs, ons = [playback(False, mode)], []
         for _ in range(2 * repeats + 1):
             ons.append(playback(True, mode))
@@ -179,9 +202,10 @@ def main():
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as f:
         json.dump(result, f, indent=2)
-    print(f"{'figure':42s} {'baseline ' + args.baseline:>22s} {'this tree':>12s}")
+    print(f"{'figure':46s} {'baseline ' + args.baseline:>22s} {'this tree':>12s}")
     for key in FIGURES:
-        print(f"{key:42s} {result['baseline tree'][key]:22.3f} {result['this tree'][key]:12.3f}")
+        base, this = (result[label].get(key) for label in ("baseline tree", "this tree"))
+        print(f"{key:46s} {'n/a' if base is None else f'{base:.3f}':>22s} {'n/a' if this is None else f'{this:.3f}':>12s}")
 
 if __name__ == "__main__":
     main()
