@@ -1,5 +1,6 @@
-"""The speed figures of the bake and the live mode (and, where the tree has it, under tension), this tree against a baseline revision,
-side by side in one run (``make bench``; ``BASELINE=<rev>`` picks the revision).
+"""The speed figures of the bake and the live mode (and under tension, where the tree has it),
+this tree against a baseline revision, side by side in one run (``make bench``; ``BASELINE=<rev>``
+picks the revision).
 
 A git worktree of the baseline is made in a temporary folder; then, round after round, a fresh
 Blender process (the pip bpy module) measures each tree in turn, so a drift of the machine's
@@ -73,6 +74,9 @@ def _tensed(path):
 def _measure(path, frames=240, playback_frames=250, repeats=3):
     """The figures of the scene at ``path``; where the tree has tension, those of its tensed
     copy too (``tension_`` figures)."""
+    import relaxed_hand_addon
+
+    relaxed_hand_addon.register()
     out = _figures(path, frames, playback_frames, repeats)
     if os.path.exists(_tensed(path)):
         tensed = _figures(_tensed(path), frames, playback_frames, repeats, dynamic_live=False)
@@ -83,10 +87,7 @@ def _measure(path, frames=240, playback_frames=250, repeats=3):
 def _figures(path, frames, playback_frames, repeats, dynamic_live=True):
     import bpy
 
-    import relaxed_hand_addon
-
     baking = _module("relaxed_hand_addon.blender.bake.baking", "relaxed_hand_addon.blender.baking")
-    relaxed_hand_addon.register()
     out = {}
 
     def scene_obj():

@@ -480,6 +480,33 @@ def _demo_picture(scene, obj, original, physiological, out, log):
                                           os.path.join(out, "passive_models.png"), log=log)
 
 
+def _demo_pointing(out, models, log):
+    """The pointing gesture (samples/pointing.blend: a keyed pointing hand held under tension,
+    released while the arm moves, held again) baked both ways into out/pointing_relaxed.blend,
+    each bake kept as an action; returns the bakes' reports."""
+    import bpy
+
+    from . import api
+    from .blender.bake import baking
+
+    _open(os.path.join(ROOT, "samples", "pointing.blend"))
+    obj = bpy.data.objects["metarig"]
+    api.build(obj, model_cache=models)
+    scene = bpy.context.scene
+    bakes = []
+    for mode in ("kinematic", "dynamic"):
+        bake = baking.bake(scene, obj, list(obj.relaxed_hand.hands), mode)
+        bakes.append(bake)
+        bpy.data.actions[bake["action"]].use_fake_user = True
+        log(f"pointing gesture, baked {mode} (tension keyed: {', '.join(bake['tension_keyed']) or 'none'}) "
+            f"-> action {bake['action']!r}")
+        if mode == "kinematic":
+            baking.restore_original(obj)
+    blend = save_atomically(os.path.join(out, "pointing_relaxed.blend"))
+    log(f"wrote {blend}")
+    return {"output": blend, "bakes": bakes}
+
+
 def run_demo(args, log=print):
     """The sample scene end to end (what ``make demo`` runs)."""
     import bpy
@@ -493,9 +520,10 @@ def run_demo(args, log=print):
     if not os.path.isfile(sample):
         raise CliError("the demo needs samples/gesture.blend from the source checkout; "
                        "the installed extension does not ship it")
+    models = os.path.join(out, ".models")  # the pointing scene's rig is the same: built once
     _open(sample)
     obj = bpy.data.objects["metarig"]
-    built = api.build(obj)
+    built = api.build(obj, model_cache=models)
     for line in built.messages:
         log(line)
     hands = list(obj.relaxed_hand.hands)
@@ -518,6 +546,7 @@ def run_demo(args, log=print):
     log(f"wrote {blend}")
     if not args.no_render:
         report["picture"] = _demo_picture(scene, obj, original, kept, out, log)
+    report["pointing"] = _demo_pointing(out, models, log)
     _write_json(os.path.join(out, "report.json"), report)
     log(f"report -> {os.path.join(out, 'report.json')}")
     return 0

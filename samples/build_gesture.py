@@ -6,6 +6,9 @@ arm gesture on both arms: forearm from hanging to head height and back, palm
 turned down, vertical (thumb up) and up along the way, with two fast flicks.
 
 Run with the pip bpy:  python samples/build_gesture.py [OUT.blend]
+
+:func:`build_pointing` makes samples/pointing.blend: the same scene with a keyed pointing left
+hand held under tension, released into relaxation while the arm moves, and held again.
 """
 
 import math
@@ -199,6 +202,64 @@ def build(path):
     bpy.ops.object.mode_set(mode="OBJECT")
     scene.frame_set(1)
     scene.render.resolution_x, scene.render.resolution_y = 480, 270
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
+    return path
+
+
+# The pointing gesture of samples/pointing.blend: the left hand keyed pointing (index straight,
+# the other fingers curled, the thumb tucked), held under tension while the arm rises, released
+# from frame RELEASE_FRAME over four frames while the arm turns the palm up, held again later.
+POINTING_DEG = {"thumb_mcp_flexion": 40.0, "thumb_ip_flexion": 30.0,
+                "index_mcp_flexion": 5.0, "index_pip_flexion": 5.0, "index_dip_flexion": 3.0,
+                **{f"{f}_{j}_flexion": a for f in ("middle", "ring", "little")
+                   for j, a in (("mcp", 70.0), ("pip", 80.0), ("dip", 45.0))}}
+RELEASE_FRAME = 96
+POINTING_TENSION = ((1, 1.0), (RELEASE_FRAME, 1.0), (RELEASE_FRAME + 4, 0.0), (170, 0.0), (178, 1.0), (250, 1.0))
+
+
+def key_pointing(rig, side="left"):
+    """Key the pointing gesture on one hand of the sample rig: its bones set by the add-on's own
+    poser (so the keyed DOF angles are exactly POINTING_DEG; the hand is built for that, at the
+    coarsest grid), its tension keyed, its wrist left loose (hold 0)."""
+    import numpy as np
+
+    import relaxed_hand_addon
+    from relaxed_hand_addon.blender.common import built_hands, pose_writing
+    from relaxed_hand_addon.core.hand.dofs import DOF_INDEX
+
+    relaxed_hand_addon.register()
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.relaxed_hand.detect()
+    hand = next(h for h in rig.relaxed_hand.hands if h.side == side)
+    hand.grid_step = "10"
+    assert bpy.ops.relaxed_hand.build(hand_index=list(rig.relaxed_hand.hands).index(hand)) == {"FINISHED"}
+    _, rig_hand, poser = built_hands.built_hand(rig, hand)
+    q = np.array(rig_hand.rest_angles, dtype=float)
+    for name, deg in POINTING_DEG.items():
+        q[DOF_INDEX[name]] = math.radians(deg)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    bases = poser.bases(rig, rig.evaluated_get(bpy.context.evaluated_depsgraph_get()), q)
+    for name, quat in bases.items():
+        if name == rig_hand.mapping.hand:
+            continue  # the wrist is left to the tension of the rest of the hand
+        pb = rig.pose.bones[name]
+        pose_writing.set_basis(pb, quat)
+        pb.keyframe_insert(pose_writing.rotation_channels(pb)[0], frame=1, group=name)
+    for frame, value in POINTING_TENSION:
+        hand.tension = value
+        hand.keyframe_insert("tension", frame=frame)
+    hand.hold[0] = 0.0  # the wrist hangs loose while the fingers point
+    hand.grid_step = "2"  # the default: a build of the sample makes the full model
+
+
+def build_pointing(path):
+    """samples/pointing.blend: the gesture scene with the left hand pointing, held and released."""
+    build(path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects["metarig"]
+    key_pointing(rig)
+    bpy.context.scene.frame_set(1)
     bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
     return path
 

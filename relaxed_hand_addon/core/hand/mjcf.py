@@ -244,12 +244,11 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     drive = _drive_actuators() if forearm == "free" else []
     if muscles is not None:
         drive += _muscle_actuators(*muscles)
-    integrator = "implicitfast" if muscles is not None else "Euler"
     return "\n".join(
         [
             f'<mujoco model="relaxed_hand_{g.side}">',
             '<compiler angle="radian" autolimits="true"/>',
-            f'<option timestep="{TIMESTEP}" integrator="{integrator}" '
+            f'<option timestep="{TIMESTEP}" integrator="Euler" '
             f'gravity="0 0 {-paper_data.GRAVITY_M_S2}">',
             '<flag contact="disable"/>',
             "</option>",

@@ -22,12 +22,72 @@ import numpy as np
 
 from ..hand.dofs import DOF_NAMES, N_DOF
 from ..hand.paper_data import GRAVITY_M_S2
-from ..rotations import axis_angle_matrix, quat_to_matrix, rotation_log
+from ..rotations import quat_to_matrix, rotation_log
 
 
 def _turns(axis, angles):
-    """(N,3,3) rotations about one ``axis`` by each of ``angles`` (N,)."""
-    return np.moveaxis(axis_angle_matrix(axis, np.asarray(angles, dtype=float)), -1, 0)
+    """(N,3,3) rotations about one unit ``axis`` (3,) by each of ``angles`` (N,): Rodrigues."""
+    a = np.asarray(angles, dtype=float)
+    x, y, z = axis
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(a)[:, None, None] * K + (1.0 - np.cos(a))[:, None, None] * (K @ K)
+
+
+def _hinge_angles(local, axes, iterations):
+    """(N,K,J) angles of K bodies' J hinges about ``axes`` (K,J,3), applied in order, whose
+    products are nearest the rotations ``local`` (N,K,3,3)."""
+    N, K, J = local.shape[0], axes.shape[0], axes.shape[1]
+    if J == 1:
+        # max_theta trace(Rot(theta, a)^T L): sin from the skew part along a, cos from the rest.
+        a = axes[:, 0]
+        skew = np.stack([local[..., 2, 1] - local[..., 1, 2], local[..., 0, 2] - local[..., 2, 0],
+                         local[..., 1, 0] - local[..., 0, 1]], axis=-1)
+        sin = np.einsum("nki,ki->nk", skew, a)
+        cos = np.trace(local, axis1=-2, axis2=-1) - np.einsum("ki,nkij,kj->nk", a, local, a)
+        return np.arctan2(sin, cos)[..., None]
+    gram = np.einsum("kji,kli->kjl", axes, axes)
+    if J in (2, 3) and np.allclose(gram, np.eye(J), atol=1e-9):
+        # Perpendicular hinges (a wrist, an MCP, the thumb's CMC): Euler angles in the hinges' own
+        # basis, completed by a third axis (for three hinges: flipped, and its angle with it,
+        # where the basis is left-handed).
+        third = np.cross(axes[:, 0], axes[:, 1])
+        flip = np.ones(K) if J == 2 else np.sign(np.einsum("ki,ki->k", third, axes[:, 2]))
+        B = np.stack([axes[:, 0], axes[:, 1], third], axis=-1)  # (K,3,3), columns
+        M = np.swapaxes(B, -1, -2)[None] @ local @ B[None]  # = Rx(q1) Ry(q2) Rz(q3)
+        q1 = np.arctan2(-M[..., 1, 2], M[..., 2, 2])
+        q2 = np.arctan2(M[..., 0, 2], np.hypot(M[..., 1, 2], M[..., 2, 2]))
+        if J == 2:
+            return np.stack([q1, q2], axis=-1)
+        return np.stack([q1, q2, flip * np.arctan2(-M[..., 0, 1], M[..., 0, 0])], axis=-1)
+    out = np.empty((N, K, J))
+    for k in range(K):
+        out[:, k] = _hinge_fit(local[:, k], axes[k], iterations)
+    return out
+
+
+def _hinge_fit(local, axes, iterations):
+    """(N,J) angles of J hinges about any ``axes`` (J,3) nearest the rotations ``local`` (N,3,3),
+    by Gauss-Newton on the rotation's log."""
+    N, J = local.shape[0], len(axes)
+    x = np.zeros((N, J))
+    for _ in range(iterations):
+        turns = [_turns(axes[j], x[:, j]) for j in range(J)]
+        M = turns[0]
+        for T in turns[1:]:
+            M = M @ T
+        r = rotation_log(np.swapaxes(M, -1, -2) @ local)  # (N,3), in the body frame
+        # d(M)/dq_j in the body frame: the axis a_j carried through the joints after it
+        Jac = np.empty((N, 3, J))
+        after = np.broadcast_to(np.eye(3), (N, 3, 3))
+        for j in range(J - 1, -1, -1):
+            Jac[:, :, j] = np.einsum("nji,j->ni", after, axes[j])
+            after = turns[j] @ after
+        JT = np.swapaxes(Jac, 1, 2)
+        step = np.linalg.solve(JT @ Jac + 1e-12 * np.eye(J), JT @ r[:, :, None])[..., 0]
+        x = x + step
+        if float(np.max(np.abs(step))) < 1e-12:
+            break
+    return x
 
 
 def _cross(a, b):
@@ -335,53 +395,42 @@ class Tree:
         """DOF angles (N,23) that put the bodies at ``rotations`` (N,B,3,3), forearm frame: the
         inverse of :meth:`body_frames`' rotations.  ``known`` (B,) bool: the bodies whose
         rotations are given (a body without joints sits where its parent puts it); the others,
-        and the DOFs no known body pins, take ``fallback`` (23,).  A body's joints (one to three hinges) are fitted to its rotation relative to its
-        parent by Gauss-Newton on the rotation's log (a rotation no hinge set reaches exactly,
-        a twist the joint has not, is met as nearly as the hinges allow)."""
+        their descendants, and the DOFs no known body pins take ``fallback`` (23,).  Each body's
+        joints are fitted to its rotation relative to its parent's: one hinge (nearest in the
+        Frobenius norm) and two or three perpendicular ones in closed form, others by
+        Gauss-Newton on the rotation's log (a rotation no hinge set reaches exactly, a twist the
+        joint has not, is met as nearly as the hinges allow)."""
         R = np.asarray(rotations, dtype=float)
         N = R.shape[0]
-        fallback = np.asarray(fallback, dtype=float)
-        q = np.broadcast_to(fallback, (N, N_DOF)).copy()
-        world = [None] * len(self.parent)
+        q = np.broadcast_to(np.asarray(fallback, dtype=float), (N, N_DOF)).copy()
+        world = np.empty_like(R)
+        placed = np.zeros(len(self.parent), dtype=bool)
+        fit = []
         for b, p in enumerate(self.parent):
-            parent = np.broadcast_to(np.eye(3), (N, 3, 3)) if p < 0 else world[p]
-            if parent is None:
+            if p >= 0 and not placed[p]:
                 continue
-            if not known[b]:
-                if not self.body_joints[b]:  # a body no joint turns (the forearm): where it sits
-                    world[b] = parent @ self.body_R0[b]
-                continue
-            world[b] = R[:, b]
-            joints = self.body_joints[b]
-            if not joints:
-                continue
-            # The joints' product Rot(q1, a1) Rot(q2, a2) ... = R0^T parent^T R
-            local = np.swapaxes(self.body_R0[b], -1, -2) @ np.swapaxes(parent, -1, -2) @ R[:, b]
-            axes = self.joint_axis[list(joints)]
-            x = np.zeros((N, len(joints)))
-            for _ in range(iterations):
-                turns = [_turns(axes[j], x[:, j]) for j in range(len(joints))]
-                M = np.broadcast_to(np.eye(3), (N, 3, 3))
-                for T in turns:
-                    M = M @ T
-                r = rotation_log(np.swapaxes(M, -1, -2) @ local)  # (N,3), in the body frame
-                # d(M)/dq_j in the body frame: the axis a_j carried through the joints after it
-                J = np.empty((N, 3, len(joints)))
-                after = np.broadcast_to(np.eye(3), (N, 3, 3))
-                for j in range(len(joints) - 1, -1, -1):
-                    J[:, :, j] = np.einsum("nji,j->ni", after, axes[j])
-                    after = turns[j] @ after
-                JT = np.swapaxes(J, 1, 2)
-                step = np.linalg.solve(JT @ J + 1e-12 * np.eye(len(joints)), JT @ r[:, :, None])[..., 0]
-                x = x + step
-                if float(np.max(np.abs(step))) < 1e-12:
-                    break
-            q[:, list(joints)] = x
-            # The body as its fitted joints put it (what its children are measured from).
-            M = np.broadcast_to(np.eye(3), (N, 3, 3))
-            for j in range(len(joints)):
-                M = M @ _turns(axes[j], x[:, j])
-            world[b] = parent @ self.body_R0[b] @ M
+            if known[b]:
+                world[:, b] = R[:, b]
+                placed[b] = True
+                if self.body_joints[b]:
+                    fit.append(b)
+            elif not self.body_joints[b]:  # a body no joint turns (the forearm): where it sits
+                world[:, b] = self.body_R0[b] if p < 0 else world[:, p] @ self.body_R0[b]
+                placed[b] = True
+        if not fit:
+            return q
+        fit = np.array(fit)
+        parents = self.parent[fit]
+        parent_R = np.where((parents >= 0)[None, :, None, None], world[:, np.maximum(parents, 0)], np.eye(3))
+        # Each body's joints' product Rot(q1, a1) Rot(q2, a2) ... = R0^T parent^T R, all at once.
+        local = np.swapaxes(self.body_R0[fit], -1, -2)[None] @ np.swapaxes(parent_R, -1, -2) @ world[:, fit]
+        by_count = {}
+        for k, b in enumerate(fit):
+            by_count.setdefault(len(self.body_joints[b]), []).append(k)
+        for count, ks in by_count.items():
+            joints = np.array([self.body_joints[fit[k]] for k in ks])  # (K, count)
+            axes = self.joint_axis[joints]  # (K, count, 3)
+            q[:, joints.ravel()] = _hinge_angles(local[:, ks], axes, iterations).reshape(N, -1)
         return q
 
     def _levers(self, q):
