@@ -155,6 +155,8 @@ class DirectPose:
         for i, (fc, static) in enumerate(channel):
             if fc is None:
                 out[:, i] = static
+            elif len(fc.keyframe_points) == 1 and not len(fc.modifiers) and fc.extrapolation == "CONSTANT":
+                out[:, i] = fc.keyframe_points[0].co[1]  # one key: the value at every frame
             else:
                 evaluate = fc.evaluate
                 out[:, i] = [evaluate(f) for f in frames]

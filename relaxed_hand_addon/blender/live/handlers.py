@@ -15,16 +15,14 @@ import math
 import threading
 
 import bpy
-import numpy as np
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import dynamic, prepared_poses, simulation_cache, syncing
-from ..common import pose_writing, scene_reading, tension
+from . import dynamic, prepared_poses, simulation_cache, syncing, tensed
+from ..common import pose_writing, tension
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..common.built_hands import built_hand
-from ..session import SESSION, hand_key, snapshot_of
-from ...core.pipeline import kinematic_angles
+from ..session import SESSION, snapshot_of
 
 
 def snapshot(obj, hand, rig_hand):
@@ -101,34 +99,14 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
                                       can_read=can_read, rendering=rendering)
         obj_eval = obj.evaluated_get(depsgraph)  # the scene may have been moved and back
     weight = _influence(obj, index, hand, frame)
-    q = state.q if state is not None else _tensed(obj, obj_eval, index, hand, km, poser, frame)
+    q = state.q if state is not None else tensed.tensed_angles(scene, obj, obj_eval, index, hand, km, poser, frame,
+                                                              can_read=can_read and not rendering)
     prepared = not rendering and prepared_poses.verified(obj, obj_eval, hand, poser, frame, state, weight)
     if not prepared:
         _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, q)
     if can_read and not rendering and scene is not None and state is None:
         # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
         prepared_poses.prepare_ahead(scene, obj, obj_eval, index, hand, km, poser, frame)
-
-
-def _tensed(obj, obj_eval, index, hand, km, poser, frame):
-    """A kinematic hand's DOF angles under tension at this frame (the static equilibrium of its
-    blended muscles, :func:`core.pipeline.kinematic_angles`), or None where it has none (the
-    lookup then).  Solved from the hand's pose at the frame shown before, when that was tensed
-    (one or two Newton steps; the same equilibrium)."""
-    reader = tension.reader_for(obj, index, hand, poser)
-    key = hand_key(obj, hand.side)
-    if not reader.active(hand):
-        SESSION.tensed.pop(key, None)
-        return None
-    t, keys = reader.read(hand, [frame])
-    if not np.any(t > 0.0):
-        SESSION.tensed.pop(key, None)
-        return None
-    rotation = np.array(scene_reading.flat(poser.forearm_frame(obj_eval))).reshape(1, 3, 3)
-    last = SESSION.tensed.get(key)
-    q = kinematic_angles(km, rotation, t, keys, start=None if last is None else last[None])[0]
-    SESSION.tensed[key] = q
-    return q
 
 
 def _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, q=None):
@@ -247,11 +225,13 @@ def check_caches(scene, objects, full):
 
 @persistent
 def depsgraph_update_post(scene, depsgraph):
-    if SESSION.tension:
-        # A tension reader holds the action's F-curves: an edit of the action may remove them.
+    if SESSION.tension or SESSION.tensed:
+        # A tension reader holds the action's F-curves (an edit may remove them), and the frames
+        # solved ahead were read from them.
         for u in depsgraph.updates:
             if isinstance(u.id.original, bpy.types.Action):
                 tension.forget()
+                tensed.forget()
                 break
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     cached = [o for o in armatures if simulation_cache.caches_of(o)]

@@ -153,10 +153,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     ``springs``: the physiological passive law (:class:`..physics.passive.PassiveSprings`)
     as tendon springs; the joints then carry no spring of their own but the law's first
     (linear, about the rest angle) where tenodesis couples nothing.
-    ``muscles``: (stiffness (23,), damping (23,)) of the active muscles at tension 1
-    (:mod:`..physics.muscles`), for a free forearm: two actuators per DOF after the drive's
-    (see :func:`_muscle_actuators`), and the implicit-in-velocity integrator, which takes
-    their damping implicitly as Euler's takes the joints'.
+    ``muscles``: the active muscles' stiffness at tension 1 (23,) (:mod:`..physics.muscles`),
+    for a free forearm: two actuators per DOF after the drive's (see :func:`_muscle_actuators`).
     """
     validate(geometry)
     if muscles is not None and forearm != "free":
@@ -243,7 +241,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     tendons = springs.mjcf_tendons(DOF_NAMES) if springs is not None else []
     drive = _drive_actuators() if forearm == "free" else []
     if muscles is not None:
-        drive += _muscle_actuators(*muscles)
+        drive += _muscle_actuators(muscles)
     return "\n".join(
         [
             f'<mujoco model="relaxed_hand_{g.side}">',
@@ -294,13 +292,17 @@ def _drive_actuators():
     return lines
 
 
-def _muscle_actuators(stiffness, damping):
+def _muscle_actuators(stiffness):
     """The active muscles of every DOF (DOF_NAMES order) as two actuators: ``hold_<dof>``, force
-    = control x (-K q - B q'), its control the DOF's tension; and ``feed_<dof>``, a motor whose
-    control is the feed-forward (tension x (K k - P(k)), see :mod:`..physics.muscles`).  Their
-    controls follow the drive's: ctrl[6:29] the tensions, ctrl[29:52] the feed-forward."""
-    hold = [f'<general name="hold_{n}" joint="{n}" gaintype="affine" '
-            f'gainprm="0 {-float(k)!r} {-float(b)!r}"/>' for n, k, b in zip(DOF_NAMES, stiffness, damping)]
+    = control x (-K q), its control the DOF's tension; and ``feed_<dof>``, a motor whose control
+    is the rest of the muscles' torque (tension x K x the set point, and the feed-forward; see
+    :mod:`..physics.muscles`).  Their controls follow the drive's: ctrl[6:29] the tensions,
+    ctrl[29:52] the motors'.  The muscles' damping is the joints' own, set for each stretch of
+    frames at one tension (Euler's step takes joint damping implicitly: stable at any tension,
+    where the same damping in the actuator, explicit, flung a little finger's last joint past its
+    range)."""
+    hold = [f'<general name="hold_{n}" joint="{n}" gaintype="affine" gainprm="0 {-float(k)!r} 0"/>'
+            for n, k in zip(DOF_NAMES, stiffness)]
     return hold + [f'<motor name="feed_{n}" joint="{n}"/>' for n in DOF_NAMES]
 
 

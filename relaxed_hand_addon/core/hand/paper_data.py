@@ -33,6 +33,16 @@ transcription, D recomputed from the authors' data):
 [For12] Formica et al., J Neurophysiol 108:1158-1166, 2012 (S values, P
         abstract): wrist stiffness about neutral (for comparison only).
 
+Beyond the paper (tension, :mod:`..physics.muscles`; how the held hand's stiffness rises, not
+numbers: what tension 1 is, is defined there by the sag it allows):
+[Hop13] H. Hoppner, J. McIntyre, P. van der Smagt, "Task dependency of grip stiffness",
+        PLoS ONE 8(12):e80889, 2013 (P abstract): grip stiffness rises linearly with grip
+        force, on a force-stiffness line through the origin (muscle and tendon stiffness grow
+        about linearly with muscle force).
+[BM90]  J. D. Becker, C. D. Mote, "Identification of a frequency response model of joint
+        rotation", J Biomech Eng 112(1):1-8, 1990 (P abstract): index MCP abduction; the
+        joint's stiffness and damping both rise significantly with isometric contraction.
+
 Values are in degrees and seconds here, as printed in the sources; the code
 converts to radians where it uses them.
 """

@@ -320,17 +320,22 @@ class ForearmDrive:
 
     def with_activation(self, controls, start, end):
         """Drive controls (n, 13) with the muscles' controls between them: per step the
-        activation (46,: the DOFs' tensions, then their feed-forward) interpolated linearly from
+        activation (46,: the DOFs' tensions, then their motors') interpolated linearly from
         ``start`` at the first step's start toward ``end`` at the run's end; (n, nu + 7).
         Without muscles the controls as they are."""
         if not self.muscles:
             return controls
-        n = len(controls)
-        s = (np.arange(n) / n)[:, None]
-        out = np.empty((n, self.nu + 7))
-        out[:, 0:6] = controls[:, 0:6]
-        out[:, 6:self.nu] = start + s * (np.asarray(end) - start)
-        out[:, self.nu:] = controls[:, 6:13]
+        return self.with_activation_many(controls[None], np.asarray(start)[None], np.asarray(end)[None])[0]
+
+    def with_activation_many(self, controls, start, end):
+        """:meth:`with_activation` of K runs of n steps at once: controls (K, n, 13), activations
+        at their starts and ends (K, 46) -> (K, n, nu + 7)."""
+        K, n = controls.shape[:2]
+        s = (np.arange(n) / n)[None, :, None]
+        out = np.empty((K, n, self.nu + 7))
+        out[..., 0:6] = controls[..., 0:6]
+        out[..., 6:self.nu] = start[:, None] + s * (end - start)[:, None]
+        out[..., self.nu:] = controls[..., 6:13]
         return out
 
     def _control_rows(self, pos, vel, acc, quats, omega, alpha, R=None):

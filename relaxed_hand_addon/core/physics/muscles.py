@@ -43,6 +43,8 @@ from ..hand.paper_data import GRAVITY_M_S2
 
 # Gravity turns a joint at most this far from its key at tension 1 (the worst orientation).
 HOLD_SAG_DEG = 3.0
+# A key is held at least this far inside its joint's range.
+KEY_MARGIN_DEG = 1.0
 # The groups a hand's hold is set per (tension x hold is each DOF's tension).
 HOLD_GROUPS = ("wrist", "thumb") + FINGERS
 
@@ -99,9 +101,12 @@ def passive_torques(hand, q: np.ndarray) -> np.ndarray:
 
 
 def clamped_keys(hand, keys: np.ndarray) -> np.ndarray:
-    """Keyed poses (N,23) inside the hand's ranges (a key past a joint's range is held at it)."""
+    """Keyed poses (N,23) inside the hand's ranges, KEY_MARGIN_DEG in from their ends (a key at or
+    past a joint's end is held just inside it: held on the end itself, gravity would press the
+    joint into its limit, which the simulation then resolves at finer steps, frame after frame)."""
     lo, hi = np.asarray(hand.ranges, dtype=float).T
-    return np.clip(np.atleast_2d(np.asarray(keys, dtype=float)), lo, hi)
+    margin = np.minimum(math.radians(KEY_MARGIN_DEG), 0.1 * (hi - lo))
+    return np.clip(np.atleast_2d(np.asarray(keys, dtype=float)), lo + margin, hi - margin)
 
 
 def set_points(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray) -> np.ndarray:

@@ -25,6 +25,9 @@ from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_war
 
 # At most this many segments run in one MuJoCo call (their states are kept per step meanwhile).
 RUN_SEGMENTS = 48
+# A hand with muscles is damped at its tension rounded to this many steps from 0 to 1 (the
+# joints' damping is the model's, one value a MuJoCo call; see _damping).
+DAMPING_LEVELS = 8
 
 
 def finer_substeps(substeps, overshoot):
@@ -243,6 +246,7 @@ class HandSimulator:
         """:meth:`advance_points` as a generator: yields the number of points done after each
         one, returns the states (a bake shows its progress and can stop between frames)."""
         acts = self._activations(state, points)
+        damping = self._damping(acts)
         segments = _segments(state, [p[:3] for p in points])  # (t0, t1, p0, p1, q0, q1, d0, d1) of each
         drive = self._drive(1)
         steps = [max(1, int(math.ceil((b - a) / drive.dt - 1e-9))) for a, b, *_ in segments]
@@ -255,8 +259,11 @@ class HandSimulator:
                 np.array([np.concatenate([g[2], g[4]]) for g in seg]), np.array([np.concatenate([g[3], g[5]]) for g in seg]),
                 np.array([g[6] for g in seg]), np.array([g[7] for g in seg]))
             batch = drive.controls_many(*targets)
+            if self.muscles:
+                batch = drive.with_activation_many(batch, np.array([acts[k] for k in ks]),
+                                                   np.array([acts[k + 1] for k in ks]))
             for j, k in enumerate(ks):
-                controls[k] = drive.with_activation(batch[j], acts[k], acts[k + 1])
+                controls[k] = batch[j]
 
         out = []
         k = 0
@@ -270,9 +277,10 @@ class HandSimulator:
             j = k + 1
             length = segments[k][1] - segments[k][0]
             while (j < len(segments) and j - k < limit and steps[j] == steps[k]
-                   and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12):
+                   and abs((segments[j][1] - segments[j][0]) - length) <= 1e-12
+                   and (damping[j] is None or np.array_equal(damping[j], damping[k]))):
                 j += 1
-            ran = self._simulate(drive, state, controls[k:j], length / steps[k])
+            ran = self._simulate(drive, state, controls[k:j], length / steps[k], damping[k])
             for m, (qpos, qvel, q_end, over, warm) in enumerate(ran):
                 t0, t1, p0, p1, c0, c1, d0, d1 = segments[k + m]
                 substeps = 1
@@ -285,7 +293,8 @@ class HandSimulator:
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
                     fine = finer.with_activation(finer.controls_many(*targets)[0], acts[k + m], acts[k + m + 1])
-                    (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, [fine], (t1 - t0) / n)
+                    (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, [fine], (t1 - t0) / n,
+                                                                      damping[k + m])
                 state = SimState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm,
                                  activation=acts[k + m + 1])
                 out.append(state)
@@ -322,22 +331,43 @@ class HandSimulator:
 
             given = [points[k - 1][3] for k in known[1:]]
             inc, rot = orientation(np.array([points[k - 1][2] for k in known[1:]], dtype=float))
-            relaxed = np.array([self.relaxed(a, b) for a, b in zip(np.atleast_1d(inc), np.atleast_1d(rot))])
+            inc, rot = np.atleast_1d(inc), np.atleast_1d(rot)
+            # A model's bound lookup looks many up at once where its model can.
+            many = getattr(getattr(self.relaxed, "__self__", None), "lookup_many", None)
+            relaxed = many(inc, rot) if many is not None else np.array([self.relaxed(a, b) for a, b in zip(inc, rot)])
             rows[1:] = activation(self.hand, np.array([t for t, _ in given]), np.array([k for _, k in given]), relaxed)
         out = np.empty((len(points) + 1, len(start)))
         for c in range(len(start)):
             out[:, c] = np.interp(times, times[known], rows[:, c])
         return list(out)
 
-    def _simulate(self, drive, state, controls, step):
+    def _damping(self, acts):
+        """Per segment between the activations ``acts``, the joints' damping (23,): the passive
+        joint's and the muscles' at the segment's mean tension, rounded to DAMPING_LEVELS steps
+        (None each without muscles)."""
+        if not self.muscles:
+            return [None] * (len(acts) - 1)
+        from .muscles import hold_muscles
+
+        passive, active = np.asarray(self.hand.damping, dtype=float), hold_muscles(self.hand).damping
+        n = len(self.ranges)
+        # In DAMPING_LEVELS steps of tension: the frames of a ramp share a few runs, not one each
+        # (a run's damping is the model's, set before it).
+        levels = [np.round(0.5 * (a[:n] + b[:n]) * DAMPING_LEVELS) / DAMPING_LEVELS for a, b in zip(acts[:-1], acts[1:])]
+        return [passive + t * active for t in levels]
+
+    def _simulate(self, drive, state, controls, step, damping=None):
         """[(qpos, qvel, DOF angles at the end, overshoot, warm start or None)] of consecutive
-        segments (``controls``: one (n, 13) array each, all at ``step``) run in one go from
+        segments (``controls``: one (n, 13) array each, all at ``step``, with the joints'
+        ``damping`` (23,) where the hand has muscles) run in one go from
         ``state``: the overshoot is how far past its range the deepest joint went in any of the
         segment's steps (every step of the run in one pass), the warm start is the last
         segment's (the data's once the run is done)."""
         if self._last is not state:
             drive.restore(state.qpos, state.qvel, state.warmstart)
         self._last = None
+        if damping is not None:
+            drive.sim.set_damping(damping)
         qpos_all, qvel_all = drive.run_states(np.concatenate(list(controls)), timestep=step)
         check_warnings(drive.sim.data)
         q_all = qpos_all[:, drive.sim.qadr]

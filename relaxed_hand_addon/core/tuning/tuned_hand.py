@@ -96,8 +96,7 @@ class TunedHand:
         if muscles:
             from ..physics.muscles import hold_muscles
 
-            m = hold_muscles(self)
-            held = (m.stiffness, m.damping)
+            held = hold_muscles(self).stiffness
         return mjcf.build_mjcf(
             self.geometry, self.set_points, self.stiffness, self.damping, self.limit_mode, forearm, self.ranges,
             springs=self.springs, muscles=held,
