@@ -75,6 +75,10 @@ class TensionReader:
                 raise RelaxedHandError(f"Tension reads the {self._side} hand's keyed pose from its F-curves, but "
                                        f"{pose.reason}; key the hand's bones on their own channels.")
             self._pose = pose
+        if all(name in self._pose.still for name in self._pose.order):
+            # Nothing on the chains is keyed: one pose at every frame.
+            poses, _ = self._pose.read(list(frames)[:1])
+            return np.repeat(poser.angles_from_poses(poses), len(frames), axis=0)
         poses, _ = self._pose.read(frames)
         return poser.angles_from_poses(poses)
 
