@@ -180,3 +180,26 @@ def tiny_cycles(scene, width=128, height=72):
     r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
     r.image_settings.file_format = "PNG"
     return r
+
+
+def replay_difference(obj, hands, mode, frames=range(1, 61)):
+    """Play ``frames`` twice with ``hands`` live in ``mode`` (the second time turning on hands that
+    are live already, as Blender runs the update on every assignment): (the largest difference
+    between the two plays' bone rotations in degrees, the first play's {frame: {bone: basis}})."""
+    import bpy
+
+    scene = bpy.context.scene
+
+    def play():
+        for h in hands:
+            h.live_mode = mode
+            h.enabled = True
+        shown = {}
+        for f in frames:
+            scene.frame_set(f)
+            shown[f] = {pb.name: pb.matrix_basis.to_quaternion() for pb in obj.pose.bones}
+        return shown
+
+    first, second = play(), play()
+    worst = max(math.degrees(first[f][n].rotation_difference(second[f][n]).angle) for f in first for n in first[f])
+    return worst, first

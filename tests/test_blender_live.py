@@ -446,26 +446,14 @@ def test_playing_the_same_frames_twice_gives_the_same_poses(built_file, mode, in
     """Turning an already live hand on again (Blender runs the update on every assignment) keeps
     the animator's pose it took when it was turned on: a second play of the same frames in the
     same session shows the same poses, blended or not, in either mode."""
-    from blender_helpers import reopen
+    from blender_helpers import replay_difference, reopen
 
     obj = reopen(built_file)
-    scene = bpy.context.scene
     for h in obj.relaxed_hand.hands:
         h.influence = influence
         h.additive = additive
 
-    def play():
-        for h in obj.relaxed_hand.hands:
-            h.live_mode = mode
-            h.enabled = True  # the second time, on a hand that is live already
-        shown = {}
-        for f in range(1, 61):
-            scene.frame_set(f)
-            shown[f] = {pb.name: pb.matrix_basis.to_quaternion() for pb in obj.pose.bones}
-        return shown
-
-    first, second = play(), play()
-    worst = max(math.degrees(first[f][n].rotation_difference(second[f][n]).angle) for f in first for n in first[f])
+    worst, first = replay_difference(obj, list(obj.relaxed_hand.hands), mode)
     assert worst < 1e-4
     assert any(math.degrees(first[1][n].rotation_difference(Quaternion()).angle) > 1.0
                for n in first[1] if n.startswith("f_index"))  # the hands are posed, not at rest

@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_helpers import pose_forearm, reopen  # noqa: E402
+from blender_helpers import pose_forearm, reopen, replay_difference  # noqa: E402
 
 from relaxed_hand_addon import cli  # noqa: E402
 from relaxed_hand_addon.blender.common import armature, built_hands, pose_writing  # noqa: E402
@@ -107,7 +107,7 @@ def test_a_held_fist_is_kept_and_released_in_both_bakes(built_file, inclination)
     assert deg(dynamic[RELEASE + 2] - relaxed_d[RELEASE + 2]) > 5.0
 
 
-def test_tension_zero_bakes_exactly_as_before(built_file):
+def test_tension_zero_bakes_and_plays_exactly_as_before(built_file):
     obj = reopen(built_file)
 
     def bake_values(mode):
@@ -117,7 +117,21 @@ def test_tension_zero_bakes_exactly_as_before(built_file):
         assert bpy.ops.relaxed_hand.restore_action() == {"FINISHED"}
         return out
 
+    def live_values(mode):
+        scene = bpy.context.scene
+        for h in obj.relaxed_hand.hands:
+            h.live_mode = mode
+            h.enabled = True
+        out = {}
+        for f in range(1, 41):
+            scene.frame_set(f)
+            out[f] = {pb.name: pb.matrix_basis.to_quaternion() for pb in obj.pose.bones}
+        for h in obj.relaxed_hand.hands:
+            h.enabled = False
+        return out
+
     before = {m: bake_values(m) for m in ("kinematic", "dynamic")}
+    live_before = {m: live_values(m) for m in ("KINEMATIC", "DYNAMIC")}
     for h in obj.relaxed_hand.hands:
         h.tension = 0.0
         h.keyframe_insert("tension", frame=1)
@@ -126,6 +140,10 @@ def test_tension_zero_bakes_exactly_as_before(built_file):
     for m in before:
         for key, values in before[m].items():
             assert np.max(np.abs(np.array(values) - np.array(after[m][key]))) < 1e-6, (m, key)
+    for m, shown in live_before.items():
+        now = live_values(m)
+        worst = max(math.degrees(shown[f][n].rotation_difference(now[f][n]).angle) for f in shown for n in shown[f])
+        assert worst < 1e-6, m
 
 
 @pytest.mark.parametrize("mode", ["KINEMATIC", "DYNAMIC"])
@@ -157,22 +175,9 @@ def test_live_under_tension_is_its_bake(built_file, mode):
 def test_playing_tensed_frames_twice_gives_the_same_poses(built_file, mode, influence):
     obj = reopen(built_file)
     key_gesture(obj, -20.0, end=60, tension=((1, 0.0), (10, 1.0), (RELEASE, 1.0), (RELEASE + 8, 0.0)))
-    scene = bpy.context.scene
     hand = right(obj)
     hand.influence = influence
-
-    def play():
-        hand.live_mode = mode
-        hand.enabled = True
-        shown = {}
-        for f in range(1, 61):
-            scene.frame_set(f)
-            shown[f] = {pb.name: pb.matrix_basis.to_quaternion() for pb in obj.pose.bones}
-        return shown
-
-    first, second = play(), play()
-    worst = max(math.degrees(first[f][n].rotation_difference(second[f][n]).angle) for f in first for n in first[f])
-    assert worst < 1e-4
+    assert replay_difference(obj, [hand], mode)[0] < 1e-4
 
 
 def test_hold_per_part_points_the_index_on_a_loose_wrist(built_file):
