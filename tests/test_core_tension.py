@@ -182,6 +182,9 @@ def test_hold_stiffness_is_what_the_docs_say(physio_right):
     wrist, index_mcp = DOF_INDEX["wrist_flexion"], DOF_INDEX["index_mcp_flexion"]
     assert 4.0 < m.stiffness[wrist] < 8.0 and 0.05 < m.stiffness[index_mcp] < 0.5
     assert np.all(m.stiffness >= np.asarray(physio_right.stiffness)) and np.all(m.damping > 0.0)
+    # A held wrist is stiffer than a light (10 % MVC) grip makes it: tension 1 is a firm hold.
+    ks_wrist = physio_right.stiffness[wrist]
+    assert (ks_wrist + m.stiffness[wrist]) / ks_wrist > 1.0 + paper_data.HOLMES2015_WRIST_STIFFNESS_RISE_AT_10PCT_GRIP
     # The damping keeps the passive joint's damping ratio at the held stiffness.
     ks, kd = np.asarray(physio_right.stiffness), np.asarray(physio_right.damping)
     assert np.allclose((kd + m.damping) / np.sqrt(ks + m.stiffness), kd / np.sqrt(ks))

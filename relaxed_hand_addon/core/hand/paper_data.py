@@ -42,6 +42,10 @@ numbers: what tension 1 is, is defined there by the sag it allows):
 [BM90]  J. D. Becker, C. D. Mote, "Identification of a frequency response model of joint
         rotation", J Biomech Eng 112(1):1-8, 1990 (P abstract): index MCP abduction; the
         joint's stiffness and damping both rise significantly with isometric contraction.
+[HTK15] M. W. R. Holmes, J. Tat, P. J. Keir, "Neuromechanical control of the forearm muscles
+        during gripping with sudden flexion and extension wrist perturbations", Comput Methods
+        Biomech Biomed Engin 18(16):1826-1834, 2015 (P abstract): from no grip to a 10 % MVC
+        grip, forearm co-contraction rose and wrist stiffness with it by 36 % (for scale).
 
 Values are in degrees and seconds here, as printed in the sources; the code
 converts to radians where it uses them.
@@ -184,6 +188,9 @@ BARRY2018_THUMB_AS_INDEX = {"thumb_mcp_flexion": "index_mcp_flexion", "thumb_ip_
 # [Su05] degrees of finger flexion per degree of wrist extension (wrist 60 deg flexion ->
 # 60 deg extension: MCP 27 -> 63, PIP 19 -> 70, DIP 12 -> 31 degrees).
 SU2005_TENODESIS_SLOPES = {"mcp": 0.30, "pip": 0.43, "dip": 0.16}
+
+# [HTK15] wrist stiffness at a 10 % MVC grip over no grip (a relative figure, for scale).
+HOLMES2015_WRIST_STIFFNESS_RISE_AT_10PCT_GRIP = 0.36
 
 # [For12] wrist stiffness about neutral (+-17 deg), N m/rad, measured gripping a handle.
 FORMICA2012_WRIST_STIFFNESS = {"flexion": 0.554, "extension": 1.021, "radial": 1.71, "ulnar": 1.245}
