@@ -43,6 +43,7 @@ class TensionReader:
         self.hold_curves = [_curve(obj, index, "hold", i) for i in range(len(HOLD_GROUPS))]
         self._obj, self._side, self._poser = obj, hand.side, poser
         self._pose = None  # the DirectPose of the keyed bones, made on first use
+        self._below = None  # the bones on its chains below the forearm
         self._snapshot = hand.snapshot
 
     def keyed(self) -> bool:
@@ -75,8 +76,15 @@ class TensionReader:
                 raise RelaxedHandError(f"Tension reads the {self._side} hand's keyed pose from its F-curves, but "
                                        f"{pose.reason}; key the hand's bones on their own channels.")
             self._pose = pose
-        if all(name in self._pose.still for name in self._pose.order):
-            # Nothing on the chains is keyed: one pose at every frame.
+        if self._below is None:
+            above, name = set(), poser.forearm
+            while name is not None:
+                above.add(name)
+                name = self._pose.parent.get(name)
+            self._below = [n for n in self._pose.order if n not in above]
+        if all(name in self._pose.still for name in self._below):
+            # Nothing keyed between the forearm and the fingertips: one keyed pose at every frame
+            # (the forearm's own motion does not change the hand's angles).
             poses, _ = self._pose.read(list(frames)[:1])
             return np.repeat(poser.angles_from_poses(poses), len(frames), axis=0)
         poses, _ = self._pose.read(frames)

@@ -353,8 +353,9 @@ class HandSimulator:
         n = len(self.ranges)
         # In DAMPING_LEVELS steps of tension: the frames of a ramp share a few runs, not one each
         # (a run's damping is the model's, set before it).
-        levels = [np.round(0.5 * (a[:n] + b[:n]) * DAMPING_LEVELS) / DAMPING_LEVELS for a, b in zip(acts[:-1], acts[1:])]
-        return [passive + t * active for t in levels]
+        A = np.asarray(acts)[:, :n]
+        levels = np.round(0.5 * (A[:-1] + A[1:]) * DAMPING_LEVELS) / DAMPING_LEVELS
+        return list(passive + levels * active)
 
     def _simulate(self, drive, state, controls, step, damping=None):
         """[(qpos, qvel, DOF angles at the end, overshoot, warm start or None)] of consecutive
