@@ -102,6 +102,12 @@ def _values(fc, static, frames):
     return np.array([evaluate(f) for f in frames], dtype=float)
 
 
+def may_tense(obj, index, hand) -> bool:
+    """Whether a hand may be under tension at some frame (its tension keyed, or above 0): what
+    decides that its bones' keys reach its simulation."""
+    return hand.tension > 0.0 or _curve(obj, index, "tension") is not None
+
+
 def describe(obj, index, hand) -> str:
     """One phrase for reports: whether and how the hand is under tension."""
     keyed = _curve(obj, index, "tension") is not None
@@ -132,4 +138,4 @@ def forget(obj=None) -> None:
         del SESSION.tension[key]
 
 
-__all__ = ["TensionReader", "describe", "forget", "reader_for"]
+__all__ = ["TensionReader", "describe", "forget", "may_tense", "reader_for"]

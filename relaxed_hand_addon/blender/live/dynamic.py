@@ -11,7 +11,6 @@ import numpy as np
 from . import prepared_poses, simulation_cache
 from ..common import scene_reading
 from ..common.built_hands import BuiltHand
-from ..common.anim_compat import find_object_fcurve
 from ..common.hand_props import mapping_from_props
 from ..common import tension
 from ...core.physics.stepping import SimState
@@ -21,15 +20,8 @@ def hand_bones(obj) -> set:
     """The names of every bone a hand of the armature poses and its simulation does not read:
     those of the hands under no tension (a tensed hand's keyed pose is read from its bones'
     F-curves, so their edits reach its simulation)."""
-    return {name for hand in obj.relaxed_hand.hands if not _may_tense(hand)
+    return {name for index, hand in enumerate(obj.relaxed_hand.hands) if not tension.may_tense(obj, index, hand)
             for name in mapping_from_props(hand).bones()[1:]}
-
-
-def _may_tense(hand) -> bool:
-    """Whether a hand may be under tension (its tension keyed, or above 0)."""
-    obj = hand.id_data
-    index = list(obj.relaxed_hand.hands).index(hand)
-    return hand.tension > 0.0 or find_object_fcurve(obj, f"relaxed_hand.hands[{index}].tension") is not None
 
 
 def _window(cache, first, poses, read, end, after=None, tensed=None):

@@ -118,8 +118,9 @@ def set_points(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray)
 
 def activation(hand, tension: np.ndarray, keys: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
     """The muscles' actuator controls (N,46) of the simulated hand (see
-    :func:`..hand.mjcf._muscle_actuators`): the DOFs' tensions (N,23), then their feed-forward
-    ``t (K s - P(s))`` about the set points ``s`` (:func:`set_points`)."""
+    :func:`..hand.mjcf._muscle_actuators`): the DOFs' tensions (N,23), then their motors' torque,
+    ``t K s`` about the set points ``s`` (:func:`set_points`) plus the feed-forward
+    (:func:`feed_forward`)."""
     t = np.atleast_2d(np.asarray(tension, dtype=float))
     r = np.atleast_2d(np.asarray(relaxed, dtype=float))
     return np.concatenate([t, t * hold_muscles(hand).stiffness * set_points(hand, t, keys, r) + feed_forward(hand, t, keys, r)],
@@ -158,11 +159,11 @@ class ActiveTerm:
     may add (the lookup's residual, see :func:`tensed_poses`)."""
 
     stiffness: np.ndarray  # (N,23) t K
-    keys: np.ndarray  # (N,23) the set points s
+    centres: np.ndarray  # (N,23) the set points s
     linear: np.ndarray  # (N,23) b
 
     def evaluate(self, q, rows):
-        S, k, b = self.stiffness[rows], self.keys[rows], self.linear[rows]
+        S, k, b = self.stiffness[rows], self.centres[rows], self.linear[rows]
         d = q - k
         jacobian = np.zeros((len(q), N_DOF, N_DOF))
         diag = np.arange(N_DOF)
@@ -209,12 +210,17 @@ def tensed_poses(hand, gravity: np.ndarray, tension: np.ndarray, keys: np.ndarra
     if not np.all(converged):
         # From the relaxed pose itself where the start nearer the key did not converge.
         bad = np.nonzero(~converged)[0]
-        sub = ActiveTerm(term.stiffness[bad], term.keys[bad], term.linear[bad])
+        sub = ActiveTerm(term.stiffness[bad], term.centres[bad], term.linear[bad])
         q[bad] = equilibrium(hand.tree, G[bad], *args, q0=q0[bad], extra=sub,
                              max_iterations=1000, **kwargs)[0]
+    # Never a NaN pose: a row the solver lost (none seen, on hands from 2 cm to 60 cm) keeps
+    # its relaxed pose.
+    lost = ~np.all(np.isfinite(q), axis=1)
+    q[lost] = q0[lost]
     out[rows] = q
     return out
 
 
-__all__ = ["ActiveTerm", "HOLD_GROUPS", "activation", "checked_tension", "set_points", "HOLD_SAG_DEG", "Muscles", "clamped_keys", "dof_tension", "feed_forward",
-           "hold_group", "hold_muscles", "passive_torques", "tensed_poses"]
+__all__ = ["ActiveTerm", "HOLD_GROUPS", "HOLD_SAG_DEG", "KEY_MARGIN_DEG", "Muscles", "activation", "checked_tension",
+           "clamped_keys", "dof_tension", "feed_forward", "hold_group", "hold_muscles", "passive_torques",
+           "set_points", "tensed_poses"]
