@@ -262,6 +262,49 @@ class HandPoser:
         return {name: quats[:, j] for j, (name, _) in enumerate(self.mapped)}
 
 
+    def keyed_chains(self):
+        """Per mapped bone (mapping order), (its anchor, the bones from below the anchor down to
+        it): the anchor is the nearest mapped bone or the forearm above it, or the hand where its
+        chain reaches neither (a finger under a palm-like bone that follows the hand by
+        constraints, as Rigify's do).  What :meth:`angles_from_bases` composes."""
+        c = self.__dict__.get("_keyed_chains")
+        if c is None:
+            anchors = {name for name, _ in self.mapped} | {self.forearm}
+            c = []
+            for name, _ in self.mapped:
+                path, p = [name], self.parent[name]
+                while p is not None and p not in anchors:
+                    path.append(p)
+                    p = self.parent[p]
+                if p is None:  # it follows the hand: its rest relation to the hand holds
+                    p, path = (self.hand if name != self.hand else self.forearm), [name]
+                c.append((p, path[::-1]))
+            self._keyed_chains = c
+        return c
+
+    def keyed_bones(self):
+        """The bones whose bases :meth:`angles_from_bases` reads."""
+        return sorted({b for _, path in self.keyed_chains() for b in path})
+
+    def angles_from_bases(self, bases):
+        """DOF angles (T,23) of the pose the local rotations ``bases`` {bone: (T,3,3)} (of
+        :meth:`keyed_bones`) give the hand, relative to its forearm: what the animator's keys on
+        the hand's own bones say, whatever moves the arm (constraints, IK, parents above the
+        forearm take no part).  Each mapped bone is its anchor's pose composed with the rest
+        relations and bases down to it (:meth:`keyed_chains`)."""
+        c = self._stacked_constants()
+        rest = c["rest"]
+        T = len(next(iter(bases.values())))
+        desired = {self.forearm: np.broadcast_to(rest[self.forearm], (T, 3, 3))}
+        for (name, _), (anchor, path) in zip(self.mapped, self.keyed_chains()):
+            R = desired[anchor]
+            parent = anchor
+            for bone in path:
+                R = R @ (c["rest_T"][parent] @ rest[bone]) @ bases[bone]
+                parent = bone
+            desired[name] = R
+        return self.angles_from_poses({n: desired[n] for n in desired})
+
     def angles_from_poses(self, poses):
         """DOF angles (T,23) that :meth:`bases_many` would turn into these poses: the inverse of the
         poser, from armature-space pose matrices {bone: (T,4,4)} of the forearm and every mapped
@@ -270,7 +313,7 @@ class HandPoser:
         from ...rig.posing import column_normalized
 
         c = self._stacked_constants()
-        A = column_normalized(np.asarray(poses[self.forearm], dtype=float)[:, :3, :3]) @ c["forearm"]
+        A = column_normalized(np.asarray(poses[self.forearm], dtype=float)[..., :3, :3]) @ c["forearm"]
         T = len(A)
         B = len(self.tree.body_names)
         seg = np.broadcast_to(np.eye(3), (T, B, 3, 3)).copy()
@@ -279,7 +322,7 @@ class HandPoser:
         for j, (name, k) in enumerate(self.mapped):
             if name not in poses:
                 continue
-            R = column_normalized(np.asarray(poses[name], dtype=float)[:, :3, :3])
+            R = column_normalized(np.asarray(poses[name], dtype=float)[..., :3, :3])
             seg[:, k] = A_T @ R @ c["from_rest"][j].T
             known[k] = True
         return self.tree.angles_of(seg, known, np.asarray(self.rig_hand.rest_angles, dtype=float))

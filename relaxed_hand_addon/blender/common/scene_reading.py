@@ -99,18 +99,19 @@ class DirectPose:
     def __init__(self, obj, pose_bones, basis_bones, held=None):
         """``held``: {bone: quaternion (w, x, y, z)} the rotation of a bone whose rotation no
         F-curve keys, in place of its current one (a live hand's bones hold the relaxed pose;
-        the animator's is the one stored when it was turned on)."""
+        the animator's is the one stored when it was turned on).  With no ``pose_bones`` only the
+        bases of ``basis_bones`` are read (:meth:`bases`): their chains are not walked."""
         bones = obj.data.bones
         self.parent = {}  # of the bones on the chains only (a character has hundreds)
         for name in (*pose_bones, *basis_bones):
             b = bones[name]
             while b is not None and b.name not in self.parent:
                 self.parent[b.name] = b.parent.name if b.parent else None
-                b = b.parent
-        self.order = posing.chain(self.parent, [*pose_bones, *basis_bones])
+                b = b.parent if pose_bones else None
+        self.order = posing.chain(self.parent, [*pose_bones, *basis_bones]) if pose_bones else list(basis_bones)
         self.pose_bones, self.basis_bones = list(pose_bones), list(basis_bones)
         self.reason = None
-        for name in self.order:
+        for name in self.order if pose_bones else ():
             b = bones[name]
             if not b.use_inherit_rotation or b.inherit_scale != "FULL" or not b.use_local_location:
                 self.reason = f"the bone {name!r} does not inherit its parent's rotation and scale the default way"
@@ -136,7 +137,7 @@ class DirectPose:
             if held and name in held and all(fc is None for fc, _ in rotation):
                 rotation, mode = [(None, float(v)) for v in held[name]], "QUATERNION"
             self.channels[name] = (location, rotation, channel(name, "scale"), mode)
-        self.offsets = posing.rest_offsets(self.parent, self.rest, self.order)
+        self.offsets = posing.rest_offsets(self.parent, self.rest, self.order) if pose_bones else {}
         # A bone none of whose channels is keyed has one basis at every frame: computed once,
         # for all such bones of one rotation mode together.
         still = {}
@@ -166,6 +167,15 @@ class DirectPose:
         loc, rot, scale, mode = self.channels[name]
         R = posing.rotation_matrices(mode, self._values(rot, frames))
         return posing.basis_matrices(self._values(loc, frames), R, self._values(scale, frames))
+
+    def bases(self, frames):
+        """{bone: (T,3,3) rotation of its basis} of the basis bones at ``frames``."""
+        frames = [float(f) for f in frames]
+        out = {}
+        for name in self.basis_bones:
+            B = self.still[name] if name in self.still else self._basis(name, frames)
+            out[name] = np.broadcast_to(posing.column_normalized(np.asarray(B)[..., :3, :3]), (len(frames), 3, 3))
+        return out
 
     def read(self, frames):
         """({bone: (T,4,4) pose matrix, armature space}, {bone: (T,4,4) basis}) at ``frames``."""

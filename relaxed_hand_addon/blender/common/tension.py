@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...core.errors import RelaxedHandError
 from ...core.physics.muscles import HOLD_GROUPS, dof_tension
 from ..session import SESSION, hand_key, snapshot_of
 from .anim_compat import find_object_fcurve
@@ -42,8 +41,7 @@ class TensionReader:
         self.tension_curve = _curve(obj, index, "tension")
         self.hold_curves = [_curve(obj, index, "hold", i) for i in range(len(HOLD_GROUPS))]
         self._obj, self._side, self._poser = obj, hand.side, poser
-        self._pose = None  # the DirectPose of the keyed bones, made on first use
-        self._below = None  # the bones on its chains below the forearm
+        self._pose = None  # the DirectPose of the hand's bones' bases, made on first use
         self._snapshot = hand.snapshot
 
     def keyed(self) -> bool:
@@ -64,31 +62,18 @@ class TensionReader:
         return dof_tension(t, hold)
 
     def keys(self, frames) -> np.ndarray:
-        """The animator's keyed pose (T, 23) at ``frames``, as DOF angles."""
+        """The animator's keyed pose (T, 23) at ``frames``, as DOF angles: the hand's bones' own
+        keys, relative to the forearm (what moves the arm takes no part)."""
         from .scene_reading import DirectPose
 
         poser = self._poser
         if self._pose is None:
-            bones = [poser.forearm, *(name for name, _ in poser.mapped)]
             held = snapshot_of(self._snapshot) if self._snapshot else None
-            pose = DirectPose(self._obj, bones, [], held=held)
-            if pose.reason is not None:
-                raise RelaxedHandError(f"Tension reads the {self._side} hand's keyed pose from its F-curves, but "
-                                       f"{pose.reason}; key the hand's bones on their own channels.")
-            self._pose = pose
-        if self._below is None:
-            above, name = set(), poser.forearm
-            while name is not None:
-                above.add(name)
-                name = self._pose.parent.get(name)
-            self._below = [n for n in self._pose.order if n not in above]
-        if all(name in self._pose.still for name in self._below):
-            # Nothing keyed between the forearm and the fingertips: one keyed pose at every frame
-            # (the forearm's own motion does not change the hand's angles).
-            poses, _ = self._pose.read(list(frames)[:1])
-            return np.repeat(poser.angles_from_poses(poses), len(frames), axis=0)
-        poses, _ = self._pose.read(frames)
-        return poser.angles_from_poses(poses)
+            self._pose = DirectPose(self._obj, [], poser.keyed_bones(), held=held)
+        if all(name in self._pose.still for name in self._pose.order):
+            # Nothing of the hand keyed: one keyed pose at every frame.
+            return np.repeat(poser.angles_from_bases(self._pose.bases(list(frames)[:1])), len(frames), axis=0)
+        return poser.angles_from_bases(self._pose.bases(frames))
 
     def read(self, hand, frames):
         """(per-DOF tensions (T, 23), keyed poses (T, 23)) at ``frames``."""
