@@ -78,12 +78,14 @@ samples: $(VENV)/.samples-ready
 	$(VENV)/bin/python samples/build_samples.py
 	$(VENV)/bin/python samples/plot_relaxed_angles.py
 	$(VENV)/bin/python samples/animate_flick.py
+	$(VENV)/bin/python samples/animate_pointing.py
 
 samples-lts: $(VENV_LTS)/.samples-ready
 	@mkdir -p $(BLENDER_USER_RESOURCES) docs
 	$(VENV_LTS)/bin/python samples/build_samples.py
 	$(VENV_LTS)/bin/python samples/plot_relaxed_angles.py
 	$(VENV_LTS)/bin/python samples/animate_flick.py
+	$(VENV_LTS)/bin/python samples/animate_pointing.py
 
 # Each Python line's zips are built and validated by that line's own Blender builder.
 extension: $(VENV)/.ready $(VENV_LTS)/.ready

@@ -25,33 +25,40 @@ PIXELS = 200
 
 def render_rows(frames=FRAMES, pixels=PIXELS, samples=6):
     """{(label, frame): RGBA} of the right hand, kinematic and dynamic bakes of the sample."""
+    return render_bakes("gesture.blend", "right", [("Kinematic: the relaxed pose of each frame", "kinematic"),
+                                                   ("Dynamic: simulated, it swings and settles", "dynamic")],
+                        frames, pixels, samples)
+
+
+def render_bakes(sample, side, modes, frames, pixels=PIXELS, samples=6):
+    """(rows, {(label, frame): RGBA}): one hand of a scene in samples/ (``sample``, a file name),
+    built with the default settings and baked in each of ``modes`` ((label, mode) pairs), rendered
+    with Cycles on the CPU by a camera that follows it."""
     import relaxed_hand_addon
     from relaxed_hand_addon import api
     from relaxed_hand_addon.blender.common.hand_props import mapping_from_props
     from relaxed_hand_addon.demo.render import hand_frames
 
     relaxed_hand_addon.register()
-    tmp = tempfile.mkdtemp(prefix="relaxed_hand_flick_")
-    path = os.path.join(tmp, "gesture.blend")
-    shutil.copy(os.path.join(HERE, "gesture.blend"), path)
+    tmp = tempfile.mkdtemp(prefix="relaxed_hand_frames_")
+    path = os.path.join(tmp, sample)
+    shutil.copy(os.path.join(HERE, sample), path)
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["metarig"]
     api.build(obj)
-    actions = {}
-    for mode in ("kinematic", "dynamic"):
-        api.bake(obj, "right", mode)
-        actions[mode] = obj.animation_data.action
-        actions[mode].use_fake_user = True
-        actions[mode].name = f"relaxed {mode}"
+    rows = []
+    for label, mode in modes:
+        api.bake(obj, side, mode)
+        action = obj.animation_data.action
+        action.use_fake_user = True
+        action.name = f"relaxed {mode}"
         api.restore(obj)
-    hand = next(h for h in obj.relaxed_hand.hands if h.side == "right")
-    rows = [("Kinematic: the relaxed pose of each frame", actions["kinematic"]),
-            ("Dynamic: simulated, it swings and settles", actions["dynamic"])]
-    tiles = hand_frames(bpy.context.scene, obj, rows, mapping_from_props(hand), list(frames), samples, pixels)
-    return rows, tiles
+        rows.append((label, action))
+    hand = next(h for h in obj.relaxed_hand.hands if h.side == side)
+    return rows, hand_frames(bpy.context.scene, obj, rows, mapping_from_props(hand), list(frames), samples, pixels)
 
 
-def compose(rows, tiles, frames, path, fps=24.0):
+def compose(rows, tiles, frames, path, fps=24.0, title="the sample's flick and twist"):
     """Each frame's renders side by side under their labels, into an animated GIF at ``path``."""
     import matplotlib
 
@@ -67,7 +74,7 @@ def compose(rows, tiles, frames, path, fps=24.0):
             ax.imshow(rgba[..., :3] * rgba[..., 3:] + (1.0 - rgba[..., 3:]))
             ax.set_title(label.replace(": ", ":\n"), fontsize=9)
             ax.axis("off")
-        fig.suptitle(f"Relaxed Hand: the sample's flick and twist, frame {f}", fontsize=9)
+        fig.suptitle(f"Relaxed Hand: {title}, frame {f}", fontsize=9)
         fig.canvas.draw()
         images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]))
         plt.close(fig)
