@@ -203,3 +203,45 @@ def replay_difference(obj, hands, mode, frames=range(1, 61)):
     first, second = play(), play()
     worst = max(math.degrees(first[f][n].rotation_difference(second[f][n]).angle) for f in first for n in first[f])
     return worst, first
+
+
+# What a script run by run_rigify has made before its body: a generated Rigify rig ("rig"), active,
+# its hands detected and the right one (``hand``) built on a 10-degree grid, before its arms are
+# set to FK (the body sees the build's IK warning in ``hand.last_error``).
+RIGIFY_PRELUDE = """
+import json, math, os, sys
+sys.path[:0] = [{root!r}, {tests!r}]
+import bpy, addon_utils
+import numpy as np
+from blender_helpers import activate, measured_angles, pose_forearm, register_addon
+from relaxed_hand_addon.blender.common import built_hands, pose_writing
+register_addon()
+addon_utils.enable("rigify", default_set=True)
+bpy.ops.object.armature_human_metarig_add()
+bpy.ops.pose.rigify_generate()
+rig = bpy.data.objects["rig"]
+activate(rig)
+bpy.ops.relaxed_hand.detect()
+hand = [h for h in rig.relaxed_hand.hands if h.side == "right"][0]
+hand.grid_step = "10"
+bpy.ops.relaxed_hand.build(hand_index=-1)
+"""
+
+
+def run_rigify(tmp_path, body):
+    """Run ``body`` after RIGIFY_PRELUDE in a Python process of its own (bpy 4.5 crashes at
+    interpreter exit after generating a Rigify rig, so the script ends with os._exit); the body
+    prints one line "RESULT <json>", returned parsed."""
+    import json
+    import subprocess
+    import sys
+    import textwrap
+
+    script = (RIGIFY_PRELUDE.format(root=str(ROOT), tests=str(ROOT / "tests")) + textwrap.dedent(body)
+              + '\nos._exit(0)\n')
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=str(tmp_path),
+                         env={**os.environ, "BLENDER_USER_RESOURCES": str(pathlib.Path(tmp_path) / "user")},
+                         timeout=300)
+    lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
+    assert lines, run.stderr[-3000:]
+    return json.loads(lines[0][7:])

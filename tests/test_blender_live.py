@@ -387,25 +387,10 @@ def test_pose_plan_batch_matches_one_frame_at_a_time(tmp_path):
     assert all(v.shape == (0, 4) for v in plan.bases_many([], Q[:0]).values())
 
 
-RIGIFY_SCRIPT = r"""
-import json, math, os, sys
-sys.path[:0] = [{root!r}, {tests!r}]
-import bpy, addon_utils
-from blender_helpers import activate, measured_angles, pose_forearm, register_addon
-from relaxed_hand_addon.blender.common import built_hands
+RIGIFY_FK_BODY = """
 from relaxed_hand_addon.core.hand import paper_data
 from relaxed_hand_addon.core.hand.dofs import DOF_INDEX
-register_addon()
-addon_utils.enable("rigify", default_set=True)
-bpy.ops.object.armature_human_metarig_add()
-bpy.ops.pose.rigify_generate()
-rig = bpy.data.objects["rig"]
-activate(rig)
-bpy.ops.relaxed_hand.detect()
-hand = [h for h in rig.relaxed_hand.hands if h.side == "right"][0]
-hand.grid_step = "10"
-bpy.ops.relaxed_hand.build(hand_index=-1)
-out = {{"bones": [hand.bone_forearm, hand.bone_hand, hand.bone_index_2], "ik_warning": hand.last_error}}
+out = {"bones": [hand.bone_forearm, hand.bone_hand, hand.bone_index_2], "ik_warning": hand.last_error}
 for pb in rig.pose.bones:
     if "IK_FK" in pb.keys():
         pb["IK_FK"] = 1.0
@@ -416,24 +401,13 @@ bpy.context.scene.frame_set(1)
 q = measured_angles(rig, rig_hand)
 out["errors"] = [abs(math.degrees(q[DOF_INDEX[n]]) - sum(paper_data.TABLE2_DEG[n])) for n in paper_data.TUNED_IN["hanging"]]
 print("RESULT " + json.dumps(out), flush=True)
-os._exit(0)  # bpy 4.5 crashes at interpreter exit after generating a Rigify rig
 """
 
 
 def test_rigify_generated_rig_drives_the_fk_controls(tmp_path):
-    import json
-    import os
-    import subprocess
-    import sys
+    from blender_helpers import run_rigify
 
-    from blender_helpers import ROOT
-
-    script = RIGIFY_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=str(tmp_path),
-                         env={**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user")}, timeout=300)
-    lines = [l for l in run.stdout.splitlines() if l.startswith("RESULT ")]
-    assert lines, run.stderr[-3000:]
-    out = json.loads(lines[0][7:])
+    out = run_rigify(tmp_path, RIGIFY_FK_BODY)
     assert out["bones"] == ["forearm_fk.R", "hand_fk.R", "f_index.02.R"]
     assert "IK mode" in out["ik_warning"]  # Rigify arms start in IK
     assert max(out["errors"]) < 3.0

@@ -219,27 +219,12 @@ def test_info_and_report_say_which_hands_have_tension_keyed(built_file, tmp_path
     assert '"tension_keyed": ["right"]' in text
 
 
-RIGIFY_TENSION_SCRIPT = r"""
-import json, math, os, sys
-sys.path[:0] = [{root!r}, {tests!r}]
-import bpy, addon_utils
-import numpy as np
-from blender_helpers import activate, measured_angles, pose_forearm, register_addon
-from relaxed_hand_addon.blender.common import built_hands, pose_writing
+RIGIFY_TENSION_BODY = """
+from relaxed_hand_addon.blender.common.anim_compat import object_fcurves
 from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, FINGERS
-register_addon()
-addon_utils.enable("rigify", default_set=True)
-bpy.ops.object.armature_human_metarig_add()
-bpy.ops.pose.rigify_generate()
-rig = bpy.data.objects["rig"]
-activate(rig)
 for pb in rig.pose.bones:
     if "IK_FK" in pb.keys():
         pb["IK_FK"] = 1.0
-bpy.ops.relaxed_hand.detect()
-hand = [h for h in rig.relaxed_hand.hands if h.side == "right"][0]
-hand.grid_step = "10"
-bpy.ops.relaxed_hand.build(hand_index=-1)
 km, rig_hand, poser = built_hands.built_hand(rig, hand)
 scene = bpy.context.scene
 scene.frame_start, scene.frame_end = 1, 20
@@ -257,11 +242,10 @@ bpy.context.view_layer.update()
 keyed = measured_angles(rig, rig_hand)
 hand.tension = 1.0
 hand.keyframe_insert("tension", frame=1)
-out = {{"bake": list(bpy.ops.relaxed_hand.bake(mode="kinematic", hands="right")), "error": hand.last_error}}
+out = {"bake": list(bpy.ops.relaxed_hand.bake(mode="kinematic", hands="right")), "error": hand.last_error}
 scene.frame_set(10)
 out["held"] = float(np.degrees(np.nanmax(np.abs(measured_angles(rig, rig_hand) - keyed)[fl])))
 bpy.ops.relaxed_hand.restore_action()
-from relaxed_hand_addon.blender.common.anim_compat import object_fcurves
 for fc in object_fcurves(rig):
     if fc.data_path.endswith(".tension"):
         fc.mute = True
@@ -270,25 +254,15 @@ bpy.ops.relaxed_hand.bake(mode="kinematic", hands="right")
 scene.frame_set(10)
 out["relaxed"] = float(np.degrees(np.nanmax(np.abs(measured_angles(rig, rig_hand) - keyed)[fl])))
 print("RESULT " + json.dumps(out), flush=True)
-os._exit(0)  # bpy 4.5 crashes at interpreter exit after generating a Rigify rig
 """
 
 
 def test_a_generated_rigify_rig_holds_its_keyed_fk_fingers(tmp_path):
     """On a generated Rigify rig the fingers' controls hang from palm bones that follow the hand
     by constraints: the keyed pose is read from the hand's own controls, relative to the forearm."""
-    import os
-    import subprocess
-    import sys
+    from blender_helpers import run_rigify
 
-    from blender_helpers import ROOT
-
-    script = RIGIFY_TENSION_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=str(tmp_path),
-                         env={**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user")}, timeout=300)
-    lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
-    assert lines, run.stderr[-3000:]
-    out = json.loads(lines[0][7:])
+    out = run_rigify(tmp_path, RIGIFY_TENSION_BODY)
     assert out["bake"] == ["FINISHED"], out
     assert out["held"] < 5.0, out
     assert out["relaxed"] > 20.0, out  # the hold is a real difference
