@@ -13,7 +13,7 @@ from blender_helpers import pose_forearm, reopen, replay_difference  # noqa: E40
 from relaxed_hand_addon import cli  # noqa: E402
 from relaxed_hand_addon.blender.common import armature, built_hands, pose_writing  # noqa: E402
 from relaxed_hand_addon.blender.common.anim_compat import assign_action, object_fcurves  # noqa: E402
-from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, DOF_NAMES, FINGERS  # noqa: E402
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, FINGERS  # noqa: E402
 from relaxed_hand_addon.core.physics.muscles import HOLD_GROUPS  # noqa: E402
 from relaxed_hand_addon.core.tuning.damping import LOOSE_FIST_FRACTION  # noqa: E402
 

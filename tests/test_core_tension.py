@@ -8,11 +8,10 @@ import pytest
 from relaxed_hand_addon import core
 from relaxed_hand_addon.core import pipeline
 from relaxed_hand_addon.core.forearm import forearm_rotation, gravity_vector, orientation
-from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, DOF_NAMES, FINGERS
+from relaxed_hand_addon.core.hand.dofs import DOF_INDEX, FINGERS
 from relaxed_hand_addon.core.hand import paper_data
 from relaxed_hand_addon.core.physics import muscles
 from relaxed_hand_addon.core.steps import run_to_end
-from relaxed_hand_addon.core.tuning.calibration import calibration_gravity
 
 FLEXIONS = [DOF_INDEX[f"{f}_{j}_flexion"] for f in FINGERS for j in ("mcp", "pip", "dip")]
 ORIENTATIONS = {"palm down": (0.0, 0.0), "hanging": (-math.pi / 2, 0.0)}
