@@ -53,9 +53,12 @@ class RELAXEDHAND_OT_bake(ModalProgress, bpy.types.Operator):
 
     def _report_done(self, report):
         cached = report.get("from_live_cache") or []
+        tensed = report.get("tensed") or []
+        notes = ([f"{', '.join(cached)} from the live cache"] if cached else []) + \
+                ([f"{', '.join(tensed)} under tension"] if tensed else [])
         self.report({"INFO"}, f"Baked {report['mode']} {', '.join(report['hands'])}: {report['keys_written']} keys "
                               f"into {report['action']!r} in {report['seconds']:.2f} s"
-                              + (f" ({', '.join(cached)} from the live cache)." if cached else "."))
+                              + (f" ({'; '.join(notes)})." if notes else "."))
 
     def execute(self, context):
         wm = context.window_manager
