@@ -266,3 +266,39 @@ def test_a_generated_rigify_rig_holds_its_keyed_fk_fingers(tmp_path):
     assert out["bake"] == ["FINISHED"], out
     assert out["held"] < 5.0, out
     assert out["relaxed"] > 20.0, out  # the hold is a real difference
+
+
+def test_a_live_dynamic_hand_under_tension_follows_edits_of_its_gesture(built_file):
+    """The live dynamic cache of a hand under tension is cleared when its keyed pose or its
+    tension changes (the arm alone moves a relaxed hand's simulation; a tensed hand's reads its
+    bones' keys too), and a hand whose tension appears is simulated with its muscles."""
+    from relaxed_hand_addon.blender.live import simulation_cache
+
+    obj = reopen(built_file)
+    key_gesture(obj, -30.0, end=48)
+    scene = bpy.context.scene
+    hand = right(obj)
+    hand.live_mode = "DYNAMIC"
+    hand.enabled = True
+    for f in range(1, 31):
+        scene.frame_set(f)
+    cache = simulation_cache.existing(obj, hand)
+    assert cache.sim.muscles and min(cache.states) == 1 and max(cache.states) >= 30
+    # An edit of a finger's key (the gesture) reaches the cache.
+    rig_hand = built_hands.built_hand(obj, hand)[1]
+    bone = rig_hand.mapping.digits["index"][1]
+    fc = next(fc for fc in object_fcurves(obj) if fc.data_path == f'pose.bones["{bone}"].rotation_quaternion'
+              and fc.array_index == 1)
+    fc.keyframe_points[0].co[1] += 0.2
+    fc.update()
+    bpy.context.view_layer.update()
+    assert not simulation_cache.existing(obj, hand).states
+    # A change of the hand's tension (not keyed here: its property) starts a new cache.
+    for f in range(1, 11):
+        scene.frame_set(f)
+    for fc in [fc for fc in object_fcurves(obj) if fc.data_path.endswith(".tension")]:
+        fc.mute = True
+    hand.tension = 0.0
+    scene.frame_set(11)
+    cache = simulation_cache.existing(obj, hand)
+    assert cache is not None and not cache.sim.muscles

@@ -80,9 +80,12 @@ def _influence(obj, index, hand, frame):
 
 
 def on_mode_change(hand, context):
+    """A change of the hand's mode, tension or hold: what was derived from the old one goes."""
     obj = hand.id_data
     simulation_cache.clear(obj, hand.side)
     prepared_poses.clear(obj, hand.side)
+    tension.forget(obj)
+    tensed.forget(obj)
     if hand.enabled and context.scene:
         apply_scene(context.scene, context.evaluated_depsgraph_get())
 
