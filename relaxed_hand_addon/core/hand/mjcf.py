@@ -144,7 +144,7 @@ def body_layout(g):
 
 
 def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None,
-               springs=None, muscles=None):
+               springs=None, muscles=None, colliders=()):
     """MJCF text of the hand.
 
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
@@ -155,10 +155,13 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     (linear, about the rest angle) where tenodesis couples nothing.
     ``muscles``: the active muscles' stiffness at tension 1 (23,) (:mod:`..physics.muscles`),
     for a free forearm: two actuators per DOF after the drive's (see :func:`_muscle_actuators`).
+    ``colliders``: :class:`..contact.Collider` s for a free forearm, each a mocap body after the
+    drive's target (mocap 1, 2, ...) that the hand's capsules and palm collide with (contact on,
+    the hand's geoms colliding with the colliders only, as stiff as the joints' limits).
     """
     validate(geometry)
-    if muscles is not None and forearm != "free":
-        raise ValueError("muscles need a free (driven) forearm")
+    if (muscles is not None or colliders) and forearm != "free":
+        raise ValueError("muscles and colliders need a free (driven) forearm")
     if limit_mode not in LIMIT_MODES:
         raise ValueError(f"limit_mode must be one of {LIMIT_MODES}, not {limit_mode!r}")
     set_points = np.asarray(set_points, dtype=float)
@@ -217,6 +220,7 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             "</body>",
         ]
 
+    assets = []
     if forearm == "fixed":
         world = body(0)
     elif forearm == "free":
@@ -236,6 +240,11 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             # Where the forearm should be, moved every step: the servos pull the drive to it.
             '<body name="drive_target" mocap="true"><site name="drive_target"/></body>',
         ]
+        assets = []
+        for i, collider in enumerate(colliders):
+            mesh, geom_line = collider.mjcf(i)
+            assets += mesh
+            world.append(f'<body name="collider_{i}" mocap="true">{geom_line}</body>')
     else:
         raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
     tendons = springs.mjcf_tendons(DOF_NAMES) if springs is not None else []
@@ -248,14 +257,18 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             '<compiler angle="radian" autolimits="true"/>',
             f'<option timestep="{TIMESTEP}" integrator="Euler" '
             f'gravity="0 0 {-paper_data.GRAVITY_M_S2}">',
-            '<flag contact="disable"/>',
+            *([] if colliders else ['<flag contact="disable"/>']),
             "</option>",
             "<default>",
             f'<joint type="hinge" solreflimit="{_fmt(LIMIT_SOLREF)}" solimplimit="{_fmt(LIMIT_SOLIMP)}"/>',
+            # Contacts as stiff as the limits; the hand's geoms collide with the colliders only.
+            *([f'<geom solref="{_fmt(LIMIT_SOLREF)}" solimp="{_fmt(LIMIT_SOLIMP)}"/>'] if colliders else []),
             '<default class="segment">',
-            f'<geom type="capsule" density="{g.density:.9g}" contype="0" conaffinity="0" rgba="0.85 0.7 0.6 1"/>',
+            f'<geom type="capsule" density="{g.density:.9g}" contype="{1 if colliders else 0}" conaffinity="0" '
+            'rgba="0.85 0.7 0.6 1"/>',
             "</default>",
             "</default>",
+            *(["<asset>", *assets, "</asset>"] if assets else []),
             "<worldbody>",
             *world,
             "</worldbody>",

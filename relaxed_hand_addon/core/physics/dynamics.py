@@ -233,21 +233,25 @@ class ForearmDrive:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, substeps=1, model=None, shared=None, muscles=False):
+    def __init__(self, hand, substeps=1, model=None, shared=None, muscles=False, colliders=()):
         """``shared``: a drive of the same hand whose MuJoCo model, data and rollout runner this
         one uses at its own step (every run sets the step and the limits' time constant), so a
         finer drive costs no model copy and continues from whatever state the data holds.
-        ``muscles``: the model with the hand's active muscles (:mod:`.muscles`), whose controls
-        follow the drive's in every control row (see :meth:`with_activation`)."""
+        ``muscles``: the model with the hand's active muscles (:mod:`.muscles`); ``colliders``:
+        with these :class:`..contact.Collider` s as mocap bodies (a model of its own, compiled
+        here).  Their controls follow the drive's in every control row (see :meth:`with_inputs`)."""
         self.substeps = substeps
         self.muscles = shared.muscles if shared is not None else bool(muscles)
+        self.colliders = shared.colliders if shared is not None else tuple(colliders)
+        self.nmocap = 1 + len(self.colliders)
         self.dt = mjcf.TIMESTEP / substeps
         if shared is not None:
             self.sim, self._base_solref, self._nstate = shared.sim, shared._base_solref, shared._nstate
             self._runner = shared._runner
         else:
             if model is None:
-                model = hand.compiled("free", muscles=self.muscles)
+                model = (hand.compiled("free", muscles=self.muscles) if not self.colliders else
+                         mjcf.compile_model(hand.mjcf("free", muscles=self.muscles, colliders=self.colliders)))
             self.sim = HandSim(hand, forearm="free", model=model)
             self._base_solref = self.sim.model.jnt_solref[:, 0].copy()
             self._nstate = mujoco.mj_stateSize(self.sim.model, self.STATE_SPEC)
@@ -261,7 +265,7 @@ class ForearmDrive:
         self.mass, self.inertia = mjcf.DRIVE_MASS, mjcf.DRIVE_INERTIA
         self.kv = 2.0 * DRIVE_BANDWIDTH
         self.nu = 6 + (2 * N_DOF if self.muscles else 0)
-        if (m.nu != self.nu or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != self.nu + 7
+        if (m.nu != self.nu or mujoco.mj_stateSize(m, self.CONTROL_SPEC) != self.nu + 7 * self.nmocap
                 or m.actuator(0).name != mjcf.DRIVE_ACTUATORS[0]):
             raise SimulationError("The driven hand model lacks its drive (six servos, a target) or has other actuators.")
 
@@ -270,10 +274,14 @@ class ForearmDrive:
         m.opt.timestep = timestep
         m.jnt_solref[:, 0] = self._solref
 
-    def place(self, pos, R, vel, omega, q):
-        """Set the forearm's pose and velocity (world) and the hand's DOFs (at rest)."""
+    def place(self, pos, R, vel, omega, q, colliders=None):
+        """Set the forearm's pose and velocity (world), the hand's DOFs (at rest) and the
+        colliders' poses ((C, 7): position, quaternion)."""
         m, d = self.sim.model, self.sim.data
         mujoco.mj_resetData(m, d)  # a fresh start: no warnings, forces or warm start of an earlier run
+        if colliders is not None and len(colliders):
+            d.mocap_pos[1:] = np.asarray(colliders)[:, :3]
+            d.mocap_quat[1:] = np.asarray(colliders)[:, 3:]
         d.qpos[0:3] = pos
         d.qpos[3:7] = matrix_to_quat(R)
         d.qvel[:] = 0.0
@@ -318,24 +326,38 @@ class ForearmDrive:
         return self._control_rows(rows(pos), rows(vel), rows(acc), rows(quats), rows(omega),
                                   rows(alpha)).reshape(K, n, 13)
 
-    def with_activation(self, controls, start, end):
-        """Drive controls (n, 13) with the muscles' controls between them: per step the
-        activation (46,: the DOFs' tensions, then their motors') interpolated linearly from
-        ``start`` at the first step's start toward ``end`` at the run's end; (n, nu + 7).
-        Without muscles the controls as they are."""
-        if not self.muscles:
-            return controls
-        return self.with_activation_many(controls[None], np.asarray(start)[None], np.asarray(end)[None])[0]
+    def with_inputs(self, controls, act_start=None, act_end=None, colliders_start=None, colliders_end=None):
+        """Drive controls (n, 13) with the muscles' and the colliders' between them: per step the
+        muscles' activation (46,: the DOFs' tensions, then their motors') interpolated linearly
+        from ``act_start`` at the first step's start toward ``act_end`` at the run's end, and each
+        collider's pose ((C, 7): position, unit quaternion) likewise (the quaternion normalised);
+        (n, nu + 7 nmocap).  Without muscles or colliders the controls as they are."""
+        return self.with_inputs_many(controls[None], *(None if a is None else np.asarray(a)[None] for a in
+                                                       (act_start, act_end, colliders_start, colliders_end)))[0]
 
-    def with_activation_many(self, controls, start, end):
-        """:meth:`with_activation` of K runs of n steps at once: controls (K, n, 13), activations
-        at their starts and ends (K, 46) -> (K, n, nu + 7)."""
+    def with_inputs_many(self, controls, act_start=None, act_end=None, colliders_start=None, colliders_end=None):
+        """:meth:`with_inputs` of K runs of n steps at once: controls (K, n, 13), activations at
+        their starts and ends (K, 46), collider poses (K, C, 7) -> (K, n, nu + 7 nmocap)."""
+        if not self.muscles and not self.colliders:
+            return controls
         K, n = controls.shape[:2]
+        nu, C = self.nu, len(self.colliders)
         s = (np.arange(n) / n)[None, :, None]
-        out = np.empty((K, n, self.nu + 7))
+        out = np.empty((K, n, nu + 7 * self.nmocap))
         out[..., 0:6] = controls[..., 0:6]
-        out[..., 6:self.nu] = start[:, None] + s * (end - start)[:, None]
-        out[..., self.nu:] = controls[..., 6:13]
+        if self.muscles:
+            out[..., 6:nu] = act_start[:, None] + s * (act_end - act_start)[:, None]
+        pos, quat = nu, nu + 3 * self.nmocap
+        out[..., pos:pos + 3] = controls[..., 6:9]
+        out[..., quat:quat + 4] = controls[..., 9:13]
+        if C:
+            a, b = colliders_start[:, None], colliders_end[:, None]  # (K, 1, C, 7)
+            sc = s[..., None]
+            p = a[..., :3] + sc * (b[..., :3] - a[..., :3])
+            q = a[..., 3:] + sc * (b[..., 3:] - a[..., 3:])
+            q /= np.linalg.norm(q, axis=-1, keepdims=True)
+            out[..., pos + 3:quat] = p.reshape(K, n, 3 * C)
+            out[..., quat + 4:] = q.reshape(K, n, 4 * C)
         return out
 
     def _control_rows(self, pos, vel, acc, quats, omega, alpha, R=None):
@@ -376,11 +398,11 @@ class ForearmDrive:
             return self._rollout_states(controls)
         # The paper's penalty limits are torques read from the state: one step at a time.
         qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
-        nu = self.nu
+        nu, nm = self.nu, self.nmocap
         for k in range(n):
             d.ctrl[0:nu] = controls[k, 0:nu]
-            d.mocap_pos[0] = controls[k, nu:nu + 3]
-            d.mocap_quat[0] = controls[k, nu + 3:nu + 7]
+            d.mocap_pos[:] = controls[k, nu:nu + 3 * nm].reshape(nm, 3)
+            d.mocap_quat[:] = controls[k, nu + 3 * nm:nu + 7 * nm].reshape(nm, 4)
             sim.apply_penalty()
             mujoco.mj_step(m, d)
             qpos[k], qvel[k] = d.qpos, d.qvel

@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import SimulationError, TrajectoryError
-from ..rotations import matrix_to_quat
+from ..rotations import matrix_to_quat, quat_to_matrix
 from ..steps import run_to_end
 from .dynamics import LIMIT_OVERSHOOT_RAD, MAX_SUBSTEPS, ForearmDrive, check_warnings, row_overshoots
 
@@ -63,6 +63,8 @@ class SimState:
     # The muscles' controls at ``time`` ((46,), see .muscles.activation) where the hand is
     # simulated with its muscles; None: none (no tension).
     activation: np.ndarray = None
+    # The colliders' poses at ``time`` ((C, 7): position, quaternion), where the hand has any.
+    colliders: np.ndarray = None
 
 
 @lru_cache(maxsize=64)
@@ -171,7 +173,7 @@ def _segments(state, points):
 class HandSimulator:
     """Advances a tuned hand's driven simulation frame by frame; holds MuJoCo models only."""
 
-    def __init__(self, hand, guess=None, muscles=False):
+    def __init__(self, hand, guess=None, muscles=False, colliders=()):
         """``guess(inclination, rotation)``: a relaxed pose near the static equilibrium (a
         :class:`KinematicModel`'s lookup) that a (re)start solves it from, where the hand has
         one rest pose per orientation (the physiological model): a few Newton steps instead of
@@ -179,9 +181,11 @@ class HandSimulator:
         model always starts from its set points (its branch depends on where it starts).
         ``muscles``: simulate the hand with its active muscles (:mod:`.muscles`); the points
         advanced through then carry each its muscles' activation, whose set points start from
-        ``guess``'s relaxed poses (needed then, whatever the passive model)."""
+        ``guess``'s relaxed poses (needed then, whatever the passive model).  ``colliders``:
+        :class:`..contact.Collider` s the hand rests on; the points carry their poses."""
         self.hand = hand
         self.muscles = bool(muscles)
+        self.colliders = tuple(colliders)
         if self.muscles and guess is None:
             raise ValueError("A hand simulated with its muscles needs its relaxed poses (guess).")
         self.relaxed = guess  # the muscles' set points start from the relaxed pose
@@ -194,13 +198,14 @@ class HandSimulator:
         if substeps not in self._drives:
             # A finer drive is the same model and data at a shorter step.
             self._drives[substeps] = ForearmDrive(self.hand, substeps, shared=None if substeps == 1 else self._drive(1),
-                                                  muscles=self.muscles)
+                                                  muscles=self.muscles, colliders=self.colliders)
         return self._drives[substeps]
 
-    def start(self, time, position, rotation, q=None, tension=None):
+    def start(self, time, position, rotation, q=None, tension=None, colliders=None):
         """The state at rest in the static equilibrium of this forearm pose (or at ``q``): where a
         bake starting at this frame starts.  ``tension``: (per-DOF tensions (23,), keyed pose
-        (23,)) of a hand simulated with its muscles: the equilibrium is then theirs too."""
+        (23,)) of a hand simulated with its muscles: the equilibrium is then theirs too;
+        ``colliders``: (positions (C, 3), rotations (C, 3, 3)) of its colliders there."""
         from ..forearm import gravity_vector, orientation
         from .muscles import activation, tensed_poses
         from .statics import equilibrium
@@ -219,12 +224,45 @@ class HandSimulator:
             q = equilibrium(self.hand.tree, G, *args, q0=q0, **kwargs)[0][0]
             if act is not None and np.any(act[:len(q)] > 0.0):
                 q = tensed_poses(self.hand, G[None], tension[0][None], tension[1][None], q[None])[0]
-        drive.place(position, rotation, np.zeros(3), np.zeros(3), q)
+        poses = None
+        if self.colliders:
+            if colliders is None:
+                raise ValueError("A hand simulated with colliders needs their poses where it starts.")
+            positions, rotations = colliders
+            poses = np.concatenate([np.asarray(positions, dtype=float).reshape(-1, 3),
+                                    matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))], axis=1)
+        drive.place(position, rotation, np.zeros(3), np.zeros(3), q, poses)
+        settled = bool(self.colliders) and self._settle_in(drive, position, rotation, poses, act)
         qpos, qvel = drive.state()
-        state = SimState(float(time), np.array(q, dtype=float), qpos, qvel, position, matrix_to_quat(rotation),
-                          np.zeros(3), np.zeros(4), None, True, activation=act)
-        self._last = state
+        q = qpos[drive.sim.qadr].copy()
+        state = SimState(float(time), q, qpos, qvel, position, matrix_to_quat(rotation),
+                          np.zeros(3), np.zeros(4), None, True, activation=act, colliders=poses)
+        # After a settle the data's warm start is the settle's, not this state's: restored first.
+        self._last = None if settled else state
         return state
+
+    def _settle_in(self, drive, position, rotation, poses, act):
+        """Where the hand at rest is inside a collider, bring the colliders in from where they clear
+        it, over SETTLE_IN_S with the forearm held, the hand simulated meanwhile: it comes to rest
+        on them as a hand set down does, never pushed out through a thin collider's far side.
+        The data holds the settled state afterwards; returns whether it settled the hand."""
+        m, d = drive.sim.model, drive.sim.data
+        away = _clear_poses(m, d, position, poses)
+        if away is None:
+            return False
+        n = max(1, int(round(SETTLE_IN_S / drive.dt)))
+        quat = matrix_to_quat(rotation)
+        zeros = np.zeros((n + 1, 3))
+        controls = drive.controls(np.repeat(np.asarray(position, float)[None], n + 1, 0), zeros, zeros,
+                                  np.repeat(np.asarray(rotation, float)[None], n + 1, 0), zeros, zeros,
+                                  np.repeat(quat[None], n + 1, 0))
+        controls = drive.with_inputs(controls, act, act, away, poses)
+        drive.restore(d.qpos.copy(), d.qvel.copy())
+        drive.run_states(controls)
+        check_warnings(d)
+        if not np.all(np.isfinite(d.qpos)):
+            raise SimulationError("The hand could not be set down on its colliders (non-finite joint angles).")
+        return True
 
     def advance(self, state, time, position, rotation):
         """The state at ``time`` (after ``state.time``), the forearm at this pose then."""
@@ -247,6 +285,7 @@ class HandSimulator:
         one, returns the states (a bake shows its progress and can stop between frames)."""
         acts = self._activations(state, points)
         damping = self._damping(acts)
+        poses = self._collider_poses(state, points)
         segments = _segments(state, [p[:3] for p in points])  # (t0, t1, p0, p1, q0, q1, d0, d1) of each
         drive = self._drive(1)
         steps = [max(1, int(math.ceil((b - a) / drive.dt - 1e-9))) for a, b, *_ in segments]
@@ -259,9 +298,8 @@ class HandSimulator:
                 np.array([np.concatenate([g[2], g[4]]) for g in seg]), np.array([np.concatenate([g[3], g[5]]) for g in seg]),
                 np.array([g[6] for g in seg]), np.array([g[7] for g in seg]))
             batch = drive.controls_many(*targets)
-            if self.muscles:
-                batch = drive.with_activation_many(batch, np.array([acts[k] for k in ks]),
-                                                   np.array([acts[k + 1] for k in ks]))
+            if self.muscles or self.colliders:
+                batch = drive.with_inputs_many(batch, *_stacked(acts, ks), *_stacked(poses, ks))
             for j, k in enumerate(ks):
                 controls[k] = batch[j]
 
@@ -292,11 +330,12 @@ class HandSimulator:
                     n = max(1, int(math.ceil((t1 - t0) / finer.dt - 1e-9)))
                     targets = _segment_targets(n, np.array([t1 - t0]), np.concatenate([p0, c0])[None],
                                                np.concatenate([p1, c1])[None], d0[None], d1[None])
-                    fine = finer.with_activation(finer.controls_many(*targets)[0], acts[k + m], acts[k + m + 1])
+                    fine = finer.with_inputs(finer.controls_many(*targets)[0], acts[k + m], acts[k + m + 1],
+                                             poses[k + m], poses[k + m + 1])
                     (qpos, qvel, q_end, over, warm), = self._simulate(finer, state, [fine], (t1 - t0) / n,
                                                                       damping[k + m])
                 state = SimState(t1, q_end, qpos, qvel, p1, c1, d1[:3], d1[3:], (t0, p0, c0), False, warm,
-                                 activation=acts[k + m + 1])
+                                 activation=acts[k + m + 1], colliders=poses[k + m + 1])
                 out.append(state)
                 if substeps > 1:
                     self._last = state
@@ -341,6 +380,30 @@ class HandSimulator:
             out[:, c] = np.interp(times, times[known], rows[:, c])
         return list(out)
 
+    def _collider_poses(self, state, points):
+        """The colliders' poses ((C, 7): position, unit quaternion hemisphere-continuous from the
+        one before) at ``state`` and at each of ``points`` (None each without colliders): a
+        point's fifth item, (positions (C, 3), rotations (C, 3, 3)); a point without one (a
+        sub-frame reading) takes them interpolated in time between its neighbours."""
+        if not self.colliders:
+            return [None] * (len(points) + 1)
+        C = len(self.colliders)
+        times = np.array([state.time] + [float(p[0]) for p in points])
+        known = [0] + [k + 1 for k, p in enumerate(points) if len(p) > 4 and p[4] is not None]
+        rows = np.empty((len(known), C, 7))
+        rows[0] = state.colliders
+        for j, k in enumerate(known[1:], start=1):
+            positions, rotations = points[k - 1][4]
+            rows[j, :, :3] = positions
+            rows[j, :, 3:] = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(C, 3, 3))
+        flips = np.where(np.einsum("kci,kci->kc", rows[1:, :, 3:], rows[:-1, :, 3:]) < 0, -1.0, 1.0)
+        rows[1:, :, 3:] *= np.cumprod(flips, axis=0)[..., None]
+        out = np.empty((len(points) + 1, C, 7))
+        for c in range(C):
+            for i in range(7):
+                out[:, c, i] = np.interp(times, times[known], rows[:, c, i])
+        return list(out)
+
     def _damping(self, acts):
         """Per segment between the activations ``acts``, the joints' damping (23,): the passive
         joint's and the muscles' at the segment's mean tension, rounded to DAMPING_LEVELS steps
@@ -382,6 +445,52 @@ class HandSimulator:
                for e, o in zip(ends.tolist(), overs)]
         out[-1] = (*out[-1][:4], drive.sim.data.qacc_warmstart.copy())
         return out
+
+
+# A hand that starts inside a collider is set down on it over this long (the colliders brought in
+# from clear), the forearm held: long enough for a finger pushed up to settle.
+SETTLE_IN_S = 0.5
+
+
+def _clear_poses(m, d, wrist, poses):
+    """(C, 7) the colliders' poses moved away from the hand until none touches it (a plane along
+    its normal, the others from the wrist through their centre), where the hand at rest (the
+    data's state) is inside one; else None."""
+    import mujoco
+
+    def touching(pose_rows):
+        d.mocap_pos[1:] = pose_rows[:, :3]
+        d.mocap_quat[1:] = pose_rows[:, 3:]
+        mujoco.mj_forward(m, d)
+        return min((float(c.dist) for c in d.contact[:d.ncon]), default=1.0) < 0.0
+
+    if not touching(poses):
+        return None
+    away = poses.copy()
+    directions = []
+    for c in range(len(poses)):
+        geom = m.geom(f"collider_{c}")
+        if int(geom.type[0]) == int(mujoco.mjtGeom.mjGEOM_PLANE):
+            directions.append(-quat_to_matrix(poses[c, 3:])[:, 2])
+        else:
+            u = poses[c, :3] - np.asarray(wrist, float)
+            directions.append(u / max(float(np.linalg.norm(u)), 1e-9))
+    shift = 0.01
+    for _ in range(12):
+        away[:, :3] = poses[:, :3] + shift * np.array(directions)
+        if not touching(away):
+            break
+        shift *= 2.0
+    d.mocap_pos[1:], d.mocap_quat[1:] = away[:, :3], away[:, 3:]
+    mujoco.mj_forward(m, d)
+    return away
+
+
+def _stacked(rows, ks):
+    """(rows at the starts, rows at the ends) of the segments ``ks``, stacked, or (None, None)."""
+    if rows[0] is None:
+        return None, None
+    return np.array([rows[k] for k in ks]), np.array([rows[k + 1] for k in ks])
 
 
 def _checked(position, rotation):

@@ -51,22 +51,26 @@ def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, betwe
     between = between or {}
     if track.tension is not None and not sim.muscles:
         raise ValueError("A track with tension needs a HandSimulator with muscles.")
+    if len(track.colliders) != len(sim.colliders):
+        raise ValueError("A track's colliders must be its HandSimulator's.")
     frames = list(plan.frames)
     n = len(frames)
     out: list = []
     k = 0
     if state is None:
         if preroll > 0:
-            state = sim.start(track.times[0] - preroll, *track.pose(0), tension=track.tensed(0))
-            state = sim.advance_points(state, [(track.times[0], *track.pose(0), track.tensed(0))])[-1]
+            state = sim.start(track.times[0] - preroll, *track.pose(0), tension=track.tensed(0),
+                              colliders=track.colliders_at(0))
+            state = sim.advance_points(state, [(track.times[0], *track.pose(0), track.tensed(0),
+                                                track.colliders_at(0))])[-1]
         else:
-            state = sim.start(track.times[0], *track.pose(0), tension=track.tensed(0))
+            state = sim.start(track.times[0], *track.pose(0), tension=track.tensed(0), colliders=track.colliders_at(0))
         out.append(state)
         k = 1
     cut_index = sorted(frames.index(f) for f in plan.cuts)
     while k < n:
         if frames[k] in plan.cuts:
-            state = sim.start(track.times[k], *track.pose(k), tension=track.tensed(k))
+            state = sim.start(track.times[k], *track.pose(k), tension=track.tensed(k), colliders=track.colliders_at(k))
             out.append(state)
             k += 1
             continue
@@ -74,7 +78,7 @@ def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, betwe
         points, ends = [], []
         for j in range(k, stop):
             points += between.get(frames[j], ())
-            points.append((track.times[j], *track.pose(j), track.tensed(j)))
+            points.append((track.times[j], *track.pose(j), track.tensed(j), track.colliders_at(j)))
             ends.append(len(points) - 1)
         run = sim.advance_points_steps(state, points)
         frame_of = {e: k + i for i, e in enumerate(ends)}
@@ -106,7 +110,7 @@ def simulate_track_steps(hand, track: Track, between: Optional[dict] = None, *, 
     when not given; its sub-frames then go unread); ``guess`` as :class:`HandSimulator`'s."""
     if plan is None:
         plan = plan_frames(track.frames, track.positions, track.rotations, fps=fps)
-    sim = HandSimulator(hand, guess, muscles=track.tension is not None)
+    sim = HandSimulator(hand, guess, muscles=track.tension is not None, colliders=[c.collider for c in track.colliders])
     states = yield from simulate_plan_steps(sim, plan, track, between, preroll=preroll)
     return np.array([s.q for s in states]).reshape(len(track), len(hand.ranges))
 

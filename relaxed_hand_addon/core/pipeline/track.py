@@ -24,7 +24,8 @@ class Track:
     ``positions`` (N, 3) the wrist joint centre in world space, metres; ``rotations`` (N, 3, 3)
     the forearm frame in world space (columns: distal, lateral = dorsal x distal, dorsal; Z up).
     ``tension`` (N, 23) per-DOF tensions 0..1 and ``keys`` (N, 23) the keyed pose they hold
-    (:mod:`..physics.muscles`), or None: the relaxed hand.
+    (:mod:`..physics.muscles`), or None: the relaxed hand.  ``colliders``: the
+    :class:`..contact.ColliderTrack` s of what the hand may rest on, their poses at these frames.
     """
 
     frames: np.ndarray
@@ -33,6 +34,7 @@ class Track:
     rotations: np.ndarray
     tension: np.ndarray = None
     keys: np.ndarray = None
+    colliders: tuple = ()
 
     def __post_init__(self):
         n = len(self.frames)
@@ -50,6 +52,9 @@ class Track:
                 raise TrajectoryError("A track needs one tension and keyed pose per frame.")
             object.__setattr__(self, "tension", t)
             object.__setattr__(self, "keys", k)
+        object.__setattr__(self, "colliders", tuple(self.colliders))
+        if any(len(c.positions) != n for c in self.colliders):
+            raise TrajectoryError("A track needs each collider's pose at every frame.")
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -61,6 +66,12 @@ class Track:
     def tensed(self, k: int):
         """(per-DOF tensions (23,), keyed pose (23,)) at the track's k-th frame, or None."""
         return None if self.tension is None else (self.tension[k], self.keys[k])
+
+    def colliders_at(self, k: int):
+        """(positions (C, 3), rotations (C, 3, 3)) of the colliders at the k-th frame, or None."""
+        if not self.colliders:
+            return None
+        return (np.array([c.positions[k] for c in self.colliders]), np.array([c.rotations[k] for c in self.colliders]))
 
     def finite(self) -> bool:
         """Whether every pose is finite."""

@@ -89,9 +89,10 @@ class TunedHand:
         return (self.set_points, self.stiffness, self.ranges, self.limit_mode, self.limit_stiffness), \
             {"springs": self.springs}
 
-    def mjcf(self, forearm="fixed", muscles=False):
+    def mjcf(self, forearm="fixed", muscles=False, colliders=()):
         """MJCF text of this hand (``forearm`` 'fixed' or 'free'; ``muscles``: with the active
-        muscles of :mod:`..physics.muscles`, for a free forearm)."""
+        muscles of :mod:`..physics.muscles`, ``colliders``: with these :class:`..contact.Collider`
+        s as mocap bodies, both for a free forearm)."""
         held = None
         if muscles:
             from ..physics.muscles import hold_muscles
@@ -99,7 +100,7 @@ class TunedHand:
             held = hold_muscles(self).stiffness
         return mjcf.build_mjcf(
             self.geometry, self.set_points, self.stiffness, self.damping, self.limit_mode, forearm, self.ranges,
-            springs=self.springs, muscles=held,
+            springs=self.springs, muscles=held, colliders=colliders,
         )
 
     def compiled(self, forearm="fixed", muscles=False):
