@@ -281,7 +281,8 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
     Hands without a usable model are built first (:func:`build`; ``result.built`` says which).
     ``mode``: "kinematic" or "dynamic"; ``frames``: (first, last), inclusive, default the scene's
     range; ``preroll``: dynamic only, frames (24, "24f") or seconds ("1.0s") holding the first
-    pose.  ``progress(fraction)`` is called as the work goes; ``model_cache`` as for :func:`build`.
+    pose.  A dynamic bake rests the hands on the armature's colliders (:func:`set_colliders`).
+    ``progress(fraction)`` is called as the work goes; ``model_cache`` as for :func:`build`.
     """
     import bpy
 
@@ -318,6 +319,17 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
     result.keys_written = report["keys_written"]
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def set_colliders(armature: Armature, objects: Sequence) -> list:
+    """Make ``objects`` (objects or names; meshes or empties) what the armature's hands rest on
+    (stored in the file with the hands; an empty list removes them); returns their names.  Each
+    collides as its *Shape* says (Auto: a mesh's convex hull, a flat mesh as a thin box, an
+    empty's display shape).  Dynamic bakes rest the hands on them; the kinematic mode and the
+    live preview do not see them yet."""
+    from .blender.common import colliders
+
+    return colliders.set_colliders(armature_object(armature), list(objects))
 
 
 def failures(failed: dict) -> str:
@@ -376,4 +388,4 @@ def live(armature: Armature, hands: Hands = "both", on: bool = True, *, mode: Op
     return switched
 
 
-__all__ = ["Result", "bake", "build", "detect", "live", "parse_duration", "parse_sides", "restore"]
+__all__ = ["Result", "bake", "build", "detect", "live", "parse_duration", "parse_sides", "restore", "set_colliders"]

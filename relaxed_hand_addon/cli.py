@@ -76,6 +76,8 @@ def build_parser():
                   "(default: each hand's own setting, and stored models as they are)")
     _bake_options(bake)
     bake.add_argument("--frames", help="A:B, inclusive (default: the scene's range)")
+    bake.add_argument("--colliders", metavar="NAME,NAME",
+                      help="dynamic only: the objects the hands rest on (stored in OUT); default: the armature's own list")
     bake.set_defaults(run=run_bake)
     many = sub.add_parser("bake-many", help="bake many shots in parallel worker processes")
     many.add_argument("shots", nargs="*", metavar="SHOT.blend")
@@ -257,11 +259,15 @@ def run_bake(args, log=print):
     if args.preroll is not None and args.mode == "kinematic":
         raise CliError("--preroll applies to dynamic bakes only: drop it, or add --mode dynamic")
     preroll = _parse_preroll(args.preroll)
+    if args.colliders is not None and args.mode == "kinematic":
+        raise CliError("--colliders applies to dynamic bakes only: drop it, or add --mode dynamic")
     _check_output(args)
     _open(args.input)
     report = {**_report_head(args), "bakes": []}
     with Progress(f"baking {os.path.basename(args.input)}") as progress:
         def bake_one(obj, share):
+            if args.colliders is not None:
+                api.set_colliders(obj, [n.strip() for n in args.colliders.split(",") if n.strip()])
             result = api.bake(obj, sides, args.mode, frames=frames, preroll=preroll, passive=args.passive, keep_going=True,
                               progress=share, model_cache=args.model_cache)
             _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])
@@ -424,7 +430,7 @@ def run_info(args, log=print):
 
     from .blender.common import armature
     from .blender.build import building
-    from .blender.common import built_hands, tension
+    from .blender.common import built_hands, colliders, tension
 
     _open(args.input)
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -445,6 +451,9 @@ def run_info(args, log=print):
                 log(f"    {digit}: {', '.join(chain)}")
             if m.skipped:
                 log(f"    skipped: {', '.join(m.skipped)}")
+        rests_on = colliders.describe(obj)
+        if rests_on:
+            log(f"  colliders (dynamic bakes): {', '.join(rests_on)}")
         for index, hand in enumerate(obj.relaxed_hand.hands):
             if hand.model_id:
                 try:

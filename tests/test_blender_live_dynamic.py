@@ -244,20 +244,20 @@ def test_panel_draws_with_property_split_and_every_property_has_a_tooltip(built_
 
     Context.scene = scene
     for cls in (panel.VIEW3D_PT_relaxed_hand, panel.VIEW3D_PT_relaxed_hand_live, panel.VIEW3D_PT_relaxed_hand_rest,
-                panel.VIEW3D_PT_relaxed_hand_bones, panel.VIEW3D_PT_relaxed_hand_bake):
+                panel.VIEW3D_PT_relaxed_hand_bones, panel.VIEW3D_PT_relaxed_hand_bake, panel.VIEW3D_PT_relaxed_hand_contact):
         log = []
         fake = type("P", (), {"layout": Layout(log)})()
         assert cls.poll(Context) if hasattr(cls, "poll") else True
         cls.draw(fake, Context)
         props = [entry for entry in log if entry[0] == "prop"]
-        if props and cls is not panel.VIEW3D_PT_relaxed_hand_bake:
+        if props and cls not in (panel.VIEW3D_PT_relaxed_hand_bake, panel.VIEW3D_PT_relaxed_hand_contact):
             assert all(entry[3] for entry in props if entry[1][1] not in ("enabled",)), cls.__name__
         if cls is panel.VIEW3D_PT_relaxed_hand_live:
             labels = [entry[2].get("text", "") for entry in log if entry[0] == "label"]
             last = max(simulation_cache.existing(obj, hand).states)  # frame 2 and the frames read ahead from it
             assert last > 2 and any(t.startswith(f"Cached frames 1-{last}") for t in labels), labels
             assert ("operator", ("relaxed_hand.clear_cache",)) in [(e[0], e[1]) for e in log]
-    for cls in (properties.RelaxedHandHand, properties.RelaxedHandSettings):
+    for cls in (properties.RelaxedHandHand, properties.RelaxedHandCollider, properties.RelaxedHandSettings):
         for prop in cls.bl_rna.properties:
             if prop.identifier in ("rna_type", "name") or prop.is_hidden:
                 continue

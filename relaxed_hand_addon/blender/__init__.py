@@ -27,10 +27,12 @@ def _registered():
     from . import panel, properties
     from .bake import operators as bake_ops
     from .build import operators as build_ops
+    from .contact import operators as contact_ops
     from .live import handlers as live
     from .live import operators as live_ops
 
-    classes = (*properties.CLASSES, *build_ops.CLASSES, *live_ops.CLASSES, *bake_ops.CLASSES, *panel.CLASSES)
+    classes = (*properties.CLASSES, *build_ops.CLASSES, *live_ops.CLASSES, *bake_ops.CLASSES, *contact_ops.CLASSES,
+               *panel.CLASSES)
     return classes, live.handlers()
 
 

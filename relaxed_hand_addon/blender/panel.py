@@ -192,5 +192,27 @@ class VIEW3D_PT_relaxed_hand_bake(_Panel, bpy.types.Panel):
                 layout.label(text=f"{h.side.title()} hand: a dynamic bake writes the live cache", icon="CHECKMARK")
 
 
+class VIEW3D_PT_relaxed_hand_contact(_Panel, bpy.types.Panel):
+    bl_parent_id = "VIEW3D_PT_relaxed_hand"
+    bl_label = "Contact"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _armature(context)
+        return obj is not None and len(obj.relaxed_hand.hands) > 0
+
+    def draw(self, context):
+        layout = self.layout
+        obj = _armature(context)
+        layout.label(text="What the hands rest on: dynamic bakes", icon="INFO")
+        for i, entry in enumerate(obj.relaxed_hand.colliders):
+            row = layout.row(align=True)
+            row.prop(entry, "object", text="")
+            row.prop(entry, "shape", text="")
+            row.operator("relaxed_hand.remove_collider", text="", icon="X").index = i
+        layout.operator("relaxed_hand.add_collider", icon="ADD")
+
+
 CLASSES = (RELAXEDHAND_UL_hands, VIEW3D_PT_relaxed_hand, VIEW3D_PT_relaxed_hand_live, VIEW3D_PT_relaxed_hand_rest,
-           VIEW3D_PT_relaxed_hand_bones, VIEW3D_PT_relaxed_hand_bake)
+           VIEW3D_PT_relaxed_hand_bones, VIEW3D_PT_relaxed_hand_bake, VIEW3D_PT_relaxed_hand_contact)

@@ -162,12 +162,33 @@ for _field in MAPPING_FIELDS:
         description=f"The bone mapped as the {_field.replace('_', ' ')} (filled by Detect Hands; edit with Manual mapping)")
 
 
+COLLIDER_SHAPES = (
+    ("AUTO", "Auto", "A mesh: its convex hull (a flat one: a thin box); an empty: its display shape"),
+    ("PLANE", "Plane", "The object's XY plane through its origin, free space on its +Z side (an endless floor)"),
+    ("BOX", "Box", "The object's bounding box"),
+    ("SPHERE", "Sphere", "The sphere about its bounding box's centre that holds it"),
+    ("CAPSULE", "Capsule", "A capsule along the bounding box's longest side (a thigh, an arm, an armrest)"),
+    ("HULL", "Convex hull", "The convex hull of the mesh (a concave object: several objects, one per convex part)"),
+)
+
+
+class RelaxedHandCollider(bpy.types.PropertyGroup):
+    """A scene object the armature's hands rest on (the dynamic mode)."""
+
+    object: PointerProperty(type=bpy.types.Object, name="Object",
+                            description="The object the hands rest on; it follows its animation")
+    shape: EnumProperty(name="Shape", description="The primitive the object collides as", items=COLLIDER_SHAPES,
+                        default="AUTO")
+
+
 class RelaxedHandSettings(bpy.types.PropertyGroup):
     hands: CollectionProperty(type=RelaxedHandHand, name="Hands", description="The armature's hands")
     active: IntProperty(default=0, name="Active hand", description="The hand the panel shows")
+    colliders: CollectionProperty(type=RelaxedHandCollider, name="Colliders",
+                                  description="What the armature's hands rest on (a table, a chair, the body)")
 
 
-CLASSES = (RelaxedHandHand, RelaxedHandSettings)
+CLASSES = (RelaxedHandHand, RelaxedHandCollider, RelaxedHandSettings)
 
 
 DOF_LABELS = tuple(n.replace("_", " ") for n in DOF_NAMES)

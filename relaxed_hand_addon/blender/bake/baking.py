@@ -15,7 +15,7 @@ import numpy as np
 from mathutils import Quaternion
 
 from ..common import pose_writing
-from ..common import scene_reading, tension
+from ..common import colliders, scene_reading, tension
 from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
 from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
@@ -44,8 +44,8 @@ def _from_live_cache(obj, hand, track, start, end, preroll, cut_frames):
     showed, without simulating again.  The cache is reached through the session registry, so
     the bake needs nothing of the live mode but that one method."""
     cache = SESSION.simulations.get(hand_key(obj, hand.side))
-    if cache is None or preroll > 0 or cut_frames:
-        return None
+    if cache is None or preroll > 0 or cut_frames or track.colliders:
+        return None  # (the live preview does not rest the hands on colliders)
     key = track.key_track
     return cache.keyed_angles(hand.model_id, start, end, key.frames, key.positions, key.rotations,
                               muscles=key.tension is not None)
@@ -64,6 +64,31 @@ def _read_tension(obj, tracks, states):
         if reader.active(hand):
             track.tension, track.keys = reader.read(hand, track.key_frames)
     return keyed
+
+
+def _contact_figures(hand, track, q, touching_m=0.002):
+    """{"frames_in_contact": n, "deepest_mm": d}: the frames where a bone axis comes within
+    ``touching_m`` of a collider beyond its capsule's radius (the skin touches), and how far the
+    deepest axis went inside one (a hull measured by its bounding planes)."""
+    from ...core.contact.colliders import signed_distance
+    from ...core.contact.measure import bone_axis_points
+
+    points = bone_axis_points(hand, q, track.positions, track.rotations)
+    reach = max(g[2] for g in _capsules(hand)) + touching_m
+    near = np.zeros(len(q), dtype=bool)
+    deepest = 0.0
+    for c in track.colliders:
+        for k in range(len(q)):
+            d = signed_distance(c.collider, c.positions[k], c.rotations[k], points[k])
+            near[k] |= bool(np.min(d) < reach)
+            deepest = max(deepest, -float(np.min(d)))
+    return {"frames_in_contact": int(near.sum()), "deepest_mm": round(deepest * 1e3, 3)}
+
+
+def _capsules(hand):
+    from ...core.hand.mjcf import body_layout
+
+    return [b.geom for b in body_layout(hand.geometry) if b.geom is not None and b.geom[0] == "capsule"]
 
 
 def plan_track(track, fps):
@@ -137,6 +162,9 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
         tensed = _read_tension(obj, tracks, states)
         dynamic = mode == "dynamic"
+        contact = colliders.collider_tracks(scene, obj, range(start, end + 1)) if dynamic else []
+        for track in tracks:
+            track.colliders = tuple(contact)
         plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if dynamic else {}
@@ -164,11 +192,14 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             lambda done: 0.7 + 0.2 * done)
         solved = {**dict(zip(todo, solved)), **cached}
         per_hand = []
+        touched = {}
         for i, (track, (hand, km, rig_hand, poser)) in enumerate(zip(tracks, states)):
             q = solved[i]
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, poser, track, q))
+            if contact:
+                touched[hand.side] = _contact_figures(km.hand, track.key_track, q)
         yield 0.9
         t_sim = time.perf_counter() - t_sim
         t_write = time.perf_counter()
@@ -195,6 +226,10 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         # the hands whose tension is animated (held, released), and those under any tension
         "tension_keyed": tensed,
         "tensed": [t.side for t in tracks if t.tension is not None],
+        # the colliders the hands rest on ("Table (box)"), and per hand the frames in contact and
+        # the deepest a bone axis went inside one (mm); kinematic bakes do not see colliders yet
+        "colliders": colliders.describe(obj) if dynamic else [],
+        "contact": touched,
         # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
         "scene_reading": tracks[0].reading if tracks else "",
     }

@@ -288,6 +288,7 @@ class SceneTrack:
     direct: object = None  # the checked direct reader (DirectPose) when "direct"
     tension: np.ndarray = None  # (K,23) per-DOF tensions at the whole frames, or None (relaxed)
     keys: np.ndarray = None  # (K,23) the keyed pose they hold
+    colliders: tuple = ()  # core ColliderTracks at the whole frames (dynamic bakes)
 
     @functools.cached_property
     def key_track(self):
@@ -295,7 +296,7 @@ class SceneTrack:
         bake's planning, the live cache's check and the solve all read it)."""
         at = whole_frames(self.frames)
         return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at], self.tension,
-                         self.keys)
+                         self.keys, self.colliders)
 
 
 def read_subframes(scene, obj, states, wanted, start, direct=None):

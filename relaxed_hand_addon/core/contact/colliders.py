@@ -98,8 +98,8 @@ class ColliderTrack:
 
 
 def signed_distance(collider: Collider, position: np.ndarray, rotation: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Signed distances (P,) of world ``points`` (P, 3) from a primitive collider at a pose
-    (negative inside; a hull's are MuJoCo's to measure)."""
+    """Signed distances (P,) of world ``points`` (P, 3) from a collider at a pose (negative
+    inside): exact for the primitives, a hull's by its bounding planes (:func:`hull_planes`)."""
     local = (np.asarray(points, dtype=float) - position) @ np.asarray(rotation, dtype=float)
     kind, size = collider.kind, collider.size
     if kind == "plane":
@@ -114,7 +114,35 @@ def signed_distance(collider: Collider, position: np.ndarray, rotation: np.ndarr
     if kind == "box":
         d = np.abs(local) - np.array(size)
         return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(np.max(d, axis=1), 0.0)
-    raise GeometryError(f"The signed distance of the collider {collider.name!r} ({kind}) is MuJoCo's to measure.")
+    planes = collider.__dict__.get("_planes")
+    if planes is None:
+        planes = hull_planes(collider.points)
+        object.__setattr__(collider, "_planes", planes)
+    return np.max(local @ planes[:, :3].T - planes[:, 3], axis=1)
 
 
-__all__ = ["Collider", "ColliderTrack", "FRICTION", "KINDS", "signed_distance"]
+def _directions(n_spiral=48):
+    """Unit directions: the 26 of a cube's faces, edges and corners, and ``n_spiral`` spread evenly."""
+    grid = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
+                    dtype=float)
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    k = np.arange(n_spiral)
+    z = 1.0 - 2.0 * (k + 0.5) / n_spiral
+    spiral = np.stack([np.sqrt(1 - z * z) * np.cos(golden * k), np.sqrt(1 - z * z) * np.sin(golden * k), z], axis=1)
+    d = np.concatenate([grid, spiral])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+HULL_DIRECTIONS = _directions()
+
+
+def hull_planes(points: np.ndarray) -> np.ndarray:
+    """(F, 4) outward planes (unit normal, offset: n . x <= offset inside) bounding the convex
+    hull of ``points`` (V, 3): its supporting plane along each of HULL_DIRECTIONS.  Exact on a
+    box's faces; around a curved or slanted hull it bounds it from outside, within a few percent
+    of its size at its corners: a point it puts outside is outside the hull."""
+    v = np.asarray(points, dtype=float).reshape(-1, 3)
+    return np.concatenate([HULL_DIRECTIONS, np.max(v @ HULL_DIRECTIONS.T, axis=0)[:, None]], axis=1)
+
+
+__all__ = ["Collider", "ColliderTrack", "FRICTION", "HULL_DIRECTIONS", "KINDS", "hull_planes", "signed_distance"]

@@ -1,0 +1,121 @@
+"""Contact in Blender: the objects an armature's hands rest on, in dynamic bakes; the scripting
+call, the command line, the report and info."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_helpers import activate, pose_forearm, reopen  # noqa: E402
+
+from relaxed_hand_addon import api, cli  # noqa: E402
+from relaxed_hand_addon.blender.common import built_hands  # noqa: E402
+from relaxed_hand_addon.blender.common.anim_compat import assign_action  # noqa: E402
+from relaxed_hand_addon.core.errors import RelaxedHandError  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+GAP = 0.03  # the wrist over the table top, m
+
+
+def right(obj):
+    return next(h for h in obj.relaxed_hand.hands if h.side == "right")
+
+
+def finger_points(obj, hand):
+    """(P, 3) world heads and tails of the hand's finger and thumb bones as evaluated now."""
+    rig_hand = built_hands.built_hand(obj, hand)[1]
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    names = [n for chain in rig_hand.mapping.digits.values() for n in chain]
+    return np.array([list(ev.matrix_world @ ev.pose.bones[n].head) for n in names]
+                    + [list(ev.matrix_world @ ev.pose.bones[n].tail) for n in names])
+
+
+def table_scene(built_file, heights):
+    """The right forearm palm down, its wrist at ``heights`` (per frame, m) over a table top (a
+    scaled cube, its own object) made the armature's collider; returns (obj, table top height)."""
+    obj = reopen(built_file)
+    scene = bpy.context.scene
+    hand = right(obj)
+    rig_hand = built_hands.built_hand(obj, hand)[1]
+    assign_action(obj, bpy.data.actions.new("onto the table"))
+    scene.frame_start, scene.frame_end = 1, len(heights)
+    scene.frame_set(1)
+    pose_forearm(obj, rig_hand, 0.0, 0.0)
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    wrist = np.array(ev.matrix_world @ ev.pose.bones[rig_hand.mapping.hand].head)
+    top = wrist[2] - GAP
+    forearm = obj.pose.bones[rig_hand.mapping.forearm]
+    for f, h in enumerate(heights, start=1):
+        obj.location.z = h - GAP  # the whole rig lowered, the forearm's orientation kept
+        obj.keyframe_insert("location", index=2, frame=f)
+        forearm.keyframe_insert("rotation_quaternion", frame=f)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(wrist[0], wrist[1], top - 0.02))
+    table = bpy.context.object
+    table.name = "Table"
+    table.scale = (3.0, 3.0, 0.04)
+    activate(obj)
+    assert api.set_colliders(obj, ["Table"]) == ["Table"]
+    return obj, top
+
+
+def test_a_dynamic_bake_rests_the_hand_on_the_table(built_file):
+    heights = np.concatenate([np.linspace(0.30, GAP, 30), np.full(18, GAP)])  # lowered at 13 cm/s
+    obj, top = table_scene(built_file, heights)
+    scene = bpy.context.scene
+    hand = right(obj)
+    result = api.bake(obj, "right", "dynamic")
+    report = result.bake
+    assert report["colliders"] == ["Table (auto)"]
+    assert report["contact"]["right"]["deepest_mm"] == 0.0 and report["contact"]["right"]["frames_in_contact"] > 10
+    lowest = []
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        lowest.append(finger_points(obj, hand)[:, 2].min() - top)
+    assert min(lowest) >= -1e-4  # no bone through the top at any frame
+    assert lowest[0] > 0.05 and lowest[-1] < 0.03  # clear of it at first, resting on it at the end
+    api.restore(obj)
+    # Without the table the same bake goes through it; a kinematic bake does not see colliders yet.
+    for mode in ("kinematic",):
+        assert api.bake(obj, "right", mode).bake["colliders"] == []
+        scene.frame_set(len(heights))
+        assert finger_points(obj, hand)[:, 2].min() - top < -0.05
+        api.restore(obj)
+
+
+def test_set_colliders_refuses_cleanly(built_file):
+    obj = reopen(built_file)
+    with pytest.raises(RelaxedHandError, match="no object 'Nothing'"):
+        api.set_colliders(obj, ["Nothing"])
+    with pytest.raises(RelaxedHandError, match="its own collider"):
+        api.set_colliders(obj, [obj])
+    assert len(obj.relaxed_hand.colliders) == 0
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.1)
+    knee = bpy.context.object
+    knee.name = "Knee"
+    activate(obj)
+    assert api.set_colliders(obj, [knee, "Knee"]) == ["Knee"]
+    obj.relaxed_hand.colliders[0].shape = "SPHERE"
+    assert api.set_colliders(obj, ["Knee"]) == ["Knee"] and obj.relaxed_hand.colliders[0].shape == "SPHERE"
+    assert api.set_colliders(obj, []) == [] and len(obj.relaxed_hand.colliders) == 0
+
+
+def test_the_command_line_bakes_onto_colliders_and_info_lists_them(built_file, tmp_path, capsys):
+    heights = np.full(24, GAP)
+    obj, _ = table_scene(built_file, heights)
+    api.set_colliders(obj, [])
+    path = tmp_path / "table.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    out, report = tmp_path / "out.blend", tmp_path / "report.json"
+    assert cli.main(["bake", str(path), "--mode", "kinematic", "--colliders", "Table", "-o", str(out)]) == 2
+    assert "--colliders applies to dynamic bakes only" in capsys.readouterr().err
+    assert cli.main(["bake", str(path), "--mode", "dynamic", "--hands", "right", "--colliders", "Table", "-o", str(out),
+                     "--report", str(report)]) == 0
+    bake = json.loads(report.read_text())["bakes"][0]
+    assert bake["colliders"] == ["Table (auto)"] and bake["contact"]["right"]["deepest_mm"] == 0.0
+    capsys.readouterr()
+    assert cli.main(["info", str(out)]) == 0
+    assert "colliders (dynamic bakes): Table (auto)" in capsys.readouterr().out
