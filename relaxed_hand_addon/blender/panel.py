@@ -171,14 +171,19 @@ class VIEW3D_PT_relaxed_hand_bones(_HandSubPanel, bpy.types.Panel):
             col.prop_search(hand, f"bone_{field}", obj.data, "bones", text=field.replace("_", " ").title())
 
 
-class VIEW3D_PT_relaxed_hand_bake(_Panel, bpy.types.Panel):
+class _ArmatureSubPanel(_Panel):
+    """A sub-panel of an armature with hands (its settings are the armature's, not a hand's)."""
+
     bl_parent_id = "VIEW3D_PT_relaxed_hand"
-    bl_label = "Bake"
 
     @classmethod
     def poll(cls, context):
         obj = _armature(context)
         return obj is not None and len(obj.relaxed_hand.hands) > 0
+
+
+class VIEW3D_PT_relaxed_hand_bake(_ArmatureSubPanel, bpy.types.Panel):
+    bl_label = "Bake"
 
     def draw(self, context):
         layout = self.layout
@@ -192,15 +197,9 @@ class VIEW3D_PT_relaxed_hand_bake(_Panel, bpy.types.Panel):
                 layout.label(text=f"{h.side.title()} hand: a dynamic bake writes the live cache", icon="CHECKMARK")
 
 
-class VIEW3D_PT_relaxed_hand_contact(_Panel, bpy.types.Panel):
-    bl_parent_id = "VIEW3D_PT_relaxed_hand"
+class VIEW3D_PT_relaxed_hand_contact(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Contact"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context):
-        obj = _armature(context)
-        return obj is not None and len(obj.relaxed_hand.hands) > 0
 
     def draw(self, context):
         layout = self.layout
