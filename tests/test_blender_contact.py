@@ -119,3 +119,24 @@ def test_the_command_line_bakes_onto_colliders_and_info_lists_them(built_file, t
     capsys.readouterr()
     assert cli.main(["info", str(out)]) == 0
     assert "colliders (dynamic bakes): Table (auto)" in capsys.readouterr().out
+
+
+def test_a_moving_collider_is_followed(built_file):
+    """A table raised under a still hand (its own keys): read at every frame, it lifts the fingers."""
+    heights = np.full(36, 0.15)
+    obj, top = table_scene(built_file, heights)
+    table = bpy.data.objects["Table"]
+    scene = bpy.context.scene
+    start_z = table.location.z
+    for f, rise in ((1, 0.0), (24, 0.10), (36, 0.10)):
+        table.location.z = start_z + rise
+        table.keyframe_insert("location", index=2, frame=f)
+    activate(obj)
+    bake = api.bake(obj, "right", "dynamic").bake
+    assert bake["contact"]["right"]["deepest_mm"] == 0.0 and bake["contact"]["right"]["frames_in_contact"] > 5
+    hand = right(obj)
+    lowest = []
+    for f in (1, 36):
+        scene.frame_set(f)
+        lowest.append(finger_points(obj, hand)[:, 2].min() - (top + (0.10 if f == 36 else 0.0)))
+    assert lowest[0] > 0.0 and -1e-4 <= lowest[1] < 0.03  # clear first, then lifted onto the risen top
