@@ -29,7 +29,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIGURES = ("fresh_kinematic_bake_ms_per_frame", "dynamic_bake_ms_per_frame", "live_kinematic_ms_per_hand_per_frame",
            "live_dynamic_ms_per_hand_per_frame", "tension_fresh_kinematic_bake_ms_per_frame",
-           "tension_dynamic_bake_ms_per_frame", "tension_live_kinematic_ms_per_hand_per_frame")
+           "tension_dynamic_bake_ms_per_frame", "tension_live_kinematic_ms_per_hand_per_frame",
+           "contact_dynamic_bake_ms_per_frame")
 # Tension keyed on both hands over the shot (a gesture held, released, held again in part).
 TENSION_KEYS = ((1, 1.0), (60, 1.0), (72, 0.0), (120, 0.0), (132, 0.8), (200, 0.8), (212, 0.2))
 
@@ -137,7 +138,51 @@ def _figures(path, frames, playback_frames, repeats, dynamic_live=True):
         shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
         out[key] = shares[len(shares) // 2] / len(hands)
         out[key.replace("_ms_per_hand_per_frame", "_handler_off_ms_per_frame")] = statistics.median(offs)
+    if dynamic_live and hasattr(obj.relaxed_hand, "colliders"):  # a tree with contact: on a fresh file
+        scene, obj = scene_obj()
+        out["contact_dynamic_bake_ms_per_frame"] = _contact_bake(scene, obj, baking, frames, repeats)
     return out
+
+
+def _contact_bake(scene, obj, baking, frames, repeats):
+    """A dynamic bake of the right hand in contact on every frame (ms a frame): its forearm held
+    palm down, its wrist swaying 2-4 cm over a table that is its collider."""
+    import bpy
+    import numpy as np
+    from mathutils import Matrix
+
+    from relaxed_hand_addon import core
+    from relaxed_hand_addon.blender.common import built_hands
+
+    hand = next(h for h in obj.relaxed_hand.hands if h.side == "right")
+    rig_hand = built_hands.built_hand(obj, hand)[1]
+    obj.animation_data_create().action = bpy.data.actions.new("contact")
+    name = rig_hand.mapping.forearm
+    pb, rest = obj.pose.bones[name], obj.data.bones[name].matrix_local
+    world = np.array(obj.matrix_world.to_3x3().normalized())
+    R = world.T @ core.forearm_rotation(0.0, 0.0) @ rig_hand.forearm_frame.T
+    M = (Matrix([[float(R[i, j]) for j in range(3)] for i in range(3)]) @ rest.to_3x3().normalized()).to_4x4()
+    M.translation = pb.head.copy()
+    pb.matrix = M
+    bpy.context.view_layer.update()
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    wrist = np.array(ev.matrix_world @ ev.pose.bones[rig_hand.mapping.hand].head)
+    pb.keyframe_insert("rotation_quaternion", frame=1)
+    for f in range(1, frames + 1, 12):
+        obj.location.z = 0.01 * np.sin(f / 12.0)
+        obj.keyframe_insert("location", index=2, frame=f)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(wrist[0], wrist[1], wrist[2] - 0.03 - 0.02))
+    table = bpy.context.object
+    table.scale = (3.0, 3.0, 0.04)
+    bpy.context.view_layer.objects.active = obj
+    obj.relaxed_hand.colliders.add().object = table
+    times = []
+    for _ in range(repeats):
+        report = baking.bake(scene, obj, hands=[hand], mode="dynamic", frames=(1, frames))
+        baking.restore_original(obj)
+        assert report["contact"]["right"]["frames_in_contact"] == frames, report["contact"]
+        times.append(report["seconds"] / frames * 1e3)
+    return min(times)
 
 
 def _child(args):
