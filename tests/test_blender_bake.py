@@ -165,7 +165,9 @@ def test_bake_refuses_cleanly(built_file):
         bpy.app.handlers.frame_change_post.remove(other_script)
     assert obj.animation_data.action == action and keys_of(object_fcurves(obj)) == before
     # ... and so does cancelling a dynamic bake in the middle of its simulation (both hands at
-    # once, in threads of their own), which tells its progress every few frames.
+    # once, in threads of their own), which tells its progress every few frames (a long shot: a
+    # short one simulates within one of the progress reports' 50 ms, and shows none between).
+    bpy.context.scene.frame_end = 1200
     steps = baking.bake_steps(bpy.context.scene, obj, mode="dynamic")
     seen = [next(steps)]
     while seen[-1] <= 0.7:
