@@ -325,8 +325,8 @@ def set_colliders(armature: Armature, objects: Sequence) -> list:
     """Make ``objects`` (objects or names; meshes or empties) what the armature's hands rest on
     (stored in the file with the hands; an empty list removes them); returns their names.  Each
     collides as its *Shape* says (Auto: a mesh's convex hull, a flat mesh as a thin box, an
-    empty's display shape).  Dynamic bakes rest the hands on them; the kinematic mode and the
-    live preview do not see them yet."""
+    empty's display shape).  Dynamic bakes rest the hands on them, the live dynamic preview on
+    those that do not move; the kinematic mode does not see them yet."""
     from .blender.common import colliders
 
     return colliders.set_colliders(armature_object(armature), list(objects))

@@ -140,3 +140,35 @@ def test_a_moving_collider_is_followed(built_file):
         scene.frame_set(f)
         lowest.append(finger_points(obj, hand)[:, 2].min() - (top + (0.10 if f == 36 else 0.0)))
     assert lowest[0] > 0.0 and -1e-4 <= lowest[1] < 0.03  # clear first, then lifted onto the risen top
+
+
+def test_the_live_dynamic_preview_rests_on_a_static_collider_as_the_bake_does(built_file):
+    heights = np.concatenate([np.linspace(0.30, GAP, 30), np.full(18, GAP)])
+    obj, top = table_scene(built_file, heights)
+    scene = bpy.context.scene
+    hand = right(obj)
+    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
+    api.bake(obj, "right", "dynamic")
+    baked = {}
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        baked[f] = {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
+    api.restore(obj)
+    assert api.live(obj, "right", True, mode="dynamic") == ["right"]
+    worst, lowest = 0.0, []
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        worst = max(worst, max(math.degrees(ev.pose.bones[n].matrix.to_quaternion().rotation_difference(baked[f][n]).angle)
+                               for n in names))
+        lowest.append(finger_points(obj, hand)[:, 2].min() - top)
+    assert worst < 1e-3 and min(lowest) >= -1e-4
+    # Moving the (static) table makes a new cache: the frames simulated on it are stale.
+    from relaxed_hand_addon.blender.live import simulation_cache
+
+    old = simulation_cache.existing(obj, hand)
+    bpy.data.objects["Table"].location.z -= 0.05
+    bpy.context.view_layer.update()
+    scene.frame_set(2)
+    assert simulation_cache.existing(obj, hand) is not old

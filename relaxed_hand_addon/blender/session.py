@@ -48,7 +48,8 @@ class Session:
     prepared: dict = field(default_factory=dict)  # HandKey -> the live mode's prepared poses
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
     tension: dict = field(default_factory=dict)  # HandKey -> (what it was made for, its TensionReader)
-    tensed: dict = field(default_factory=dict)  # HandKey -> (frame, DOF angles): the live hand's last tensed pose
+    tensed: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames solved under tension
+    colliders: dict = field(default_factory=dict)  # armature session_uid -> its static colliders (key, shapes, poses)
 
     def clear(self) -> None:
         """Forget everything (file load, unregister); background runs are waited for first."""
@@ -59,6 +60,7 @@ class Session:
         self.snapshots.clear()
         self.tension.clear()
         self.tensed.clear()
+        self.colliders.clear()
 
     def close_simulations(self, armature_uid: Optional[int] = None, side: Optional[str] = None) -> None:
         """Forget the simulation caches of one hand, one armature (its ``session_uid``) or all."""

@@ -88,11 +88,6 @@ def collider_tracks(scene, obj, frames) -> list:
     entries = [c for c in obj.relaxed_hand.colliders if c.object is not None]
     if not entries:
         return []
-    unit = _unit(scene)
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    shapes = []
-    for entry in entries:
-        shapes.append(_shape(entry, entry.object.evaluated_get(depsgraph), unit))
     frames = [int(f) for f in frames]
     poses = {i: [] for i in range(len(entries))}
     moving = [i for i, e in enumerate(entries) if _animated(e.object)]
@@ -107,9 +102,19 @@ def collider_tracks(scene, obj, frames) -> list:
                         poses[i].append(np.array(entries[i].object.evaluated_get(dg).matrix_world, dtype=float))
             finally:
                 scene.frame_set(back)
+    return _tracks(scene, entries, frames, poses)
+
+
+def _tracks(scene, entries, frames, poses):
+    """ColliderTracks of ``entries`` at ``frames``: their world matrices ``poses`` {entry index:
+    [4x4 per frame]} where given, else their current one at every frame."""
+    unit = _unit(scene)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
     out = []
-    for i, (entry, (collider, (frame, centre))) in enumerate(zip(entries, shapes)):
-        mats = poses[i] or [np.array(entry.object.evaluated_get(depsgraph).matrix_world, dtype=float)] * len(frames)
+    for i, entry in enumerate(entries):
+        evaluated = entry.object.evaluated_get(depsgraph)
+        collider, (frame, centre) = _shape(entry, evaluated, unit)
+        mats = poses.get(i) or [np.array(evaluated.matrix_world, dtype=float)] * len(frames)
         P, R = np.empty((len(frames), 3)), np.empty((len(frames), 3, 3))
         for k, M in enumerate(mats):
             parts = _split(M)
@@ -121,6 +126,29 @@ def collider_tracks(scene, obj, frames) -> list:
             P[k] = loc * unit + rot @ centre
         out.append(ColliderTrack(collider, P, R))
     return out
+
+
+def static_contact(scene, obj):
+    """(key, colliders, (positions (C, 3), rotations (C, 3, 3))) of the armature's colliders that
+    do not move (what the live preview rests the hands on), or None where it has none; made once
+    per distinct key (objects, shapes, meshes, scales and poses) and kept in the session."""
+    from ..session import SESSION
+
+    entries = [c for c in obj.relaxed_hand.colliders if c.object is not None and not _animated(c.object)]
+    if not entries:
+        SESSION.colliders.pop(obj.session_uid, None)
+        return None
+    key = tuple((e.object.name, e.shape, getattr(e.object.data, "name", ""),
+                 len(e.object.data.vertices) if e.object.type == "MESH" else 0,
+                 tuple(round(v, 9) for row in e.object.matrix_world for v in row)) for e in entries)
+    held = SESSION.colliders.get(obj.session_uid)
+    if held is not None and held[0] == key:
+        return held
+    tracks = _tracks(scene, entries, [scene.frame_current], {})
+    made = (key, [t.collider for t in tracks],
+            (np.array([t.positions[0] for t in tracks]), np.array([t.rotations[0] for t in tracks])))
+    SESSION.colliders[obj.session_uid] = made
+    return made
 
 
 def set_colliders(obj, objects) -> list:
@@ -151,4 +179,4 @@ def describe(obj) -> list:
     return [f"{c.object.name} ({c.shape.lower()})" for c in obj.relaxed_hand.colliders if c.object is not None]
 
 
-__all__ = ["collider_tracks", "describe", "set_colliders"]
+__all__ = ["collider_tracks", "describe", "set_colliders", "static_contact"]

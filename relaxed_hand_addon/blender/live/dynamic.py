@@ -12,7 +12,7 @@ from . import prepared_poses, simulation_cache
 from ..common import scene_reading
 from ..common.built_hands import BuiltHand
 from ..common.hand_props import mapping_from_props
-from ..common import tension
+from ..common import colliders, tension
 from ...core.physics.stepping import SimState
 
 
@@ -43,7 +43,19 @@ def _window(cache, first, poses, read, end, after=None, tensed=None):
     wanted = plan.wanted() if read is not None else []
     between = plan.between(read(wanted), cache.time) if wanted else {}
     t, k = tensed(frames) if tensed is not None else (None, None)
-    return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R, t, k), between
+    return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R, t, k,
+                       _resting_on(cache, len(frames))), between
+
+
+def _resting_on(cache, n):
+    """The cache's static colliders as ColliderTracks of ``n`` frames (none without)."""
+    from ...core.contact import ColliderTrack
+
+    if not cache.sim.colliders:
+        return ()
+    positions, rotations = cache.contact_poses
+    return tuple(ColliderTrack(c, np.repeat(positions[i][None], n, 0), np.repeat(rotations[i][None], n, 0))
+                 for i, c in enumerate(cache.sim.colliders))
 
 
 def _step_frames(cache, first, poses, read, end, after=None, tensed=None):
@@ -110,7 +122,10 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     fps = scene.render.fps / scene.render.fps_base
     reader = tension.reader_for(obj, index, hand, poser)
     muscles = reader.active(hand)
-    cache = simulation_cache.cache_for(obj, hand, km, fps, muscles=muscles)
+    contact = colliders.static_contact(scene, obj)
+    cache = simulation_cache.cache_for(obj, hand, km, fps, muscles=muscles, contact=contact)
+    cache.contact_poses = contact[2] if contact is not None else None
+    resting = cache.contact_poses
 
     def tensed(frames):
         """(per-DOF tensions, keyed poses) at ``frames`` when the hand may be tensed, else None."""
@@ -176,8 +191,8 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
             frames = list(range(first, F))
             poses = read(frames)
             if first - 1 not in cache.states:
-                cache.record(first, cache.sim.start(cache.time(first), *poses[0], tension=tensed_at(first)), *poses[0],
-                             first)
+                cache.record(first, cache.sim.start(cache.time(first), *poses[0], tension=tensed_at(first),
+                                                    colliders=resting), *poses[0], first)
                 frames, poses = frames[1:], poses[1:]
             if frames:
                 _step_frames(cache, frames[0], poses, read, end, after=(position, rotation), tensed=tensed)
@@ -199,7 +214,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
             after = ahead[last - F + 1] if len(ahead) > last - F + 1 else None
         state = _step_frames(cache, F, poses, read, end, after, tensed)[0]
     else:
-        state = cache.sim.start(cache.time(F), position, rotation, tension=tensed_at(F))
+        state = cache.sim.start(cache.time(F), position, rotation, tension=tensed_at(F), colliders=resting)
         cache.record(F, state, position, rotation, F)
         if F != start:
             cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "

@@ -58,6 +58,8 @@ class SimulationCache:
     # before was collected), never the main thread's: made once, so a run sets up no MuJoCo data.
     ahead_sim: object = None
     ahead_margin: int = AHEAD_MARGIN  # a run ahead starts once fewer frames than this are left
+    contact_key: tuple = None  # the static colliders the frames were simulated with (None: none)
+    contact_poses: tuple = None  # their (positions (C,3), rotations (C,3,3)), world
 
     def wait(self):
         """Wait for the run ahead, if one is going."""
@@ -156,7 +158,8 @@ def simulate_ahead(cache, plan, track, between, finish=None):
     poses = {f: track.pose(k) for k, f in enumerate(frames)}
     job = Ahead(frames, poses, cache.run_start[frames[0] - 1], start, cache.generation)
     if cache.ahead_sim is None:
-        cache.ahead_sim = HandSimulator(cache.sim.hand, cache.sim.guess, muscles=cache.sim.muscles)
+        cache.ahead_sim = HandSimulator(cache.sim.hand, cache.sim.relaxed, muscles=cache.sim.muscles,
+                                        colliders=cache.sim.colliders)
     sim = cache.ahead_sim
 
     def work():
@@ -195,19 +198,22 @@ def collect(cache, wait=True, keep=None):
         keep(job.frames, states, job.outcome["finished"])
 
 
-def cache_for(obj, hand, km, fps, muscles=False):
-    """The hand's cache (a new, empty one when the model, the frame rate or whether the hand is
-    simulated with its muscles (under tension) changed)."""
+def cache_for(obj, hand, km, fps, muscles=False, contact=None):
+    """The hand's cache (a new, empty one when the model, the frame rate, whether the hand is
+    simulated with its muscles (under tension) or the colliders it rests on changed).
+    ``contact``: (key, colliders, poses) of the static colliders, or None."""
     key = hand_key(obj, hand.side)
     cache = SESSION.simulations.get(key)
+    contact_key = contact[0] if contact is not None else None
     if (cache is None or cache.model_id != hand.model_id or not math.isclose(cache.fps, fps)
-            or cache.sim.muscles != muscles):
+            or cache.sim.muscles != muscles or cache.contact_key != contact_key):
         if cache is not None:
             cache.close()  # no run outlives its cache
-        cache = SimulationCache(hand.model_id, float(fps), HandSimulator(km.hand, km.lookup, muscles=muscles),
-                                ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0))
+        sim = HandSimulator(km.hand, km.lookup, muscles=muscles, colliders=contact[1] if contact is not None else ())
+        cache = SimulationCache(hand.model_id, float(fps), sim, ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0),
+                                contact_key=contact_key)
         if key in SESSION.simulations:
-            cache.note = "The model, the frame rate or the hand's tension changed: simulating again."
+            cache.note = "The model, the frame rate, the hand's tension or its colliders changed: simulating again."
         SESSION.simulations[key] = cache
     return cache
 
