@@ -315,6 +315,7 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
         result.messages.append(
             f"{obj.name} {side}: the animation cuts at frame(s) {', '.join(map(str, at))} (the forearm jumps "
             "farther than an arm moves in a frame): the simulation restarted there from the relaxed pose")
+    result.messages += [f"{obj.name}: {line}" for line in baking.inside_sentences(report)]
     result.bake = report
     result.keys_written = report["keys_written"]
     result.seconds = time.perf_counter() - t0

@@ -172,3 +172,25 @@ def test_the_live_dynamic_preview_rests_on_a_static_collider_as_the_bake_does(bu
     bpy.context.view_layer.update()
     scene.frame_set(2)
     assert simulation_cache.existing(obj, hand) is not old
+
+
+def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):
+    """The animator's forearm puts the wrist inside the table over some frames: the bake and the
+    live preview say so, in one sentence naming the frames and the collider, and pose the hand
+    without a NaN."""
+    heights = np.concatenate([np.full(10, GAP), np.full(10, -0.02), np.full(10, GAP)])
+    obj, top = table_scene(built_file, heights)
+    result = api.bake(obj, "right", "dynamic")
+    assert result.bake["contact"]["right"]["wrist_inside"] == [{"collider": "Table", "frames": [11, 20]}]
+    assert any("puts the wrist inside 'Table' over frames 11-20" in m for m in result.messages)
+    scene = bpy.context.scene
+    for f in range(1, 31):
+        scene.frame_set(f)
+        assert np.all(np.isfinite(finger_points(obj, right(obj))))
+    api.restore(obj)
+    api.live(obj, "right", True, mode="dynamic")
+    from relaxed_hand_addon.blender.live import simulation_cache
+
+    for f in range(1, 16):
+        scene.frame_set(f)
+    assert "puts the wrist inside 'Table' at frame 11" in simulation_cache.existing(obj, right(obj)).note

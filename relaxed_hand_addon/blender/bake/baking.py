@@ -20,6 +20,7 @@ from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
 from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
 from ...core.errors import RelaxedHandError
+from ...core.contact.measure import wrist_inside
 from ...core.steps import rescaled, run_to_end, together
 
 MODES = ("kinematic", "dynamic")
@@ -64,6 +65,13 @@ def _read_tension(obj, tracks, states):
         if reader.active(hand):
             track.tension, track.keys = reader.read(hand, track.key_frames)
     return keyed
+
+
+def inside_sentences(report) -> list:
+    """One sentence per run of frames where a bake's forearm put a wrist inside a collider."""
+    return [f"The {side} forearm puts the wrist inside {w['collider']!r} over frames {w['frames'][0]}-{w['frames'][1]}: "
+            "nothing can keep the hand out of it there; move the arm or the collider."
+            for side, figures in report.get("contact", {}).items() for w in figures.get("wrist_inside", [])]
 
 
 def _contact_figures(hand, track, q, touching_m=0.002):
@@ -200,6 +208,10 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             per_hand.append((hand, poser, track, q))
             if contact:
                 touched[hand.side] = _contact_figures(km.hand, track.key_track, q)
+                key = track.key_track
+                touched[hand.side]["wrist_inside"] = [
+                    {"collider": name, "frames": [a, b]} for name, a, b in wrist_inside(key.frames, key.positions,
+                                                                                       key.colliders)]
         yield 0.9
         t_sim = time.perf_counter() - t_sim
         t_write = time.perf_counter()
@@ -226,8 +238,9 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         # the hands whose tension is animated (held, released), and those under any tension
         "tension_keyed": tensed,
         "tensed": [t.side for t in tracks if t.tension is not None],
-        # the colliders the hands rest on ("Table (box)"), and per hand the frames in contact and
-        # the deepest a bone axis went inside one (mm); kinematic bakes do not see colliders yet
+        # the colliders the hands rest on ("Table (box)"), and per hand the frames in contact, the
+        # deepest a bone axis went inside one (mm) and where the forearm put the wrist inside one
+        # (kinematic bakes do not see colliders yet)
         "colliders": colliders.describe(obj) if dynamic else [],
         "contact": touched,
         # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
@@ -341,4 +354,4 @@ def restore_original(obj):
     return original
 
 
-__all__ = ["Cancelled", "MODES", "bake", "bake_steps", "restore_original"]
+__all__ = ["Cancelled", "MODES", "bake", "bake_steps", "inside_sentences", "restore_original"]

@@ -56,6 +56,8 @@ class RELAXEDHAND_OT_bake(ModalProgress, bpy.types.Operator):
         tensed = report.get("tensed") or []
         notes = ([f"{', '.join(cached)} from the live cache"] if cached else []) + \
                 ([f"{', '.join(tensed)} under tension"] if tensed else [])
+        for line in baking.inside_sentences(report):
+            self.report({"WARNING"}, line)
         self.report({"INFO"}, f"Baked {report['mode']} {', '.join(report['hands'])}: {report['keys_written']} keys "
                               f"into {report['action']!r} in {report['seconds']:.2f} s"
                               + (f" ({'; '.join(notes)})." if notes else "."))

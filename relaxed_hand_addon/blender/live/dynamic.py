@@ -13,6 +13,7 @@ from ..common import scene_reading
 from ..common.built_hands import BuiltHand
 from ..common.hand_props import mapping_from_props
 from ..common import colliders, tension
+from ...core.contact.measure import wrist_inside
 from ...core.physics.stepping import SimState
 
 
@@ -139,6 +140,12 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         cache.animation = simulation_cache.animation_fingerprint(obj, hand_bones(obj))
     F = int(math.floor(frame + 1e-6))
     position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), poser)
+    if contact is not None and not cache.said_inside:
+        inside = wrist_inside([F], position[None], _resting_on(cache, 1))
+        if inside:
+            cache.said_inside = True  # once a session: the cache's note says it
+            cache.note = (f"The forearm puts the wrist inside {inside[0][0]!r} at frame {F}: nothing can keep the hand "
+                          "out of it there; move the arm or the collider.")
     start, end = scene.frame_start, scene.frame_end
 
     direct = []  # this call's checked F-curve reader, made on first use ([None]: it does not apply)

@@ -60,6 +60,7 @@ class SimulationCache:
     ahead_margin: int = AHEAD_MARGIN  # a run ahead starts once fewer frames than this are left
     contact_key: tuple = None  # the static colliders the frames were simulated with (None: none)
     contact_poses: tuple = None  # their (positions (C,3), rotations (C,3,3)), world
+    said_inside: bool = False  # the note said once that the forearm puts the wrist inside one
 
     def wait(self):
         """Wait for the run ahead, if one is going."""

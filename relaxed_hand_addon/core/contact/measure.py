@@ -45,4 +45,26 @@ def deepest(track, points: np.ndarray) -> np.ndarray:
     return depth
 
 
-__all__ = ["STATIONS", "bone_axis_points", "deepest"]
+def wrist_inside(frames, wrists: np.ndarray, tracks) -> list:
+    """[(collider name, first frame, last frame)]: the runs of ``frames`` (N,) where the wrist
+    (``wrists`` (N, 3)) is inside a collider of ``tracks``: where the animator's own forearm puts
+    it there, and nothing can keep the hand out."""
+    out = []
+    frames = list(frames)
+    for track in tracks:
+        inside = np.array([float(signed_distance(track.collider, track.positions[k], track.rotations[k],
+                                                 np.asarray(wrists[k])[None])[0]) < 0.0 for k in range(len(frames))])
+        k = 0
+        while k < len(frames):
+            if inside[k]:
+                j = k
+                while j + 1 < len(frames) and inside[j + 1]:
+                    j += 1
+                out.append((track.collider.name, int(frames[k]), int(frames[j])))
+                k = j + 1
+            else:
+                k += 1
+    return out
+
+
+__all__ = ["STATIONS", "bone_axis_points", "deepest", "wrist_inside"]
