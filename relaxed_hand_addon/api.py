@@ -333,6 +333,15 @@ def set_colliders(armature: Armature, objects: Sequence) -> list:
     return colliders.set_colliders(armature_object(armature), list(objects))
 
 
+def add_body_colliders(armature: Armature) -> list:
+    """Add capsule objects on the character's thighs, hips, torso, head and other arm, parented
+    to their bones and sized from the skinned mesh (else the bones' proportions), as the
+    armature's colliders (a part that has one keeps it); returns their names."""
+    from .blender.contact.body import add_body_colliders as add
+
+    return add(armature_object(armature))
+
+
 def failures(failed: dict) -> str:
     """Every failed hand in one sentence's tail: "the left hand: why; the right hand: why", or
     "both hands: why" where they failed alike."""
@@ -389,4 +398,5 @@ def live(armature: Armature, hands: Hands = "both", on: bool = True, *, mode: Op
     return switched
 
 
-__all__ = ["Result", "bake", "build", "detect", "live", "parse_duration", "parse_sides", "restore", "set_colliders"]
+__all__ = ["Result", "add_body_colliders", "bake", "build", "detect", "live", "parse_duration", "parse_sides", "restore",
+           "set_colliders"]

@@ -78,6 +78,8 @@ def build_parser():
     bake.add_argument("--frames", help="A:B, inclusive (default: the scene's range)")
     bake.add_argument("--colliders", metavar="NAME,NAME",
                       help="dynamic only: the objects the hands rest on (stored in OUT); default: the armature's own list")
+    bake.add_argument("--body-colliders", action="store_true",
+                      help="dynamic only: add capsules on the character's thighs, hips, torso, head and other arm first")
     bake.set_defaults(run=run_bake)
     many = sub.add_parser("bake-many", help="bake many shots in parallel worker processes")
     many.add_argument("shots", nargs="*", metavar="SHOT.blend")
@@ -259,8 +261,8 @@ def run_bake(args, log=print):
     if args.preroll is not None and args.mode == "kinematic":
         raise CliError("--preroll applies to dynamic bakes only: drop it, or add --mode dynamic")
     preroll = _parse_preroll(args.preroll)
-    if args.colliders is not None and args.mode == "kinematic":
-        raise CliError("--colliders applies to dynamic bakes only: drop it, or add --mode dynamic")
+    if (args.colliders is not None or args.body_colliders) and args.mode == "kinematic":
+        raise CliError("--colliders and --body-colliders apply to dynamic bakes only: drop them, or add --mode dynamic")
     _check_output(args)
     _open(args.input)
     report = {**_report_head(args), "bakes": []}
@@ -268,6 +270,9 @@ def run_bake(args, log=print):
         def bake_one(obj, share):
             if args.colliders is not None:
                 api.set_colliders(obj, [n.strip() for n in args.colliders.split(",") if n.strip()])
+            if args.body_colliders:
+                made = api.add_body_colliders(obj)
+                progress.line(f"{obj.name}: added body colliders {', '.join(made) or '(none new)'}")
             result = api.bake(obj, sides, args.mode, frames=frames, preroll=preroll, passive=args.passive, keep_going=True,
                               progress=share, model_cache=args.model_cache)
             _warn_ik(obj, [h for h in obj.relaxed_hand.hands if h.side in result.hands])

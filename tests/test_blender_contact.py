@@ -111,7 +111,7 @@ def test_the_command_line_bakes_onto_colliders_and_info_lists_them(built_file, t
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     out, report = tmp_path / "out.blend", tmp_path / "report.json"
     assert cli.main(["bake", str(path), "--mode", "kinematic", "--colliders", "Table", "-o", str(out)]) == 2
-    assert "--colliders applies to dynamic bakes only" in capsys.readouterr().err
+    assert "--colliders and --body-colliders apply to dynamic bakes only" in capsys.readouterr().err
     assert cli.main(["bake", str(path), "--mode", "dynamic", "--hands", "right", "--colliders", "Table", "-o", str(out),
                      "--report", str(report)]) == 0
     bake = json.loads(report.read_text())["bakes"][0]
@@ -194,3 +194,22 @@ def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):
     for f in range(1, 16):
         scene.frame_set(f)
     assert "puts the wrist inside 'Table' at frame 11" in simulation_cache.existing(obj, right(obj)).note
+
+
+def test_body_colliders_are_capsules_on_the_characters_bones(built_file):
+    obj = reopen(built_file)
+    made = api.add_body_colliders(obj)
+    parts = {bpy.data.objects[n].parent_bone for n in made}
+    assert {"thigh.L", "thigh.R", "upper_arm.L", "forearm.L", "upper_arm.R", "forearm.R"} <= parts
+    for name in made:
+        col = bpy.data.objects[name]
+        assert col.parent == obj and col.parent_type == "BONE" and col.hide_render and col.type == "MESH"
+    assert api.add_body_colliders(obj) == []  # a part that has one keeps it
+    # A hand never rests on its own arm: the right hand's colliders leave out the right arm's.
+    from relaxed_hand_addon.blender.common.colliders import collider_tracks
+
+    own = {c.collider.name for c in collider_tracks(bpy.context.scene, obj, [1], right(obj))}
+    assert not any(n.endswith(("forearm.R", "upper_arm.R")) for n in own) and any(n.endswith("forearm.L") for n in own)
+    bake = api.bake(obj, "both", "dynamic", frames=(1, 60)).bake
+    assert set(bake["contact"]) == {"left", "right"}
+    assert all(np.isfinite(v["deepest_mm"]) for v in bake["contact"].values())

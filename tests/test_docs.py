@@ -8,7 +8,8 @@ import re
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
-API_CALLS = ("detect", "build", "bake", "restore", "live", "set_colliders", "parse_sides", "parse_duration")
+API_CALLS = ("detect", "build", "bake", "restore", "live", "set_colliders", "add_body_colliders", "parse_sides",
+             "parse_duration")
 
 
 def slug(heading):

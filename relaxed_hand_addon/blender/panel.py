@@ -210,7 +210,9 @@ class VIEW3D_PT_relaxed_hand_contact(_ArmatureSubPanel, bpy.types.Panel):
             row.prop(entry, "object", text="")
             row.prop(entry, "shape", text="")
             row.operator("relaxed_hand.remove_collider", text="", icon="X").index = i
-        layout.operator("relaxed_hand.add_collider", icon="ADD")
+        row = layout.row(align=True)
+        row.operator("relaxed_hand.add_collider", icon="ADD")
+        row.operator("relaxed_hand.add_body_colliders", icon="ARMATURE_DATA")
 
 
 CLASSES = (RELAXEDHAND_UL_hands, VIEW3D_PT_relaxed_hand, VIEW3D_PT_relaxed_hand_live, VIEW3D_PT_relaxed_hand_rest,

@@ -49,7 +49,7 @@ class Session:
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
     tension: dict = field(default_factory=dict)  # HandKey -> (what it was made for, its TensionReader)
     tensed: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames solved under tension
-    colliders: dict = field(default_factory=dict)  # armature session_uid -> its static colliders (key, shapes, poses)
+    colliders: dict = field(default_factory=dict)  # HandKey -> the static colliders it rests on (key, shapes, poses)
 
     def clear(self) -> None:
         """Forget everything (file load, unregister); background runs are waited for first."""

@@ -170,9 +170,8 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
         tensed = _read_tension(obj, tracks, states)
         dynamic = mode == "dynamic"
-        contact = colliders.collider_tracks(scene, obj, range(start, end + 1)) if dynamic else []
-        for track in tracks:
-            track.colliders = tuple(contact)
+        for track, (hand, *_) in zip(tracks, states):
+            track.colliders = tuple(colliders.collider_tracks(scene, obj, range(start, end + 1), hand)) if dynamic else ()
         plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if dynamic else {}
@@ -206,7 +205,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             if not np.all(np.isfinite(q)):
                 raise RelaxedHandError(f"The {hand.side} hand's {mode} solution is not finite.")
             per_hand.append((hand, poser, track, q))
-            if contact:
+            if track.colliders:
                 touched[hand.side] = _contact_figures(km.hand, track.key_track, q)
                 key = track.key_track
                 touched[hand.side]["wrist_inside"] = [

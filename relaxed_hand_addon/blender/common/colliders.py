@@ -81,11 +81,32 @@ def _animated(obj) -> bool:
     return False
 
 
-def collider_tracks(scene, obj, frames) -> list:
-    """The armature's colliders (:class:`core.contact.ColliderTrack` s) at ``frames`` (whole
-    frames, those of a shot): a static object's pose once, an animated one's read at each frame
-    from the evaluated scene (the add-on's handlers paused; the scene put back after)."""
-    entries = [c for c in obj.relaxed_hand.colliders if c.object is not None]
+def _own_arm(obj, hand):
+    """The bones of the hand's own arm (its forearm, the bones above it up to its upper arm, the
+    hand's mapped bones): a collider parented to one of them moves with the hand itself."""
+    bones = obj.data.bones
+    own = {getattr(hand, f"bone_{f}") for f in ("forearm", "hand")} - {""}
+    forearm = bones.get(hand.bone_forearm)
+    if forearm is not None and forearm.parent is not None:
+        own.add(forearm.parent.name)
+    from .hand_props import mapping_from_props
+
+    return own | set(mapping_from_props(hand).bones())
+
+
+def _entries(obj, hand):
+    """The armature's colliders a hand can rest on: all but those on its own arm."""
+    own = _own_arm(obj, hand) if hand is not None else set()
+    return [c for c in obj.relaxed_hand.colliders if c.object is not None
+            and not (c.object.parent == obj and c.object.parent_type == "BONE" and c.object.parent_bone in own)]
+
+
+def collider_tracks(scene, obj, frames, hand=None) -> list:
+    """The colliders (:class:`core.contact.ColliderTrack` s) ``hand`` rests on (the armature's,
+    but those on its own arm) at ``frames`` (whole frames, those of a shot): a static object's
+    pose once, an animated one's read at each frame from the evaluated scene (the add-on's
+    handlers paused; the scene put back after)."""
+    entries = _entries(obj, hand)
     if not entries:
         return []
     frames = [int(f) for f in frames]
@@ -128,26 +149,27 @@ def _tracks(scene, entries, frames, poses):
     return out
 
 
-def static_contact(scene, obj):
-    """(key, colliders, (positions (C, 3), rotations (C, 3, 3))) of the armature's colliders that
-    do not move (what the live preview rests the hands on), or None where it has none; made once
+def static_contact(scene, obj, hand):
+    """(key, colliders, (positions (C, 3), rotations (C, 3, 3))) of the colliders ``hand`` rests
+    on that do not move (what the live preview rests it on), or None where it has none; made once
     per distinct key (objects, shapes, meshes, scales and poses) and kept in the session."""
-    from ..session import SESSION
+    from ..session import SESSION, hand_key
 
-    entries = [c for c in obj.relaxed_hand.colliders if c.object is not None and not _animated(c.object)]
+    slot = hand_key(obj, hand.side)
+    entries = [c for c in _entries(obj, hand) if not _animated(c.object)]
     if not entries:
-        SESSION.colliders.pop(obj.session_uid, None)
+        SESSION.colliders.pop(slot, None)
         return None
     key = tuple((e.object.name, e.shape, getattr(e.object.data, "name", ""),
                  len(e.object.data.vertices) if e.object.type == "MESH" else 0,
                  tuple(round(v, 9) for row in e.object.matrix_world for v in row)) for e in entries)
-    held = SESSION.colliders.get(obj.session_uid)
+    held = SESSION.colliders.get(slot)
     if held is not None and held[0] == key:
         return held
     tracks = _tracks(scene, entries, [scene.frame_current], {})
     made = (key, [t.collider for t in tracks],
             (np.array([t.positions[0] for t in tracks]), np.array([t.rotations[0] for t in tracks])))
-    SESSION.colliders[obj.session_uid] = made
+    SESSION.colliders[slot] = made
     return made
 
 

@@ -51,4 +51,31 @@ class RELAXEDHAND_OT_remove_collider(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (RELAXEDHAND_OT_add_collider, RELAXEDHAND_OT_remove_collider)
+class RELAXEDHAND_OT_add_body_colliders(bpy.types.Operator):
+    """Add capsules on the character's thighs, hips, torso, head and other arm, parented to their
+    bones and sized from the skinned mesh (or the bones' proportions), as colliders"""
+
+    bl_idname = "relaxed_hand.add_body_colliders"
+    bl_label = "Add Body Colliders"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return polled_armature(cls, context, must_edit=True)
+
+    def execute(self, context):
+        from ...core.errors import RelaxedHandError
+        from .body import add_body_colliders
+
+        obj = armature(context)
+        try:
+            made = add_body_colliders(obj)
+        except RelaxedHandError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        context.view_layer.objects.active = obj
+        self.report({"INFO"}, f"Added {len(made)} body collider(s)" + (f": {', '.join(made)}." if made else "."))
+        return {"FINISHED"}
+
+
+CLASSES = (RELAXEDHAND_OT_add_collider, RELAXEDHAND_OT_remove_collider, RELAXEDHAND_OT_add_body_colliders)
