@@ -521,6 +521,44 @@ def _demo_pointing(out, models, log):
     return {"output": blend, "bakes": bakes}
 
 
+def _demo_table(out, models, log, picture=True):
+    """The right hand lowered onto a table (samples/table.blend, the table its armature's
+    collider): baked kinematic (no contact: through the table) and dynamic (resting on it) into
+    out/table_relaxed.blend, both actions kept; with ``picture``, the two side by side at a few
+    frames in out/contact.png.  Returns the bakes' reports (and the picture's path)."""
+    import bpy
+
+    from . import api
+    from .blender.bake import baking
+    from .blender.common.hand_props import mapping_from_props
+    from .demo import render
+
+    _open(os.path.join(ROOT, "samples", "table.blend"))
+    obj = bpy.data.objects["metarig"]
+    api.build(obj, "right", model_cache=models)
+    scene = bpy.context.scene
+    hand = next(h for h in obj.relaxed_hand.hands if h.side == "right")
+    rows, bakes = [], []
+    for mode, label in (("kinematic", "no contact"), ("dynamic", "contact")):
+        bake = baking.bake(scene, obj, [hand], mode)
+        bakes.append(bake)
+        action = bpy.data.actions[bake["action"]]
+        action.use_fake_user = True
+        rows.append((label, action))
+        contact = bake["contact"].get("right")
+        log(f"table, baked {mode}" + (f": {contact['frames_in_contact']} frames in contact, deepest "
+                                      f"{contact['deepest_mm']} mm" if contact else " (colliders: dynamic bakes)"))
+        if mode == "kinematic":
+            baking.restore_original(obj)
+    result = {"bakes": bakes, "output": save_atomically(os.path.join(out, "table_relaxed.blend"))}
+    log(f"wrote {result['output']}")
+    if picture:
+        result["picture"] = render.model_rows_picture(scene, obj, rows, mapping_from_props(hand),
+                                                      os.path.join(out, "contact.png"), frames=(12, 24, 36, 60), log=log,
+                                                      keep=[c.object for c in obj.relaxed_hand.colliders])
+    return result
+
+
 def run_demo(args, log=print):
     """The sample scene end to end (what ``make demo`` runs)."""
     import bpy
@@ -561,6 +599,7 @@ def run_demo(args, log=print):
     if not args.no_render:
         report["picture"] = _demo_picture(scene, obj, original, kept, out, log)
     report["pointing"] = _demo_pointing(out, models, log)
+    report["table"] = _demo_table(out, models, log, picture=not args.no_render)
     _write_json(os.path.join(out, "report.json"), report)
     log(f"report -> {os.path.join(out, 'report.json')}")
     return 0

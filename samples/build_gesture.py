@@ -8,7 +8,8 @@ turned down, vertical (thumb up) and up along the way, with two fast flicks.
 Run with the pip bpy:  python samples/build_gesture.py [OUT.blend]
 
 :func:`build_pointing` makes samples/pointing.blend: the same scene with a keyed pointing left
-hand held under tension, released into relaxation while the arm moves, and held again.
+hand held under tension, released into relaxation while the arm moves, and held again;
+:func:`build_table` samples/table.blend: the right hand lowered onto a table it rests on.
 """
 
 import math
@@ -260,6 +261,56 @@ def build_pointing(path):
     rig = bpy.data.objects["metarig"]
     key_pointing(rig)
     bpy.context.scene.frame_set(1)
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
+    return path
+
+
+def build_table(path):
+    """samples/table.blend: the sample rig's right forearm held palm down and lowered onto a table
+    (a scaled cube, the armature's collider) over frames 1-36, its wrist 3 cm over the top from
+    then to frame 60: relaxed without contact its fingers go through the top; a dynamic bake rests
+    them on it."""
+    import numpy as np
+
+    import relaxed_hand_addon
+    from relaxed_hand_addon import api
+    from relaxed_hand_addon.blender.common import built_hands
+
+    build(path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects["metarig"]
+    relaxed_hand_addon.register()
+    bpy.context.view_layer.objects.active = rig
+    api.build(rig, "right", grid_step=10)
+    hand = next(h for h in rig.relaxed_hand.hands if h.side == "right")
+    rig_hand = built_hands.built_hand(rig, hand)[1]
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 60
+    action = bpy.data.actions.new("onto the table")
+    rig.animation_data.action = action
+    scene.frame_set(1)
+    name = rig_hand.mapping.forearm
+    pb, rest = rig.pose.bones[name], rig.data.bones[name].matrix_local
+    world = np.array(rig.matrix_world.to_3x3().normalized())
+    R = world.T @ forearm_rotation(0.0, 0.0) @ rig_hand.forearm_frame.T
+    M = (Matrix([[float(R[i, j]) for j in range(3)] for i in range(3)]) @ rest.to_3x3().normalized()).to_4x4()
+    M.translation = pb.head.copy()
+    pb.matrix = M
+    bpy.context.view_layer.update()
+    pb.keyframe_insert("rotation_quaternion", frame=1, group=name)
+    wrist = rig.matrix_world @ rig.pose.bones[rig_hand.mapping.hand].head
+    top = wrist.z - 0.03
+    for frame, lift in ((1, 0.25), (36, 0.0), (60, 0.0)):
+        rig.location.z = lift
+        rig.keyframe_insert("location", index=2, frame=frame)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(wrist.x, wrist.y - 0.2, top - 0.02))
+    table = bpy.context.object
+    table.name = "Table"
+    table.scale = (0.8, 0.6, 0.04)
+    bpy.context.view_layer.objects.active = rig
+    api.set_colliders(rig, [table])
+    hand.grid_step = "2"  # the default: a build of the sample makes the full model
+    scene.frame_set(1)
     bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
     return path
 

@@ -1,4 +1,4 @@
-"""Rebuild samples/: gesture.blend, pointing.blend and the default hand's model file (``make samples`` also
+"""Rebuild samples/: gesture.blend, pointing.blend, table.blend and the default hand's model file (``make samples`` also
 draws docs/relaxed_angles.png and docs/flick_and_twist.gif with the scripts beside this one).
 
 Run with the pip bpy (``make samples``).  The model file is the counterpart of
@@ -25,6 +25,7 @@ from relaxed_hand_addon import core
 def main():
     build_gesture.build(os.path.join(HERE, "gesture.blend"))
     build_gesture.build_pointing(os.path.join(HERE, "pointing.blend"))
+    build_gesture.build_table(os.path.join(HERE, "table.blend"))
     # The right hand only: a left hand's model is its mirror (rotation -> -rotation).
     km = core.sample(core.tune(core.default_hand("right")))
     path = km.save(os.path.join(HERE, "default_right.rhand"))

@@ -119,9 +119,9 @@ def _placed(R, location):
     return Matrix(np.column_stack([np.vstack([R, np.zeros((1, 3))]), np.append(location, 1.0)]).tolist())
 
 
-def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8, log=print):
+def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8, log=print, keep=()):
     """Render ``rows`` [(label, action)] x ``frames`` of the hand ``mapping`` (a HandMapping)
-    into one PNG."""
+    into one PNG; ``keep``: meshes rendered beside the hand (a table it rests on)."""
     import bpy
 
     from ..blender.common.anim_compat import assign_action
@@ -135,7 +135,7 @@ def model_rows_picture(scene, obj, rows, mapping, path, frames=FRAMES, samples=8
     cam, cam_data = _camera(scene, ".relaxed_hand demo", TILE_PIXELS, samples)
     tmp = tempfile.mkdtemp(prefix="relaxed_hand_render_")
     tiles = {}
-    skin = SmoothSkin(scene, obj, mapping)
+    skin = SmoothSkin(scene, obj, mapping, keep=keep)
     studio = Studio(scene)
     try:
         bones = mapping.bones()[1:]
@@ -329,7 +329,7 @@ class SmoothSkin:
     bones before each render (so it needs no weights, and follows any pose), with the rig's own
     meshes hidden from the render meanwhile.  Nothing of it is saved in a file."""
 
-    def __init__(self, scene, obj, mapping):
+    def __init__(self, scene, obj, mapping, keep=()):
         import bpy
 
         self.scene, self.obj, self.mapping = scene, obj, mapping
@@ -346,7 +346,7 @@ class SmoothSkin:
         self.material = material
         self.data.materials.append(material)
         scene.collection.objects.link(self.skin)
-        self.hidden = [o for o in scene.objects if o.type == "MESH" and not o.hide_render]
+        self.hidden = [o for o in scene.objects if o.type == "MESH" and not o.hide_render and o not in keep]
         for o in self.hidden:
             o.hide_render = True
 
