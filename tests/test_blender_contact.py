@@ -80,7 +80,9 @@ def test_a_dynamic_bake_rests_the_hand_on_the_table(built_file):
     api.restore(obj)
     # Without the table the same bake goes through it; a kinematic bake does not see colliders yet.
     for mode in ("kinematic",):
-        assert api.bake(obj, "right", mode).bake["colliders"] == []
+        kinematic = api.bake(obj, "right", mode)
+        assert kinematic.bake["colliders"] == [] and kinematic.bake["colliders_unseen"] == ["Table (auto)"]
+        assert any("does not rest the hands on the armature's colliders yet" in m for m in kinematic.messages)
         scene.frame_set(len(heights))
         assert finger_points(obj, hand)[:, 2].min() - top < -0.05
         api.restore(obj)

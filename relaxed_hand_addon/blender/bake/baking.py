@@ -68,7 +68,11 @@ def _read_tension(obj, tracks, states):
 
 
 def inside_sentences(report) -> list:
-    """One sentence per run of frames where a bake's forearm put a wrist inside a collider."""
+    """One sentence per run of frames where a bake's forearm put a wrist inside a collider (and,
+    for a kinematic bake of an armature that has colliders, that it did not see them)."""
+    if report.get("colliders_unseen"):
+        return [f"The kinematic bake does not rest the hands on the armature's colliders yet "
+                f"({', '.join(report['colliders_unseen'])}): bake dynamic for contact."]
     return [f"The {side} forearm puts the wrist inside {w['collider']!r} over frames {w['frames'][0]}-{w['frames'][1]}: "
             "nothing can keep the hand out of it there; move the arm or the collider."
             for side, figures in report.get("contact", {}).items() for w in figures.get("wrist_inside", [])]
@@ -241,6 +245,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         # deepest a bone axis went inside one (mm) and where the forearm put the wrist inside one
         # (kinematic bakes do not see colliders yet)
         "colliders": colliders.describe(obj) if dynamic else [],
+        "colliders_unseen": [] if dynamic else colliders.describe(obj),
         "contact": touched,
         # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
         "scene_reading": tracks[0].reading if tracks else "",
