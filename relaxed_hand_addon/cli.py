@@ -77,9 +77,9 @@ def build_parser():
     _bake_options(bake)
     bake.add_argument("--frames", help="A:B, inclusive (default: the scene's range)")
     bake.add_argument("--colliders", metavar="NAME,NAME",
-                      help="dynamic only: the objects the hands rest on (stored in OUT); default: the armature's own list")
+                      help="the objects the hands rest on (stored in OUT); default: the armature's own list")
     bake.add_argument("--body-colliders", action="store_true",
-                      help="dynamic only: add capsules on the character's thighs, hips, torso, head and other arm first")
+                      help="add capsules on the character's thighs, hips, torso, head and other arm first")
     bake.set_defaults(run=run_bake)
     many = sub.add_parser("bake-many", help="bake many shots in parallel worker processes")
     many.add_argument("shots", nargs="*", metavar="SHOT.blend")
@@ -261,8 +261,6 @@ def run_bake(args, log=print):
     if args.preroll is not None and args.mode == "kinematic":
         raise CliError("--preroll applies to dynamic bakes only: drop it, or add --mode dynamic")
     preroll = _parse_preroll(args.preroll)
-    if (args.colliders is not None or args.body_colliders) and args.mode == "kinematic":
-        raise CliError("--colliders and --body-colliders apply to dynamic bakes only: drop them, or add --mode dynamic")
     _check_output(args)
     _open(args.input)
     report = {**_report_head(args), "bakes": []}
@@ -458,7 +456,7 @@ def run_info(args, log=print):
                 log(f"    skipped: {', '.join(m.skipped)}")
         rests_on = colliders.describe(obj)
         if rests_on:
-            log(f"  colliders (dynamic bakes): {', '.join(rests_on)}")
+            log(f"  colliders: {', '.join(rests_on)}")
         for index, hand in enumerate(obj.relaxed_hand.hands):
             if hand.model_id:
                 try:
@@ -523,9 +521,10 @@ def _demo_pointing(out, models, log):
 
 def _demo_table(out, models, log, picture=True):
     """The right hand lowered onto a table (samples/table.blend, the table its armature's
-    collider): baked kinematic (no contact: through the table) and dynamic (resting on it) into
-    out/table_relaxed.blend, both actions kept; with ``picture``, the two side by side at a few
-    frames in out/contact.png.  Returns the bakes' reports (and the picture's path)."""
+    collider): baked kinematic without the collider (through the table), kinematic and dynamic
+    with it (resting on it) into out/table_relaxed.blend, the three actions kept (the dynamic
+    one active); with ``picture``, the three in rows at a few frames in out/contact.png.
+    Returns the bakes' reports (and the picture's path)."""
     import bpy
 
     from . import api
@@ -539,15 +538,18 @@ def _demo_table(out, models, log, picture=True):
     scene = bpy.context.scene
     hand = next(h for h in obj.relaxed_hand.hands if h.side == "right")
     rows, bakes = [], []
-    for mode, label in (("kinematic", "no contact"), ("dynamic", "contact")):
+    resting_on = [c.object for c in obj.relaxed_hand.colliders if c.object is not None]
+    for mode, label, contact_on in (("kinematic", "no contact", False), ("kinematic", "kinematic", True),
+                                    ("dynamic", "dynamic", True)):
+        api.set_colliders(obj, resting_on if contact_on else [])
         bake = baking.bake(scene, obj, [hand], mode)
         bakes.append(bake)
         action = bpy.data.actions[bake["action"]]
         action.use_fake_user = True
         rows.append((label, action))
         contact = bake["contact"].get("right")
-        log(f"table, baked {mode}" + (f": {contact['frames_in_contact']} frames in contact, deepest "
-                                      f"{contact['deepest_mm']} mm" if contact else " (colliders: dynamic bakes)"))
+        log(f"table, baked {mode}" + (f" on the table: {contact['frames_in_contact']} frames in contact, deepest "
+                                      f"{contact['deepest_mm']} mm" if contact else " without its collider"))
         if mode == "kinematic":
             baking.restore_original(obj)
     result = {"bakes": bakes, "output": save_atomically(os.path.join(out, "table_relaxed.blend"))}

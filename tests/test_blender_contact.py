@@ -62,15 +62,17 @@ def table_scene(built_file, heights):
     return obj, top
 
 
-def test_a_dynamic_bake_rests_the_hand_on_the_table(built_file):
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_a_bake_rests_the_hand_on_the_table(built_file, mode):
     heights = np.concatenate([np.linspace(0.30, GAP, 30), np.full(18, GAP)])  # lowered at 13 cm/s
     obj, top = table_scene(built_file, heights)
     scene = bpy.context.scene
     hand = right(obj)
-    result = api.bake(obj, "right", "dynamic")
+    result = api.bake(obj, "right", mode)
     report = result.bake
     assert report["colliders"] == ["Table (auto)"]
     assert report["contact"]["right"]["deepest_mm"] == 0.0 and report["contact"]["right"]["frames_in_contact"] > 10
+    assert not result.messages
     lowest = []
     for f in range(1, len(heights) + 1):
         scene.frame_set(f)
@@ -78,14 +80,13 @@ def test_a_dynamic_bake_rests_the_hand_on_the_table(built_file):
     assert min(lowest) >= -1e-4  # no bone through the top at any frame
     assert lowest[0] > 0.05 and lowest[-1] < 0.03  # clear of it at first, resting on it at the end
     api.restore(obj)
-    # Without the table the same bake goes through it; a kinematic bake does not see colliders yet.
-    for mode in ("kinematic",):
-        kinematic = api.bake(obj, "right", mode)
-        assert kinematic.bake["colliders"] == [] and kinematic.bake["colliders_unseen"] == ["Table (auto)"]
-        assert any("does not rest the hands on the armature's colliders yet" in m for m in kinematic.messages)
-        scene.frame_set(len(heights))
-        assert finger_points(obj, hand)[:, 2].min() - top < -0.05
-        api.restore(obj)
+    # Without the table the same bake goes through it.
+    api.set_colliders(obj, [])
+    free = api.bake(obj, "right", mode)
+    assert free.bake["colliders"] == [] and free.bake["contact"] == {}
+    scene.frame_set(len(heights))
+    assert finger_points(obj, hand)[:, 2].min() - top < -0.05
+    api.restore(obj)
 
 
 def test_set_colliders_refuses_cleanly(built_file):
@@ -112,15 +113,15 @@ def test_the_command_line_bakes_onto_colliders_and_info_lists_them(built_file, t
     path = tmp_path / "table.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     out, report = tmp_path / "out.blend", tmp_path / "report.json"
-    assert cli.main(["bake", str(path), "--mode", "kinematic", "--colliders", "Table", "-o", str(out)]) == 2
-    assert "--colliders and --body-colliders apply to dynamic bakes only" in capsys.readouterr().err
-    assert cli.main(["bake", str(path), "--mode", "dynamic", "--hands", "right", "--colliders", "Table", "-o", str(out),
-                     "--report", str(report)]) == 0
-    bake = json.loads(report.read_text())["bakes"][0]
-    assert bake["colliders"] == ["Table (auto)"] and bake["contact"]["right"]["deepest_mm"] == 0.0
+    for mode in ("kinematic", "dynamic"):
+        assert cli.main(["bake", str(path), "--mode", mode, "--hands", "right", "--colliders", "Table", "-o", str(out),
+                         "--report", str(report)]) == 0
+        bake = json.loads(report.read_text())["bakes"][0]
+        assert bake["colliders"] == ["Table (auto)"] and bake["contact"]["right"]["deepest_mm"] == 0.0
+        assert bake["contact"]["right"]["frames_in_contact"] == len(heights)
     capsys.readouterr()
     assert cli.main(["info", str(out)]) == 0
-    assert "colliders (dynamic bakes): Table (auto)" in capsys.readouterr().out
+    assert "colliders: Table (auto)" in capsys.readouterr().out
 
 
 def test_a_moving_collider_is_followed(built_file):

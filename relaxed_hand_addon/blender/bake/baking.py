@@ -68,11 +68,7 @@ def _read_tension(obj, tracks, states):
 
 
 def inside_sentences(report) -> list:
-    """One sentence per run of frames where a bake's forearm put a wrist inside a collider (and,
-    for a kinematic bake of an armature that has colliders, that it did not see them)."""
-    if report.get("colliders_unseen"):
-        return [f"The kinematic bake does not rest the hands on the armature's colliders yet "
-                f"({', '.join(report['colliders_unseen'])}): bake dynamic for contact."]
+    """One sentence per run of frames where a bake's forearm put a wrist inside a collider."""
     return [f"The {side} forearm puts the wrist inside {w['collider']!r} over frames {w['frames'][0]}-{w['frames'][1]}: "
             "nothing can keep the hand out of it there; move the arm or the collider."
             for side, figures in report.get("contact", {}).items() for w in figures.get("wrist_inside", [])]
@@ -126,7 +122,7 @@ def solve_steps(track, km, mode, preroll=0.0, frame_plan=None, between=None, fps
 
     key = track.key_track
     if mode == "kinematic":
-        return pipeline.kinematic_angles(km, key.rotations, key.tension, key.keys)
+        return pipeline.kinematic_track_angles(km, key)
     if mode == "dynamic":
         if len(track.times) < 2:
             raise RelaxedHandError("A dynamic bake needs at least two frames.")
@@ -175,7 +171,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         tensed = _read_tension(obj, tracks, states)
         dynamic = mode == "dynamic"
         for track, (hand, *_) in zip(tracks, states):
-            track.colliders = tuple(colliders.collider_tracks(scene, obj, range(start, end + 1), hand)) if dynamic else ()
+            track.colliders = tuple(colliders.collider_tracks(scene, obj, range(start, end + 1), hand))
         plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if dynamic else {}
@@ -243,9 +239,7 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         "tensed": [t.side for t in tracks if t.tension is not None],
         # the colliders the hands rest on ("Table (box)"), and per hand the frames in contact, the
         # deepest a bone axis went inside one (mm) and where the forearm put the wrist inside one
-        # (kinematic bakes do not see colliders yet)
-        "colliders": colliders.describe(obj) if dynamic else [],
-        "colliders_unseen": [] if dynamic else colliders.describe(obj),
+        "colliders": colliders.describe(obj),
         "contact": touched,
         # "direct": the bones read straight from the F-curves; else "evaluated (why not)"
         "scene_reading": tracks[0].reading if tracks else "",

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import GeometryError
+from ..hand import paper_data
 
 KINDS = ("plane", "box", "sphere", "capsule", "hull")
-# Coulomb friction of the hand's skin on a collider (skin on wood, cloth: 0.4-1.0 is what is
-# measured; the middle).
-FRICTION = 0.7
+# Coulomb friction of the hand's skin on a collider (the cited table's).
+FRICTION = paper_data.SKIN_FRICTION
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,10 @@ class Collider:
 
     def mjcf(self, index: int):
         """(asset lines, the geom line) of this collider as collider number ``index``."""
-        common = f'name="collider_{index}" contype="0" conaffinity="1" condim="3" friction="{FRICTION!r} 0.005 0.0001"'
+        # priority: the contact takes this geom's friction (MuJoCo otherwise takes the larger of
+        # the pair's, and the hand's capsules carry MuJoCo's default of 1).
+        common = (f'name="collider_{index}" contype="0" conaffinity="1" condim="3" priority="1" '
+                  f'friction="{FRICTION!r} 0.005 0.0001"')
         if self.kind == "hull":
             vertex = " ".join(repr(float(v)) for v in self.points.ravel())
             return [f'<mesh name="collider_{index}_hull" vertex="{vertex}"/>'], \

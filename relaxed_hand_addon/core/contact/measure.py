@@ -35,6 +35,16 @@ def bone_axis_points(hand, angles: np.ndarray, wrists: np.ndarray, forearms: np.
     return np.asarray(wrists)[:, None] + np.einsum("nij,npj->npi", np.asarray(forearms), in_forearm)
 
 
+def bone_turns(hand, angles: np.ndarray, forearms: np.ndarray) -> np.ndarray:
+    """(N-1,) degrees: the most any bone's direction (its long axis in the world) turns between
+    consecutive frames of DOF angles (N, 23) with the forearm at ``forearms`` (N, 3, 3): what a
+    pose that jumps shows."""
+    Rb, _ = hand.tree.body_frames(np.atleast_2d(angles))
+    axes = np.einsum("nij,nbj->nbi", np.asarray(forearms), Rb[..., :, 0])
+    cosine = np.clip(np.einsum("nbi,nbi->nb", axes[1:], axes[:-1]), -1.0, 1.0)
+    return np.degrees(np.arccos(cosine)).max(axis=1)
+
+
 def deepest(track, points: np.ndarray) -> np.ndarray:
     """(N,) how far the deepest of ``points`` (N, P, 3) is inside the collider of ``track`` (a
     :class:`.ColliderTrack`) at each frame, metres (0 where none is inside)."""
@@ -67,4 +77,4 @@ def wrist_inside(frames, wrists: np.ndarray, tracks) -> list:
     return out
 
 
-__all__ = ["STATIONS", "bone_axis_points", "deepest", "wrist_inside"]
+__all__ = ["STATIONS", "bone_axis_points", "bone_turns", "deepest", "wrist_inside"]

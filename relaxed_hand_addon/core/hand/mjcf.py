@@ -149,7 +149,9 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
 
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
     is turned instead of the arm).  ``forearm="free"``: a heavy free "drive"
-    body carries the hand so that the arm's accelerations reach it.
+    body carries the hand so that the arm's accelerations reach it.  ``forearm="mocap"``: the
+    forearm is a mocap body (mocap 0), moved without inertia: the kinematic rest on colliders
+    (:mod:`..contact.rest`), where the arm's accelerations must not reach the hand.
     ``springs``: the physiological passive law (:class:`..physics.passive.PassiveSprings`)
     as tendon springs; the joints then carry no spring of their own but the law's first
     (linear, about the rest angle) where tenodesis couples nothing.
@@ -160,8 +162,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     the hand's geoms colliding with the colliders only, as stiff as the joints' limits).
     """
     validate(geometry)
-    if (muscles is not None or colliders) and forearm != "free":
-        raise ValueError("muscles and colliders need a free (driven) forearm")
+    if (muscles is not None or colliders) and forearm not in ("free", "mocap"):
+        raise ValueError("muscles and colliders need a free (driven) or a mocap forearm")
     if limit_mode not in LIMIT_MODES:
         raise ValueError(f"limit_mode must be one of {LIMIT_MODES}, not {limit_mode!r}")
     set_points = np.asarray(set_points, dtype=float)
@@ -220,9 +222,10 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             "</body>",
         ]
 
-    assets = []
     if forearm == "fixed":
         world = body(0)
+    elif forearm == "mocap":
+        world = ['<body name="forearm_mocap" mocap="true">', *body(0), "</body>"]
     elif forearm == "free":
         world = [
             *body(0, extra=[
@@ -240,13 +243,13 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             # Where the forearm should be, moved every step: the servos pull the drive to it.
             '<body name="drive_target" mocap="true"><site name="drive_target"/></body>',
         ]
-        assets = []
-        for i, collider in enumerate(colliders):
-            mesh, geom_line = collider.mjcf(i)
-            assets += mesh
-            world.append(f'<body name="collider_{i}" mocap="true">{geom_line}</body>')
     else:
-        raise ValueError(f"forearm must be 'fixed' or 'free', not {forearm!r}")
+        raise ValueError(f"forearm must be 'fixed', 'free' or 'mocap', not {forearm!r}")
+    assets = []
+    for i, collider in enumerate(colliders):
+        mesh, geom_line = collider.mjcf(i)
+        assets += mesh
+        world.append(f'<body name="collider_{i}" mocap="true">{geom_line}</body>')
     tendons = springs.mjcf_tendons(DOF_NAMES) if springs is not None else []
     drive = _drive_actuators() if forearm == "free" else []
     if muscles is not None:

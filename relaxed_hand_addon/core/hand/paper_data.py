@@ -47,6 +47,12 @@ numbers: what tension 1 is, is defined there by the sag it allows):
         Biomech Biomed Engin 18(16):1826-1834, 2015 (P abstract): from no grip to a 10 % MVC
         grip, forearm co-contraction rose and wrist stiffness with it by 36 % (for scale).
 
+Beyond the paper (contact, :mod:`..contact`):
+[DG12]  S. Derler, L.-C. Gerhardt, "Tribology of skin: review and analysis of experimental
+        results for the friction coefficient of human skin", Tribology Letters 45:1-27, 2012
+        (P abstract, S values): skin on textiles, wood and polymers, dry about 0.2-0.8, moist
+        or occluded skin up to 1 and more.
+
 Values are in degrees and seconds here, as printed in the sources; the code
 converts to radians where it uses them.
 """
@@ -194,3 +200,8 @@ HOLMES2015_WRIST_STIFFNESS_RISE_AT_10PCT_GRIP = 0.36
 
 # [For12] wrist stiffness about neutral (+-17 deg), N m/rad, measured gripping a handle.
 FORMICA2012_WRIST_STIFFNESS = {"flexion": 0.554, "extension": 1.021, "radial": 1.71, "ulnar": 1.245}
+
+# [DG12] Coulomb friction of the hand's skin on what it rests on: the upper end of dry skin, which
+# moist skin exceeds (and what MuJoCo gave every contact before it was set: lower, a hand set
+# down inside a table diverged).
+SKIN_FRICTION = 1.0

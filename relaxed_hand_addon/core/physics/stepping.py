@@ -247,7 +247,7 @@ class HandSimulator:
         on them as a hand set down does, never pushed out through a thin collider's far side.
         The data holds the settled state afterwards; returns whether it settled the hand."""
         m, d = drive.sim.model, drive.sim.data
-        away = _clear_poses(m, d, position, poses)
+        away = clear_poses(m, d, position, poses)
         if away is None:
             return False
         n = max(1, int(round(SETTLE_IN_S / drive.dt)))
@@ -452,7 +452,7 @@ class HandSimulator:
 SETTLE_IN_S = 0.5
 
 
-def _clear_poses(m, d, wrist, poses):
+def clear_poses(m, d, wrist, poses):
     """(C, 7) the colliders' poses moved away from the hand until none touches it (a plane along
     its normal, the others from the wrist through their centre), where the hand at rest (the
     data's state) is inside one; else None."""

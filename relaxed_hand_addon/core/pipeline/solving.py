@@ -39,6 +39,28 @@ def kinematic_angles(model, rotations: np.ndarray, tension: Optional[np.ndarray]
     return tensed_poses(model.hand, G, tension, keys, relaxed, start=start)
 
 
+def kinematic_track_angles(model, track: Track, rest=None) -> np.ndarray:
+    """(N, 23) the kinematic mode's DOF angles of a whole ``track``: :func:`kinematic_angles` of
+    its forearm (and its tension), rested on its colliders where it has any
+    (:func:`..contact.rest.rest_track`, with ``rest`` a :class:`..contact.rest.ContactRest` of the
+    hand and the track's colliders, made here when not given).  Frames with no collider within
+    reach are the lookup's exactly."""
+    targets = kinematic_angles(model, track.rotations, track.tension, track.keys)
+    if not track.colliders:
+        return targets
+    from ..contact.rest import ContactRest, rest_track
+    from ..physics.muscles import activation
+
+    if rest is None:
+        rest = ContactRest(model.hand, [c.collider for c in track.colliders])
+    if track.tension is not None:
+        relaxed = model.lookup_many(*orientation(np.asarray(track.rotations, dtype=float)))
+        act = activation(model.hand, track.tension, track.keys, relaxed)
+    else:
+        act = np.zeros((len(track), 2 * targets.shape[1]))
+    return rest_track(rest, track.times, track.positions, track.rotations, targets, act, track.colliders).angles
+
+
 def simulate_plan_steps(sim: HandSimulator, plan: FramePlan, track: Track, between: Optional[dict] = None, *,
                         state: Optional[SimState] = None, preroll: float = 0.0
                         ) -> Generator[float, None, list]:
@@ -133,5 +155,5 @@ def simulate(model, times: Sequence[float], forearm_positions: np.ndarray, forea
     return np.array([s.q for s in states])
 
 
-__all__ = ["PROGRESS_EVERY", "kinematic_angles", "simulate", "simulate_plan", "simulate_plan_steps",
+__all__ = ["PROGRESS_EVERY", "kinematic_angles", "kinematic_track_angles", "simulate", "simulate_plan", "simulate_plan_steps",
            "simulate_track_steps"]

@@ -90,9 +90,9 @@ class TunedHand:
             {"springs": self.springs}
 
     def mjcf(self, forearm="fixed", muscles=False, colliders=()):
-        """MJCF text of this hand (``forearm`` 'fixed' or 'free'; ``muscles``: with the active
-        muscles of :mod:`..physics.muscles`, ``colliders``: with these :class:`..contact.Collider`
-        s as mocap bodies, both for a free forearm)."""
+        """MJCF text of this hand (``forearm`` 'fixed', 'free' or 'mocap'; ``muscles``: with the
+        active muscles of :mod:`..physics.muscles`, ``colliders``: with these
+        :class:`..contact.Collider` s as mocap bodies, both for a free or mocap forearm)."""
         held = None
         if muscles:
             from ..physics.muscles import hold_muscles

@@ -1,0 +1,351 @@
+"""The kinematic mode's rest on colliders: where the looked-up pose would put the hand into a
+collider, the hand settles onto it, in the static equilibrium of its passive joints, gravity and
+the contacts, followed from frame to frame.
+
+The rest is the hand's MuJoCo model with its colliders (the dynamic mode's capsules, palm, limits
+and contacts) on a forearm that is a mocap body, so the arm's motion carries the hand without
+inertia (no swing), run with every joint damped REST_DAMPING_FACTOR times its own damping and
+pushed at each frame by the torque that makes the frame's kinematic pose (the lookup's, or the
+tensed pose) an exact equilibrium, and by the damping times the pose's own rate of change.
+Away from the colliders the hand is that pose; a contact deflects it, the deflection is carried
+from frame to frame, and held still the hand comes to the static rest.  Continuous in time: a
+hand coming down presses gradually into its rest, and where the static rest itself has no
+continuous path the change is spread over frames, never a jump.
+
+The rest is frictionless (a static rest has no friction to speak of, and this one is better
+without): with the dynamic mode's friction a hand pressed onto a table curls its fingers under
+and creeps open for seconds (the thumb's last joint 72 degrees flexed, 43 four seconds later);
+frictionless it lies flat and is still within a second.
+
+Frames where no collider is within reach of the hand (the wrist farther from every collider
+than the hand is long) are the kinematic pose itself, exactly, at no cost; a stretch of frames in
+reach starts from the kinematic pose at the frame before it and ends where the hand has let go
+of its deflection.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import mujoco
+import numpy as np
+
+from ..errors import SimulationError
+from ..hand import mjcf
+from ..physics.dynamics import check_warnings
+from ..rotations import matrix_to_quat
+from .colliders import signed_distance
+from .measure import bone_axis_points
+
+# A stretch in reach goes on after the colliders are out of reach until the hand's deflection is
+# below this (radians): it then ends on the kinematic pose without a visible step.
+LET_GO_RAD = math.radians(0.01)
+# How far beyond the hand's own length a collider counts as within reach (metres): the hand's
+# capsules' radius, the lookup's curl and a frame's motion at a brisk speed.
+REACH_MARGIN_M = 0.05
+# The rest's damping: the hand's own (what Table 1's relaxation times fit) times this, and at
+# least critical about each joint's passive stiffness and the inertia it carries.  Where the
+# static rest has no continuous path (the thumb, hanging under a palm set down on a table, snaps
+# through straight), the damping spreads the change over frames: the bone that turns most turns
+# 10 degrees a frame at 1x (lowered at 3 cm/s), 6.5 at 2x, 4.0 at 4x, still within a second.
+REST_DAMPING_FACTOR = 4.0
+# Most frames one MuJoCo call advances (its per-step states are kept meanwhile).
+CHUNK_FRAMES = 48
+
+
+@dataclass(frozen=True)
+class RestResult:
+    """The rest of a track: ``angles`` (N, 23) the hand's DOF angles at each frame; ``rested``
+    (N,) bools, the frames the rest was solved at (the others are the kinematic pose)."""
+
+    angles: np.ndarray
+    rested: np.ndarray
+
+
+def hand_reach(hand) -> float:
+    """How far from the wrist any part of the hand can be (metres): its longest chain of bone
+    axes outstretched, its thickest capsule and REACH_MARGIN_M."""
+    cached = hand.__dict__.get("_reach")
+    if cached is None:
+        points = bone_axis_points(hand, np.zeros((1, len(hand.ranges))), np.zeros((1, 3)), np.eye(3)[None])[0]
+        radius = max(b.geom[2] if b.geom[0] == "capsule" else float(np.max(b.geom[2]))
+                     for b in mjcf.body_layout(hand.geometry) if b.geom is not None)
+        cached = float(np.max(np.linalg.norm(points, axis=1))) + radius + REACH_MARGIN_M
+        object.__setattr__(hand, "_reach", cached)
+    return cached
+
+
+def in_reach(hand, positions: np.ndarray, colliders) -> np.ndarray:
+    """(N,) bools: the frames where some collider (:class:`.ColliderTrack` s) is within the hand's
+    reach of the wrist (``positions`` (N, 3)), at that frame or the one before (the forearm's
+    motion between them is followed)."""
+    n = len(positions)
+    near = np.zeros(n, dtype=bool)
+    reach = hand_reach(hand)
+    for track in colliders:
+        for k in range(n):
+            if not near[k]:
+                d = signed_distance(track.collider, track.positions[k], track.rotations[k], positions[k][None])[0]
+                near[k] = d < reach
+    near[1:] |= near[:-1]
+    return near
+
+
+class ContactRest:
+    """The quasi-static hand of one hand and collider set (its model compiled once): solves the
+    rest of tracks or stretches of them (see the module doc).  The forearm is a mocap body, so
+    the arm's motion carries the hand without inertia: no swing, as the kinematic mode promises."""
+
+    CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+                       | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+
+    def __init__(self, hand, colliders):
+        """``colliders``: the :class:`.Collider` s, in the order of a track's collider tracks."""
+        from ..physics.dynamics import HandSim
+
+        if not colliders:
+            raise ValueError("A contact rest needs at least one collider.")
+        self.hand = hand
+        self.colliders = tuple(colliders)
+        self.sim = HandSim(hand, forearm="mocap", model=rest_model(hand, self.colliders))
+        self.n_dof = len(hand.ranges)
+        self.nmocap = 1 + len(self.colliders)
+        self.dt = mjcf.TIMESTEP
+        m, d = self.sim.model, self.sim.data
+        # Each joint damped REST_DAMPING_RATIO times critically, about its passive stiffness and the
+        # inertia it carries with the hand straight.
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        inertia = np.diag(full)[self.sim.vadr]
+        stiffness = np.asarray(hand.stiffness, dtype=float)
+        self.damping = np.maximum(2.0 * np.sqrt(stiffness * inertia), REST_DAMPING_FACTOR * np.asarray(hand.damping, dtype=float))
+        # Frictionless (see the module doc): the colliders' contacts have one dimension, the normal.
+        for c in range(len(self.colliders)):
+            m.geom_condim[m.geom(f"collider_{c}").id] = 1
+        self.sim.set_damping(self.damping)
+        self._nstate = mujoco.mj_stateSize(m, self.STATE_SPEC)
+        self._runner = None
+
+    def place(self, position, rotation, q, colliders):
+        """The hand at DOF angles ``q`` (at rest), the forearm at a pose, the colliders' poses
+        ((C, 7): position, quaternion)."""
+        m, d = self.sim.model, self.sim.data
+        mujoco.mj_resetData(m, d)
+        d.mocap_pos[0], d.mocap_quat[0] = position, matrix_to_quat(rotation)
+        d.mocap_pos[1:], d.mocap_quat[1:] = colliders[:, :3], colliders[:, 3:]
+        d.qpos[self.sim.qadr] = q
+        mujoco.mj_forward(m, d)
+
+    def state(self):
+        """The full state (qpos, qvel) as copies."""
+        return self.sim.data.qpos.copy(), self.sim.data.qvel.copy()
+
+    def _balance(self, positions, rotations, targets, act):
+        """(N, 23) the joint torques that hold each frame's ``targets`` in equilibrium at its
+        forearm pose: MuJoCo's own gravity and passive forces there, with the muscles' controls
+        ``act`` (N, 46), so the rest is exactly the kinematic pose wherever nothing touches."""
+        m, d, sim = self.sim.model, self.sim.data, self.sim
+        out = np.empty((len(targets), self.n_dof))
+        far = np.zeros((self.nmocap - 1, 7))
+        far[:, 2], far[:, 3] = 1e6, 1.0  # the colliders away: no contact in the balance
+        for k in range(len(targets)):
+            self.place(positions[k], rotations[k], targets[k], far)
+            d.ctrl[:] = act[k]
+            mujoco.mj_forward(m, d)
+            # The limits' force left out: a kinematic pose is inside its ranges.
+            force = (d.qfrc_passive + d.qfrc_actuator - d.qfrc_bias)[sim.vadr]
+            if sim._k_lim is not None:
+                sim.apply_penalty()
+                force = force + d.qfrc_applied[sim.vadr]
+            out[k] = -force
+        return out
+
+    def solve(self, times, positions, rotations, targets, act, collider_rows, start_state=None):
+        """Rest through consecutive frames: ``times`` (N,), the forearm's ``positions`` (N, 3) and
+        ``rotations`` (N, 3, 3), the kinematic poses ``targets`` (N, 23), the muscles' controls
+        ``act`` (N, 46) (zeros for a relaxed hand), the colliders' poses ``collider_rows`` (N, C,
+        7).  With ``start_state`` (qpos, qvel) the state at the frame before the first (row 0's
+        inputs are then that frame's); without, the first frame starts at its kinematic pose,
+        set down on the colliders first where it is inside one.  Returns ((N, 23) the angles at each
+        frame, the final (qpos, qvel))."""
+        m, d, sim = self.sim.model, self.sim.data, self.sim
+        bias = self._balance(positions, rotations, targets, act)
+        n = len(times)
+        out = np.empty((n, self.n_dof))
+        if start_state is None:
+            self._set_down(positions[0], rotations[0], targets[0], act[0], bias[0], collider_rows[0])
+        else:
+            mujoco.mj_resetData(m, d)
+            d.qpos[:], d.qvel[:] = start_state
+            mujoco.mj_forward(m, d)
+        out[0] = d.qpos[sim.qadr]
+        for a in range(1, n, CHUNK_FRAMES):
+            b = min(n, a + CHUNK_FRAMES)
+            controls, ends = [], []
+            for k in range(a, b):
+                steps = max(1, int(math.ceil((times[k] - times[k - 1]) / self.dt - 1e-9)))
+                controls.append(self._controls(times[k - 1:k + 1], positions[k - 1:k + 1], rotations[k - 1:k + 1],
+                                               targets[k - 1:k + 1], act[k - 1:k + 1], bias[k - 1:k + 1],
+                                               collider_rows[k - 1:k + 1], steps))
+                ends.append(steps)
+            qpos = self._run(np.concatenate(controls))
+            out[a:b] = qpos[np.cumsum(ends) - 1][:, sim.qadr]
+        return out, self.state()
+
+    def _set_down(self, position, rotation, target, act, bias, colliders):
+        """Start at the kinematic pose ``target``; where it is inside a collider, bring the
+        colliders in from where they clear the hand over SETTLE_IN_S (the forearm held), as the
+        dynamic mode sets a hand down: pushed out at once, a finger through a thin collider would
+        come out on its far side."""
+        from ..physics.stepping import SETTLE_IN_S, clear_poses
+
+        self.place(position, rotation, target, colliders)
+        away = clear_poses(self.sim.model, self.sim.data, position, colliders)
+        if away is None:
+            return
+        self.place(position, rotation, target, away)
+        steps = max(1, int(round(SETTLE_IN_S / self.dt)))
+        two = lambda a, b: np.stack([a, b])  # noqa: E731
+        self._run(self._controls(np.array([0.0, SETTLE_IN_S]), two(position, position), two(rotation, rotation),
+                                 two(target, target), two(act, act), two(bias, bias), two(away, colliders), steps))
+
+    def _run(self, controls):
+        """qpos (n, nq) after each of the n steps of ``controls``; the data holds the last."""
+        m, d, sim = self.sim.model, self.sim.data, self.sim
+        n = len(controls)
+        if sim._k_lim is not None:  # the paper's penalty limits: torques read per step
+            qpos = np.empty((n, m.nq))
+            nu, nm = m.nu, self.nmocap
+            for k in range(n):
+                d.ctrl[:] = controls[k, :nu]
+                d.mocap_pos[:] = controls[k, nu:nu + 3 * nm].reshape(nm, 3)
+                d.mocap_quat[:] = controls[k, nu + 3 * nm:].reshape(nm, 4)
+                sim.apply_penalty()
+                mujoco.mj_step(m, d)
+                qpos[k] = d.qpos
+        else:
+            from mujoco import rollout
+
+            if self._runner is None:
+                self._runner = rollout.Rollout(nthread=0)
+            initial = np.empty((1, self._nstate))
+            mujoco.mj_getState(m, d, initial[0], self.STATE_SPEC)
+            states = np.empty((1, n, self._nstate))
+            self._runner.rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
+                                 skip_checks=True, nstep=n, initial_warmstart=d.qacc_warmstart.reshape(1, -1).copy(),
+                                 state=states, sensordata=np.empty((1, n, 0)), chunk_size=1)
+            qpos = states[0, :, 1:1 + m.nq]
+            mujoco.mj_setState(m, d, states[0, -1], self.STATE_SPEC)
+        check_warnings(d, "The hand's rest on its colliders")
+        if not np.all(np.isfinite(qpos)):
+            raise SimulationError("The hand's rest on its colliders produced non-finite joint angles.")
+        return qpos
+
+    def _controls(self, times, positions, rotations, targets, act, bias, collider_rows, steps):
+        """The per-step controls (steps, nu + 7 nmocap) of one frame, from row 0 to row 1 (each
+        step's inputs at its start): the forearm moved linearly (position, normalised
+        quaternion), the feed motors carrying the balance and the damping times the pose's rate,
+        the colliders likewise interpolated."""
+        dt = max(float(times[1] - times[0]), 1e-9)
+        s = (np.arange(1, steps + 1) / steps)[:, None]
+        nd = self.n_dof
+        out = np.empty((steps, 2 * nd + 7 * self.nmocap))
+        rate = (targets[1] - targets[0]) / dt
+        a0, a1 = np.array(act[0], dtype=float), np.array(act[1], dtype=float)
+        a0[nd:] += bias[0] + self.damping * rate
+        a1[nd:] += bias[1] + self.damping * rate
+        out[:, :2 * nd] = a0 + s * (a1 - a0)
+        poses = np.empty((2, self.nmocap, 7))
+        poses[:, 0, :3] = positions
+        poses[:, 0, 3:] = matrix_to_quat(np.asarray(rotations))
+        poses[:, 1:] = collider_rows
+        flip = np.where(np.einsum("ci,ci->c", poses[0, :, 3:], poses[1, :, 3:]) < 0, -1.0, 1.0)
+        poses[1, :, 3:] *= flip[:, None]
+        p = poses[0] + s[:, :, None] * (poses[1] - poses[0])  # (steps, nmocap, 7)
+        p[..., 3:] /= np.linalg.norm(p[..., 3:], axis=-1, keepdims=True)
+        base = 2 * nd
+        out[:, base:base + 3 * self.nmocap] = p[..., :3].reshape(steps, -1)
+        out[:, base + 3 * self.nmocap:] = p[..., 3:].reshape(steps, -1)
+        return out
+
+
+def rest_model(hand, colliders) -> "mujoco.MjModel":
+    """The compiled rest model of a hand with these colliders, compiled once per hand and collider
+    shapes (cached on the hand; :class:`..physics.dynamics.HandSim` copies it)."""
+    models = hand.__dict__.get("_rest_models")
+    if models is None:
+        models = {}
+        object.__setattr__(hand, "_rest_models", models)
+    key = tuple(c.key() for c in colliders)
+    if key not in models:
+        if len(models) >= 8:
+            models.pop(next(iter(models)))
+        models[key] = mjcf.compile_model(hand.mjcf("mocap", muscles=True, colliders=colliders))
+    return models[key]
+
+
+def collider_rows(colliders, frames: Optional[np.ndarray] = None) -> np.ndarray:
+    """(N, C, 7) the poses (position, quaternion) of :class:`.ColliderTrack` s at their frames (or
+    at the indices ``frames``), each quaternion hemisphere-continuous from the frame before."""
+    idx = np.arange(len(colliders[0].positions)) if frames is None else np.asarray(frames)
+    rows = np.empty((len(idx), len(colliders), 7))
+    for c, track in enumerate(colliders):
+        rows[:, c, :3] = track.positions[idx]
+        rows[:, c, 3:] = matrix_to_quat(track.rotations[idx])
+    flips = np.where(np.einsum("kci,kci->kc", rows[1:, :, 3:], rows[:-1, :, 3:]) < 0, -1.0, 1.0)
+    rows[1:, :, 3:] *= np.cumprod(flips, axis=0)[..., None]
+    return rows
+
+
+def rest_track(rest: ContactRest, times, positions, rotations, targets, act, colliders) -> RestResult:
+    """The kinematic poses ``targets`` (N, 23) of a track rested on its ``colliders``
+    (:class:`.ColliderTrack` s) with ``rest``: each stretch of frames in reach solved from the
+    kinematic pose at the frame before it (settled onto the colliders at a track's first frame),
+    and on past the stretch until the hand has let go; the other frames the targets themselves."""
+    n = len(times)
+    near = in_reach(rest.hand, positions, colliders)
+    rows = collider_rows(colliders)
+    angles = np.array(targets, dtype=float, copy=True)
+    rested = np.zeros(n, dtype=bool)
+
+    def stretch_end(k):
+        while k + 1 < n and near[k + 1]:
+            k += 1
+        return k
+
+    k = 0
+    while k < n:
+        if not near[k]:
+            k += 1
+            continue
+        state = None
+        a = k - 1 if k > 0 else 0
+        if k > 0:
+            rest.place(positions[a], rotations[a], targets[a], rows[a])
+            state = rest.state()
+        b = stretch_end(k)
+        while True:
+            sel = slice(a, b + 1)
+            first = a if state is None else a + 1  # row 0 is the frame before, but at a fresh start
+            q, state = rest.solve(times[sel], positions[sel], rotations[sel], targets[sel], act[sel], rows[sel],
+                                  start_state=state)
+            angles[first:b + 1] = q[first - a:]
+            rested[first:b + 1] = True
+            if b + 1 >= n:
+                break
+            if near[b + 1]:
+                a, b = b, stretch_end(b + 1)
+            elif np.max(np.abs(q[-1] - targets[b])) > LET_GO_RAD:
+                a, b = b, min(n - 1, b + 6)  # out of reach but not yet let go: on from where it is
+            else:
+                break
+        k = b + 1
+    return RestResult(angles, rested)
+
+
+__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "RestResult",
+           "collider_rows", "hand_reach", "in_reach", "rest_model", "rest_track"]
