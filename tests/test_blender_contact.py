@@ -1,5 +1,5 @@
-"""Contact in Blender: the objects an armature's hands rest on, in dynamic bakes; the scripting
-call, the command line, the report and info."""
+"""Contact in Blender: the objects an armature's hands rest on, in kinematic and dynamic bakes
+and the live modes; the scripting call, the command line, the report and info."""
 
 import json
 import math
@@ -175,6 +175,47 @@ def test_the_live_dynamic_preview_rests_on_a_static_collider_as_the_bake_does(bu
     bpy.context.view_layer.update()
     scene.frame_set(2)
     assert simulation_cache.existing(obj, hand) is not old
+
+
+def test_the_live_kinematic_preview_rests_on_the_table_as_the_bake_does(built_file):
+    heights = np.concatenate([np.full(6, 0.40), np.linspace(0.40, GAP, 40), np.full(18, GAP)])
+    obj, top = table_scene(built_file, heights)
+    scene = bpy.context.scene
+    hand = right(obj)
+    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
+
+    def pose():
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        return {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
+
+    def apart(a, b):
+        return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in names)
+
+    api.bake(obj, "right", "kinematic")
+    baked = {}
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        baked[f] = pose()
+    api.restore(obj)
+    assert api.live(obj, "right", True, mode="kinematic") == ["right"]
+    from relaxed_hand_addon.blender.live import resting
+
+    # Jumped to straight away, a frame on the table is reached by resting the frames before it.
+    scene.frame_set(len(heights) - 3)
+    assert apart(pose(), baked[len(heights) - 3]) < 1e-3
+    assert "to reach frame" in resting.note(obj, hand)
+    worst, lowest = 0.0, []
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        worst = max(worst, apart(pose(), baked[f]))
+        lowest.append(finger_points(obj, hand)[:, 2].min() - top)
+    assert worst < 1e-3 and min(lowest) >= -1e-4 and lowest[-1] < 0.03
+    # Moving the table makes a new rest: the frames rested on it are stale, the hand hangs lower.
+    bpy.data.objects["Table"].location.z -= 0.05
+    bpy.context.view_layer.update()
+    scene.frame_set(len(heights))
+    assert apart(pose(), baked[len(heights)]) > 1.0
+    assert finger_points(obj, hand)[:, 2].min() - (top - 0.05) >= -1e-4
 
 
 def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):

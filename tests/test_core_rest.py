@@ -156,3 +156,29 @@ def test_a_tensed_hand_rests_too(physio_right, physio_model):
 def test_a_rest_needs_a_collider(physio_right):
     with pytest.raises(ValueError, match="at least one collider"):
         ContactRest(physio_right, [])
+
+
+def test_windows_continued_from_the_frame_before_are_the_whole_rest(physio_right, physio_model):
+    """The live preview solves a frame (or a few) at a time from the one before: the same rest."""
+    from relaxed_hand_addon.core.contact.rest import collider_rows, rest_track
+
+    hand, km = physio_right, physio_model
+    knee = scenarios(hand, km)["knee"].colliders[0]
+    down = np.array([0, 0, TOP + 0.03])
+    wrists = np.concatenate([_path([0, 0, TOP + 0.35], down, hold=12), _path(down, [0, 0, TOP + 0.35], hold=6)[6:]])
+    track = _track(wrists, forearm_rotation(0.0, 0.0), knee.collider, knee.positions[0])
+    targets = pipeline.kinematic_angles(km, track.rotations)
+    act = np.zeros((len(track), 46))
+    rest = ContactRest(hand, [track.colliders[0].collider])
+    whole = rest_track(rest, track.times, track.positions, track.rotations, targets, act, track.colliders)
+    assert whole.rested.any() and not whole.rested.all()
+    pieces, before = [], None
+    n = len(track)
+    for a, b in ((0, 60), (60, 61), (61, 200), (200, 210), (210, 290), (290, n)):
+        sub = tuple(ColliderTrack(c.collider, c.positions[a:b], c.rotations[a:b]) for c in track.colliders)
+        part = rest_track(rest, track.times[a:b], track.positions[a:b], track.rotations[a:b], targets[a:b], act[a:b],
+                          sub, before=before)
+        pieces.append(part.angles)
+        before = part.frames[-1]
+    assert np.degrees(np.abs(np.concatenate(pieces) - whole.angles)).max() < 1e-3
+    assert collider_rows(track.colliders).shape == (len(track), 1, 7)

@@ -7,7 +7,7 @@ collections) and shows the active hand's settings in property-split columns; sub
 
 import bpy
 
-from .live import simulation_cache
+from .live import resting, simulation_cache
 from .build.building import settings_differ
 from .common.built_hands import cached
 from ..core.physics.muscles import HOLD_GROUPS
@@ -204,7 +204,7 @@ class VIEW3D_PT_relaxed_hand_contact(_ArmatureSubPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         obj = _armature(context)
-        layout.label(text="What the hands rest on (dynamic mode)", icon="INFO")
+        layout.label(text="What the hands rest on (bakes; live: the ones that stay still)", icon="INFO")
         for i, entry in enumerate(obj.relaxed_hand.colliders):
             row = layout.row(align=True)
             row.prop(entry, "object", text="")
@@ -213,6 +213,10 @@ class VIEW3D_PT_relaxed_hand_contact(_ArmatureSubPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("relaxed_hand.add_collider", icon="ADD")
         row.operator("relaxed_hand.add_body_colliders", icon="ARMATURE_DATA")
+        for h in obj.relaxed_hand.hands:
+            said = resting.note(obj, h) if h.enabled and h.live_mode != "DYNAMIC" else ""
+            if said:
+                layout.label(text=f"{h.side.title()} hand: {said}", icon="INFO")
 
 
 CLASSES = (RELAXEDHAND_UL_hands, VIEW3D_PT_relaxed_hand, VIEW3D_PT_relaxed_hand_live, VIEW3D_PT_relaxed_hand_rest,

@@ -50,6 +50,7 @@ class Session:
     tension: dict = field(default_factory=dict)  # HandKey -> (what it was made for, its TensionReader)
     tensed: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames solved under tension
     colliders: dict = field(default_factory=dict)  # HandKey -> the static colliders it rests on (key, shapes, poses)
+    rests: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames rested on them
 
     def clear(self) -> None:
         """Forget everything (file load, unregister); background runs are waited for first."""
@@ -61,6 +62,7 @@ class Session:
         self.tension.clear()
         self.tensed.clear()
         self.colliders.clear()
+        self.rests.clear()
 
     def close_simulations(self, armature_uid: Optional[int] = None, side: Optional[str] = None) -> None:
         """Forget the simulation caches of one hand, one armature (its ``session_uid``) or all."""

@@ -18,7 +18,7 @@ import bpy
 from bpy.app.handlers import persistent
 from mathutils import Quaternion
 
-from . import dynamic, prepared_poses, simulation_cache, syncing, tensed
+from . import dynamic, prepared_poses, resting, simulation_cache, syncing, tensed
 from ..common import pose_writing, tension
 from ..common.anim_compat import find_object_fcurve, keyed_rotation_bones
 from ..common.built_hands import built_hand
@@ -86,6 +86,7 @@ def on_mode_change(hand, context):
     prepared_poses.clear(obj, hand.side)
     tension.forget(obj)
     tensed.forget(obj)
+    resting.forget(obj)
     if hand.enabled and context.scene:
         apply_scene(context.scene, context.evaluated_depsgraph_get())
 
@@ -104,7 +105,14 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
     weight = _influence(obj, index, hand, frame)
     q = state.q if state is not None else tensed.tensed_angles(scene, obj, obj_eval, index, hand, km, poser, frame,
                                                               can_read=can_read and not rendering)
-    prepared = not rendering and prepared_poses.verified(obj, obj_eval, hand, poser, frame, state, weight)
+    rested = None
+    if state is None and scene is not None:
+        rested = resting.rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame,
+                                       can_read=can_read and not rendering)
+        q = rested if rested is not None else q
+    # A prepared pose is the lookup's: not a frame rested on a collider.
+    prepared = (not rendering and rested is None
+                and prepared_poses.verified(obj, obj_eval, hand, poser, frame, state, weight))
     if not prepared:
         _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, q)
     if can_read and not rendering and scene is not None and state is None:
@@ -228,13 +236,14 @@ def check_caches(scene, objects, full):
 
 @persistent
 def depsgraph_update_post(scene, depsgraph):
-    if SESSION.tension or SESSION.tensed:
+    if SESSION.tension or SESSION.tensed or SESSION.rests:
         # A tension reader holds the action's F-curves (an edit may remove them), and the frames
-        # solved ahead were read from them.
+        # solved ahead (or rested, from the frames before) were read from them.
         for u in depsgraph.updates:
             if isinstance(u.id.original, bpy.types.Action):
                 tension.forget()
                 tensed.forget()
+                resting.forget()
                 break
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     cached = [o for o in armatures if simulation_cache.caches_of(o)]

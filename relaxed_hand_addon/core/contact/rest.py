@@ -56,12 +56,32 @@ CHUNK_FRAMES = 48
 
 
 @dataclass(frozen=True)
+class RestFrame:
+    """One frame of a rest, what the next frame continues from: its time, forearm pose,
+    kinematic pose (23,), muscles' controls (46,), colliders' poses (C, 7), whether a collider was
+    within reach at this frame, and the rest's MuJoCo state (qpos, qvel) there, None where the frame was not
+    rested (its angles then are the kinematic pose)."""
+
+    time: float
+    position: np.ndarray
+    rotation: np.ndarray
+    target: np.ndarray
+    act: np.ndarray
+    rows: np.ndarray
+    near: bool
+    state: Optional[tuple]
+    q: np.ndarray
+
+
+@dataclass(frozen=True)
 class RestResult:
     """The rest of a track: ``angles`` (N, 23) the hand's DOF angles at each frame; ``rested``
-    (N,) bools, the frames the rest was solved at (the others are the kinematic pose)."""
+    (N,) bools, the frames the rest was solved at (the others are the kinematic pose);
+    ``frames`` the :class:`RestFrame` of each, for a window that continues from one."""
 
     angles: np.ndarray
     rested: np.ndarray
+    frames: tuple = ()
 
 
 def hand_reach(hand) -> float:
@@ -77,10 +97,10 @@ def hand_reach(hand) -> float:
     return cached
 
 
-def in_reach(hand, positions: np.ndarray, colliders) -> np.ndarray:
+def in_reach(hand, positions: np.ndarray, colliders, own: bool = False) -> np.ndarray:
     """(N,) bools: the frames where some collider (:class:`.ColliderTrack` s) is within the hand's
     reach of the wrist (``positions`` (N, 3)), at that frame or the one before (the forearm's
-    motion between them is followed)."""
+    motion between them is followed); ``own``: at that frame alone."""
     n = len(positions)
     near = np.zeros(n, dtype=bool)
     reach = hand_reach(hand)
@@ -89,7 +109,8 @@ def in_reach(hand, positions: np.ndarray, colliders) -> np.ndarray:
             if not near[k]:
                 d = signed_distance(track.collider, track.positions[k], track.rotations[k], positions[k][None])[0]
                 near[k] = d < reach
-    near[1:] |= near[:-1]
+    if not own:
+        near[1:] |= near[:-1].copy()
     return near
 
 
@@ -171,7 +192,7 @@ class ContactRest:
         7).  With ``start_state`` (qpos, qvel) the state at the frame before the first (row 0's
         inputs are then that frame's); without, the first frame starts at its kinematic pose,
         set down on the colliders first where it is inside one.  Returns ((N, 23) the angles at each
-        frame, the final (qpos, qvel))."""
+        frame, [(qpos, qvel)] the state at each)."""
         m, d, sim = self.sim.model, self.sim.data, self.sim
         bias = self._balance(positions, rotations, targets, act)
         n = len(times)
@@ -183,6 +204,7 @@ class ContactRest:
             d.qpos[:], d.qvel[:] = start_state
             mujoco.mj_forward(m, d)
         out[0] = d.qpos[sim.qadr]
+        states = [self.state()]
         for a in range(1, n, CHUNK_FRAMES):
             b = min(n, a + CHUNK_FRAMES)
             controls, ends = [], []
@@ -192,9 +214,11 @@ class ContactRest:
                                                targets[k - 1:k + 1], act[k - 1:k + 1], bias[k - 1:k + 1],
                                                collider_rows[k - 1:k + 1], steps))
                 ends.append(steps)
-            qpos = self._run(np.concatenate(controls))
-            out[a:b] = qpos[np.cumsum(ends) - 1][:, sim.qadr]
-        return out, self.state()
+            qpos, qvel = self._run(np.concatenate(controls))
+            last = np.cumsum(ends) - 1
+            out[a:b] = qpos[last][:, sim.qadr]
+            states += [(qpos[e].copy(), qvel[e].copy()) for e in last]
+        return out, states
 
     def _set_down(self, position, rotation, target, act, bias, colliders):
         """Start at the kinematic pose ``target``; where it is inside a collider, bring the
@@ -214,11 +238,12 @@ class ContactRest:
                                  two(target, target), two(act, act), two(bias, bias), two(away, colliders), steps))
 
     def _run(self, controls):
-        """qpos (n, nq) after each of the n steps of ``controls``; the data holds the last."""
+        """(qpos (n, nq), qvel (n, nv)) after each of the n steps of ``controls``; the data holds
+        the last."""
         m, d, sim = self.sim.model, self.sim.data, self.sim
         n = len(controls)
         if sim._k_lim is not None:  # the paper's penalty limits: torques read per step
-            qpos = np.empty((n, m.nq))
+            qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
             nu, nm = m.nu, self.nmocap
             for k in range(n):
                 d.ctrl[:] = controls[k, :nu]
@@ -226,7 +251,7 @@ class ContactRest:
                 d.mocap_quat[:] = controls[k, nu + 3 * nm:].reshape(nm, 4)
                 sim.apply_penalty()
                 mujoco.mj_step(m, d)
-                qpos[k] = d.qpos
+                qpos[k], qvel[k] = d.qpos, d.qvel
         else:
             from mujoco import rollout
 
@@ -238,12 +263,12 @@ class ContactRest:
             self._runner.rollout([m], [d], initial, np.ascontiguousarray(controls[None]), control_spec=self.CONTROL_SPEC,
                                  skip_checks=True, nstep=n, initial_warmstart=d.qacc_warmstart.reshape(1, -1).copy(),
                                  state=states, sensordata=np.empty((1, n, 0)), chunk_size=1)
-            qpos = states[0, :, 1:1 + m.nq]
+            qpos, qvel = states[0, :, 1:1 + m.nq], states[0, :, 1 + m.nq:1 + m.nq + m.nv]
             mujoco.mj_setState(m, d, states[0, -1], self.STATE_SPEC)
         check_warnings(d, "The hand's rest on its colliders")
         if not np.all(np.isfinite(qpos)):
             raise SimulationError("The hand's rest on its colliders produced non-finite joint angles.")
-        return qpos
+        return qpos, qvel
 
     def _controls(self, times, positions, rotations, targets, act, bias, collider_rows, steps):
         """The per-step controls (steps, nu + 7 nmocap) of one frame, from row 0 to row 1 (each
@@ -301,51 +326,69 @@ def collider_rows(colliders, frames: Optional[np.ndarray] = None) -> np.ndarray:
     return rows
 
 
-def rest_track(rest: ContactRest, times, positions, rotations, targets, act, colliders) -> RestResult:
-    """The kinematic poses ``targets`` (N, 23) of a track rested on its ``colliders``
-    (:class:`.ColliderTrack` s) with ``rest``: each stretch of frames in reach solved from the
-    kinematic pose at the frame before it (settled onto the colliders at a track's first frame),
-    and on past the stretch until the hand has let go; the other frames the targets themselves."""
+def rest_track(rest: ContactRest, times, positions, rotations, targets, act, colliders,
+               before: Optional[RestFrame] = None) -> RestResult:
+    """The kinematic poses ``targets`` (N, 23) of a track (its ``times`` (N,), forearm
+    ``positions`` (N, 3), ``rotations`` (N, 3, 3), muscles' controls ``act`` (N, 46)) rested on
+    its ``colliders`` (:class:`.ColliderTrack` s) with ``rest``.  A frame is rested where a
+    collider is within reach of it or of the frame before, and after that while the hand has not
+    let go of its deflection (more than LET_GO_RAD from its kinematic pose); each stretch starts
+    from the kinematic pose at the frame before it (set down on the colliders at the track's first
+    frame, or continued from ``before``, the frame before the track, when given: a window of a
+    longer track, as the live preview solves them).  The other frames are the targets themselves."""
     n = len(times)
-    near = in_reach(rest.hand, positions, colliders)
+    own = in_reach(rest.hand, positions, colliders, own=True)
+    near = own.copy()
+    near[1:] |= own[:-1]
+    if before is not None and before.near:
+        near[0] = True
     rows = collider_rows(colliders)
     angles = np.array(targets, dtype=float, copy=True)
     rested = np.zeros(n, dtype=bool)
+    frames: list = [None] * n
 
-    def stretch_end(k):
-        while k + 1 < n and near[k + 1]:
-            k += 1
-        return k
+    def frame(k, q, state):
+        return RestFrame(float(times[k]), np.asarray(positions[k], float), np.asarray(rotations[k], float),
+                         np.asarray(targets[k], float), np.asarray(act[k], float), rows[k], bool(own[k]), state, q)
 
+    def holding(f: Optional[RestFrame]) -> bool:
+        return f is not None and f.state is not None and float(np.max(np.abs(f.q - f.target))) > LET_GO_RAD
+
+    prev = before
     k = 0
     while k < n:
-        if not near[k]:
+        if not (near[k] or holding(prev)):
+            frames[k] = prev = frame(k, angles[k], None)
             k += 1
             continue
-        state = None
-        a = k - 1 if k > 0 else 0
-        if k > 0:
-            rest.place(positions[a], rotations[a], targets[a], rows[a])
-            state = rest.state()
-        b = stretch_end(k)
-        while True:
-            sel = slice(a, b + 1)
-            first = a if state is None else a + 1  # row 0 is the frame before, but at a fresh start
-            q, state = rest.solve(times[sel], positions[sel], rotations[sel], targets[sel], act[sel], rows[sel],
-                                  start_state=state)
-            angles[first:b + 1] = q[first - a:]
-            rested[first:b + 1] = True
-            if b + 1 >= n:
+        e = k
+        if near[k]:
+            while e + 1 < n and near[e + 1]:
+                e += 1
+        else:
+            e = min(n - 1, k + 5)  # out of reach but not let go: a few frames at a time
+        if prev is None:
+            q, states = rest.solve(times[k:e + 1], positions[k:e + 1], rotations[k:e + 1], targets[k:e + 1],
+                                   act[k:e + 1], rows[k:e + 1])
+        else:
+            start = prev.state
+            if start is None:
+                rest.place(prev.position, prev.rotation, prev.target, prev.rows)
+                start = rest.state()
+            stack = lambda first, rest_: np.concatenate([np.asarray(first)[None], rest_])  # noqa: E731
+            q, states = rest.solve(stack(prev.time, times[k:e + 1]), stack(prev.position, positions[k:e + 1]),
+                                   stack(prev.rotation, rotations[k:e + 1]), stack(prev.target, targets[k:e + 1]),
+                                   stack(prev.act, act[k:e + 1]), stack(prev.rows, rows[k:e + 1]), start_state=start)
+            q, states = q[1:], states[1:]
+        for j in range(k, e + 1):
+            if j > k and not near[j] and not holding(prev):
+                e = j - 1
                 break
-            if near[b + 1]:
-                a, b = b, stretch_end(b + 1)
-            elif np.max(np.abs(q[-1] - targets[b])) > LET_GO_RAD:
-                a, b = b, min(n - 1, b + 6)  # out of reach but not yet let go: on from where it is
-            else:
-                break
-        k = b + 1
-    return RestResult(angles, rested)
+            angles[j], rested[j] = q[j - k], True
+            frames[j] = prev = frame(j, q[j - k].copy(), states[j - k])
+        k = e + 1
+    return RestResult(angles, rested, tuple(frames))
 
 
-__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "RestResult",
+__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "RestFrame", "RestResult",
            "collider_rows", "hand_reach", "in_reach", "rest_model", "rest_track"]

@@ -1,0 +1,160 @@
+"""The live kinematic hand on its colliders: the bake's rest (:mod:`core.contact.rest`), solved
+frame by frame from the frame before.
+
+A frame with no collider within reach (nor at the frame before) is the kinematic pose as it
+always is (the handler's lookup, or the tensed pose).  A frame in reach continues the rest from
+the cached frame before it; where that frame is not cached (a jump, the first frame shown), the
+frames from up to WALK_BACK_FRAMES before (from the scene's start where it is that near, which is
+what the bake does) are read and rested first, so the frame shows what the bake gives.  The
+colliders are those that do not move (as the live dynamic preview's); a frame is taken from the
+cache only where the scene gives the forearm it was solved for, and the cache is dropped when the
+colliders, the model, the frame rate or the action change.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..common import colliders, scene_reading, tension
+from ..session import SESSION, hand_key
+
+# A frame not cached is reached by resting the frames up to this many before it first.
+WALK_BACK_FRAMES = 240
+POSE_TOLERANCE = scene_reading.CHECK_TOLERANCE
+
+
+@dataclass
+class RestCache:
+    """One hand's rested frames (frame -> :class:`core.contact.rest.RestFrame`) and what they were
+    solved with."""
+
+    key: tuple
+    rest: object  # core.contact.rest.ContactRest
+    shapes: tuple  # the colliders (core.contact.Collider)
+    poses: tuple  # their world poses: (positions (C, 3), rotations (C, 3, 3))
+    frames: dict = field(default_factory=dict)
+    note: str = ""
+
+
+def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
+    from ...core.contact.rest import ContactRest
+
+    slot = hand_key(obj, hand.side)
+    key = (hand.model_id, contact[0], fps, muscles)
+    cache = SESSION.rests.get(slot)
+    if cache is None or cache.key != key:
+        cache = RestCache(key, ContactRest(km.hand, contact[1]), tuple(contact[1]), contact[2])
+        SESSION.rests[slot] = cache
+    return cache
+
+
+def _tracks(cache, n):
+    from ...core.contact import ColliderTrack
+
+    positions, rotations = cache.poses
+    return tuple(ColliderTrack(c, np.repeat(positions[i][None], n, 0), np.repeat(rotations[i][None], n, 0))
+                 for i, c in enumerate(cache.shapes))
+
+
+def _solve(cache, km, frames, fps, positions, rotations, targets, act, before):
+    """Rest ``frames`` (consecutive) from ``before`` (the frame before's RestFrame, or None: a
+    fresh start) and cache them; returns their RestFrames."""
+    from ...core.contact.rest import rest_track
+
+    times = np.asarray(frames, dtype=float) / fps
+    result = rest_track(cache.rest, times, np.asarray(positions, float).reshape(-1, 3),
+                        np.asarray(rotations, float).reshape(-1, 3, 3), targets, act, _tracks(cache, len(frames)), before)
+    for f, rf in zip(frames, result.frames):
+        cache.frames[f] = rf
+    return result.frames
+
+
+def _targets(km, hand, reader, muscles, frames, rotations):
+    """(kinematic poses (N, 23), muscles' controls (N, 46)) at ``frames`` for these forearms."""
+    from ...core.forearm import orientation
+    from ...core.physics.muscles import activation
+    from ...core.pipeline import kinematic_angles
+
+    R = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
+    if not muscles:
+        q = kinematic_angles(km, R)
+        return q, np.zeros((len(q), 2 * q.shape[1]))
+    t, keys = reader.read(hand, frames)
+    q = kinematic_angles(km, R, t, keys)
+    return q, activation(km.hand, t, keys, km.lookup_many(*orientation(R)))
+
+
+def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=True) -> Optional[np.ndarray]:
+    """The hand's DOF angles (23,) at ``frame`` rested on its colliders, or None where it has no
+    collider that stays still or none is within reach (its kinematic pose then)."""
+    contact = colliders.static_contact(scene, obj, hand)
+    slot = hand_key(obj, hand.side)
+    if contact is None:
+        SESSION.rests.pop(slot, None)
+        return None
+    fps = scene.render.fps / scene.render.fps_base
+    reader = tension.reader_for(obj, index, hand, poser)
+    muscles = reader.active(hand)
+    cache = _cache(obj, hand, km, contact, fps, muscles)
+    F = int(math.floor(frame + 1e-6))
+    position, rotation = scene_reading.forearm_pose(scene, obj_eval, poser)
+    position, rotation = np.asarray(position, float), np.asarray(rotation, float)
+    hit = cache.frames.get(F)
+    if hit is not None and _same(hit, position, rotation):
+        return None if hit.state is None else hit.q
+    # Solved otherwise now: what was cached after it came from another history.
+    for f in [f for f in cache.frames if f >= F]:
+        del cache.frames[f]
+    before = cache.frames.get(F - 1)
+    start = scene.frame_start
+    if before is None and F > start:
+        first = max(start, F - WALK_BACK_FRAMES)
+        frames = list(range(first, F))
+        poses = _read(scene, obj, poser, frames, F, (frame, position, rotation), can_read)
+        if poses is not None:
+            R = [r for _, r in poses]
+            targets, act = _targets(km, hand, reader, muscles, frames, R)
+            before = _solve(cache, km, frames, fps, [p for p, _ in poses], R, targets, act, None)[-1]
+            cache.note = (f"Rested frames {first}-{F - 1} on the colliders to reach frame {F}" +
+                          (" from the scene's start." if first == start else "."))
+        else:
+            cache.note = (f"Rested from frame {F} (the frames before could not be read); play from frame {start} "
+                          "for the bake's rest.")
+    targets, act = _targets(km, hand, reader, muscles, [F], [rotation])
+    out = _solve(cache, km, [F], fps, [position], [rotation], targets, act, before)[-1]
+    return None if out.state is None else out.q
+
+
+def _same(rf, position, rotation) -> bool:
+    return (float(np.max(np.abs(rf.position - position))) <= POSE_TOLERANCE
+            and float(np.max(np.abs(rf.rotation - rotation))) <= POSE_TOLERANCE)
+
+
+def _read(scene, obj, poser, frames, F, at, can_read):
+    """Forearm poses at ``frames``: from the F-curves where they give the arm, else from the
+    evaluated scene where it may be moved (then put back at ``F``), else None."""
+    read = scene_reading.direct_reader(scene, obj, poser, at)
+    if read is not None:
+        return read(frames)
+    if not can_read:
+        return None
+    return scene_reading.evaluated_forearms(scene, obj, [poser], frames, F)[0]
+
+
+def note(obj, hand) -> str:
+    """What the hand's live rest last said (a walk back, a start), or ""."""
+    cache = SESSION.rests.get(hand_key(obj, hand.side))
+    return cache.note if cache is not None else ""
+
+
+def forget(obj=None) -> None:
+    """Forget the rested frames of one armature's hands or all (their animation was edited)."""
+    for key in [k for k in SESSION.rests if obj is None or k[0] == obj.session_uid]:
+        del SESSION.rests[key]
+
+
+__all__ = ["WALK_BACK_FRAMES", "forget", "note", "rested_angles"]
