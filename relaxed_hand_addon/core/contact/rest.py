@@ -51,6 +51,10 @@ REACH_MARGIN_M = 0.05
 # through straight), the damping spreads the change over frames: the bone that turns most turns
 # 10 degrees a frame at 1x (lowered at 3 cm/s), 6.5 at 2x, 4.0 at 4x, still within a second.
 REST_DAMPING_FACTOR = 4.0
+# The rest's step: the dynamic mode's.  Twice as long costs two thirds as much and rests alike on a
+# table, a knee, an armrest and a thigh, but the limits' and contacts' time constants must follow
+# it (two steps at least): a joint held at its range's end by a table then goes 0.8 degree past it.
+REST_STEP_S = mjcf.TIMESTEP
 # Most frames one MuJoCo call advances (its per-step states are kept meanwhile).
 CHUNK_FRAMES = 48
 
@@ -134,7 +138,11 @@ class ContactRest:
         self.sim = HandSim(hand, forearm="mocap", model=rest_model(hand, self.colliders))
         self.n_dof = len(hand.ranges)
         self.nmocap = 1 + len(self.colliders)
-        self.dt = mjcf.TIMESTEP
+        self.dt = REST_STEP_S
+        m = self.sim.model
+        m.opt.timestep = self.dt
+        m.jnt_solref[:, 0] = np.maximum(m.jnt_solref[:, 0], 2 * self.dt)
+        m.geom_solref[:, 0] = np.maximum(m.geom_solref[:, 0], 2 * self.dt)
         m, d = self.sim.model, self.sim.data
         # Each joint damped REST_DAMPING_RATIO times critically, about its passive stiffness and the
         # inertia it carries with the hand straight.
@@ -173,8 +181,12 @@ class ContactRest:
         out = np.empty((len(targets), self.n_dof))
         far = np.zeros((self.nmocap - 1, 7))
         far[:, 2], far[:, 3] = 1e6, 1.0  # the colliders away: no contact in the balance
+        mujoco.mj_resetData(m, d)
+        d.mocap_pos[1:], d.mocap_quat[1:] = far[:, :3], far[:, 3:]
+        quats = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))
         for k in range(len(targets)):
-            self.place(positions[k], rotations[k], targets[k], far)
+            d.mocap_pos[0], d.mocap_quat[0] = positions[k], quats[k]
+            d.qpos[sim.qadr] = targets[k]
             d.ctrl[:] = act[k]
             mujoco.mj_forward(m, d)
             # The limits' force left out: a kinematic pose is inside its ranges.
@@ -208,12 +220,17 @@ class ContactRest:
         for a in range(1, n, CHUNK_FRAMES):
             b = min(n, a + CHUNK_FRAMES)
             controls, ends = [], []
-            for k in range(a, b):
-                steps = max(1, int(math.ceil((times[k] - times[k - 1]) / self.dt - 1e-9)))
-                controls.append(self._controls(times[k - 1:k + 1], positions[k - 1:k + 1], rotations[k - 1:k + 1],
-                                               targets[k - 1:k + 1], act[k - 1:k + 1], bias[k - 1:k + 1],
-                                               collider_rows[k - 1:k + 1], steps))
-                ends.append(steps)
+            steps = [max(1, int(math.ceil((times[k] - times[k - 1]) / self.dt - 1e-9))) for k in range(a, b)]
+            k = a
+            while k < b:  # frames of one step count at once (at a constant frame rate, all)
+                e = k
+                while e + 1 < b and steps[e + 1 - a] == steps[k - a]:
+                    e += 1
+                rows = slice(k - 1, e + 1)
+                controls.append(self._controls(times[rows], positions[rows], rotations[rows], targets[rows], act[rows],
+                                               bias[rows], collider_rows[rows], steps[k - a]))
+                ends += steps[k - a:e + 1 - a]
+                k = e + 1
             qpos, qvel = self._run(np.concatenate(controls))
             last = np.cumsum(ends) - 1
             out[a:b] = qpos[last][:, sim.qadr]
@@ -271,31 +288,34 @@ class ContactRest:
         return qpos, qvel
 
     def _controls(self, times, positions, rotations, targets, act, bias, collider_rows, steps):
-        """The per-step controls (steps, nu + 7 nmocap) of one frame, from row 0 to row 1 (each
-        step's inputs at its start): the forearm moved linearly (position, normalised
-        quaternion), the feed motors carrying the balance and the damping times the pose's rate,
-        the colliders likewise interpolated."""
-        dt = max(float(times[1] - times[0]), 1e-9)
-        s = (np.arange(1, steps + 1) / steps)[:, None]
-        nd = self.n_dof
-        out = np.empty((steps, 2 * nd + 7 * self.nmocap))
-        rate = (targets[1] - targets[0]) / dt
-        a0, a1 = np.array(act[0], dtype=float), np.array(act[1], dtype=float)
-        a0[nd:] += bias[0] + self.damping * rate
-        a1[nd:] += bias[1] + self.damping * rate
-        out[:, :2 * nd] = a0 + s * (a1 - a0)
-        poses = np.empty((2, self.nmocap, 7))
+        """The per-step controls (K * steps, nu + 7 nmocap) of K consecutive frames of ``steps``
+        steps each, from K + 1 rows of inputs (each frame from its row to the next; each step's
+        inputs at its start): the forearm moved linearly (position, normalised quaternion), the
+        feed motors carrying the balance and the damping times the pose's rate, the colliders
+        likewise interpolated."""
+        times = np.asarray(times, dtype=float)
+        K, nd, nm = len(times) - 1, self.n_dof, self.nmocap
+        dt = np.maximum(np.diff(times), 1e-9)[:, None]
+        s = (np.arange(1, steps + 1) / steps)[None, :, None]  # (1, steps, 1)
+        out = np.empty((K, steps, 2 * nd + 7 * nm))
+        targets = np.asarray(targets, dtype=float)
+        feed = self.damping * (targets[1:] - targets[:-1]) / dt  # (K, 23)
+        a0, a1 = np.array(act[:-1], dtype=float), np.array(act[1:], dtype=float)
+        a0[:, nd:] += bias[:-1] + feed
+        a1[:, nd:] += bias[1:] + feed
+        out[..., :2 * nd] = a0[:, None] + s * (a1 - a0)[:, None]
+        poses = np.empty((K + 1, nm, 7))
         poses[:, 0, :3] = positions
-        poses[:, 0, 3:] = matrix_to_quat(np.asarray(rotations))
+        poses[:, 0, 3:] = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))
         poses[:, 1:] = collider_rows
-        flip = np.where(np.einsum("ci,ci->c", poses[0, :, 3:], poses[1, :, 3:]) < 0, -1.0, 1.0)
-        poses[1, :, 3:] *= flip[:, None]
-        p = poses[0] + s[:, :, None] * (poses[1] - poses[0])  # (steps, nmocap, 7)
+        flips = np.where(np.einsum("kci,kci->kc", poses[1:, :, 3:], poses[:-1, :, 3:]) < 0, -1.0, 1.0)
+        poses[1:, :, 3:] *= np.cumprod(flips, axis=0)[..., None]
+        p = poses[:-1, None] + s[..., None] * (poses[1:] - poses[:-1])[:, None]  # (K, steps, nm, 7)
         p[..., 3:] /= np.linalg.norm(p[..., 3:], axis=-1, keepdims=True)
         base = 2 * nd
-        out[:, base:base + 3 * self.nmocap] = p[..., :3].reshape(steps, -1)
-        out[:, base + 3 * self.nmocap:] = p[..., 3:].reshape(steps, -1)
-        return out
+        out[..., base:base + 3 * nm] = p[..., :3].reshape(K, steps, -1)
+        out[..., base + 3 * nm:] = p[..., 3:].reshape(K, steps, -1)
+        return out.reshape(K * steps, -1)
 
 
 def rest_model(hand, colliders) -> "mujoco.MjModel":
@@ -390,5 +410,5 @@ def rest_track(rest: ContactRest, times, positions, rotations, targets, act, col
     return RestResult(angles, rested, tuple(frames))
 
 
-__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "RestFrame", "RestResult",
+__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "REST_STEP_S", "RestFrame", "RestResult",
            "collider_rows", "hand_reach", "in_reach", "rest_model", "rest_track"]
