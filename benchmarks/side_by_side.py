@@ -30,7 +30,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FIGURES = ("fresh_kinematic_bake_ms_per_frame", "dynamic_bake_ms_per_frame", "live_kinematic_ms_per_hand_per_frame",
            "live_dynamic_ms_per_hand_per_frame", "tension_fresh_kinematic_bake_ms_per_frame",
            "tension_dynamic_bake_ms_per_frame", "tension_live_kinematic_ms_per_hand_per_frame",
-           "contact_dynamic_bake_ms_per_frame")
+           "contact_free_kinematic_bake_ms_per_frame", "contact_kinematic_bake_ms_per_frame",
+           "contact_dynamic_bake_ms_per_frame", "contact_live_kinematic_ms_per_hand_per_frame")
 # Tension keyed on both hands over the shot (a gesture held, released, held again in part).
 TENSION_KEYS = ((1, 1.0), (60, 1.0), (72, 0.0), (120, 0.0), (132, 0.8), (200, 0.8), (212, 0.2))
 
@@ -140,13 +141,15 @@ def _figures(path, frames, playback_frames, repeats, dynamic_live=True):
         out[key.replace("_ms_per_hand_per_frame", "_handler_off_ms_per_frame")] = statistics.median(offs)
     if dynamic_live and hasattr(obj.relaxed_hand, "colliders"):  # a tree with contact: on a fresh file
         scene, obj = scene_obj()
-        out["contact_dynamic_bake_ms_per_frame"] = _contact_bake(scene, obj, baking, frames, repeats)
+        out.update(_contact(scene, obj, baking, frames, playback_frames, repeats))
     return out
 
 
-def _contact_bake(scene, obj, baking, frames, repeats):
-    """A dynamic bake of the right hand in contact on every frame (ms a frame): its forearm held
-    palm down, its wrist swaying 2-4 cm over a table that is its collider."""
+def _contact(scene, obj, baking, frames, playback_frames, repeats):
+    """The right hand in contact on every frame, its forearm held palm down, its wrist swaying 2-4
+    cm over a table that is its collider (ms a frame): the kinematic bake without the table (the
+    same shot, its colliders cleared) and with it, the dynamic bake, and (where the tree rests the
+    live kinematic hand) its live playback, the right hand alone, over the handler-off playback."""
     import bpy
     import numpy as np
     from mathutils import Matrix
@@ -175,14 +178,49 @@ def _contact_bake(scene, obj, baking, frames, repeats):
     table = bpy.context.object
     table.scale = (3.0, 3.0, 0.04)
     bpy.context.view_layer.objects.active = obj
+    out = {}
+
+    import importlib.util
+
+    # A tree that rests the kinematic hand on colliders (a baseline may predate it).
+    rests_kinematic = importlib.util.find_spec("relaxed_hand_addon.core.contact.rest") is not None
+
+    def bake(mode, contact):
+        times = []
+        for _ in range(repeats):
+            report = baking.bake(scene, obj, hands=[hand], mode=mode, frames=(1, frames))
+            baking.restore_original(obj)
+            if contact:
+                assert report["contact"]["right"]["frames_in_contact"] == frames, report["contact"]
+            times.append(report["seconds"] / frames * 1e3)
+        return min(times)
+
+    out["contact_free_kinematic_bake_ms_per_frame"] = bake("kinematic", False)
     obj.relaxed_hand.colliders.add().object = table
-    times = []
-    for _ in range(repeats):
-        report = baking.bake(scene, obj, hands=[hand], mode="dynamic", frames=(1, frames))
-        baking.restore_original(obj)
-        assert report["contact"]["right"]["frames_in_contact"] == frames, report["contact"]
-        times.append(report["seconds"] / frames * 1e3)
-    return min(times)
+    out["contact_kinematic_bake_ms_per_frame"] = bake("kinematic", rests_kinematic)
+    out["contact_dynamic_bake_ms_per_frame"] = bake("dynamic", True)
+    if rests_kinematic:
+        resting = _module("relaxed_hand_addon.blender.live.resting")
+        for h in obj.relaxed_hand.hands:
+            h.live_mode = "KINEMATIC"
+            h.enabled = False
+
+        def playback(enabled):
+            resting.forget()  # every frame rested as it is shown, none from an earlier run
+            hand.enabled = enabled
+            scene.frame_set(1)
+            t = time.perf_counter()
+            for f in range(1, playback_frames + 1):
+                scene.frame_set(f)
+            return (time.perf_counter() - t) / playback_frames * 1e3
+
+        offs, ons = [playback(False)], []
+        for _ in range(2 * repeats + 1):
+            ons.append(playback(True))
+            offs.append(playback(False))
+        shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
+        out["contact_live_kinematic_ms_per_hand_per_frame"] = shares[len(shares) // 2]
+    return out
 
 
 def _child(args):

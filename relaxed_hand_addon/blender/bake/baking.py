@@ -78,7 +78,7 @@ def _contact_figures(hand, track, q, touching_m=0.002):
     """{"frames_in_contact": n, "deepest_mm": d}: the frames where a bone axis comes within
     ``touching_m`` of a collider beyond its capsule's radius (the skin touches), and how far the
     deepest axis went inside one (a hull measured by its bounding planes)."""
-    from ...core.contact.colliders import signed_distance
+    from ...core.contact.colliders import signed_distances
     from ...core.contact.measure import bone_axis_points
 
     points = bone_axis_points(hand, q, track.positions, track.rotations)
@@ -86,10 +86,9 @@ def _contact_figures(hand, track, q, touching_m=0.002):
     near = np.zeros(len(q), dtype=bool)
     deepest = 0.0
     for c in track.colliders:
-        for k in range(len(q)):
-            d = signed_distance(c.collider, c.positions[k], c.rotations[k], points[k])
-            near[k] |= bool(np.min(d) < reach)
-            deepest = max(deepest, -float(np.min(d)))
+        d = signed_distances(c.collider, c.positions, c.rotations, points).min(axis=1)
+        near |= d < reach
+        deepest = max(deepest, -float(d.min()))
     return {"frames_in_contact": int(near.sum()), "deepest_mm": round(deepest * 1e3, 3)}
 
 

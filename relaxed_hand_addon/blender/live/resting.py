@@ -3,7 +3,8 @@ frame by frame from the frame before.
 
 A frame with no collider within reach (nor at the frame before) is the kinematic pose as it
 always is (the handler's lookup, or the tensed pose).  A frame in reach continues the rest from
-the cached frame before it; where that frame is not cached (a jump, the first frame shown), the
+the cached frame before it (with the frames after it, up to AHEAD_FRAMES, where the F-curves
+alone give the arm: played on, they are cached already); where that frame is not cached (a jump, the first frame shown), the
 frames from up to WALK_BACK_FRAMES before (from the scene's start where it is that near, which is
 what the bake does) are read and rested first, so the frame shows what the bake gives.  The
 colliders are those that do not move (as the live dynamic preview's); a frame is taken from the
@@ -24,6 +25,9 @@ from ..session import SESSION, hand_key
 
 # A frame not cached is reached by resting the frames up to this many before it first.
 WALK_BACK_FRAMES = 240
+# Played on, a frame solved is solved with this many after it (fewer MuJoCo calls: a frame costs
+# about what it costs in a bake).
+AHEAD_FRAMES = 24
 POSE_TOLERANCE = scene_reading.CHECK_TOLERANCE
 
 
@@ -38,6 +42,8 @@ class RestCache:
     poses: tuple  # their world poses: (positions (C, 3), rotations (C, 3, 3))
     frames: dict = field(default_factory=dict)
     note: str = ""
+    rows: np.ndarray = None  # the colliders' poses as the rest takes them, (1, C, 7)
+    not_direct_at: int = None  # the frame where the F-curves alone did not give the arm
 
 
 def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
@@ -65,9 +71,15 @@ def _solve(cache, km, frames, fps, positions, rotations, targets, act, before):
     fresh start) and cache them; returns their RestFrames."""
     from ...core.contact.rest import rest_track
 
+    from ...core.contact.rest import collider_rows
+
     times = np.asarray(frames, dtype=float) / fps
+    tracks = _tracks(cache, len(frames))
+    if cache.rows is None:
+        cache.rows = collider_rows(_tracks(cache, 1))
     result = rest_track(cache.rest, times, np.asarray(positions, float).reshape(-1, 3),
-                        np.asarray(rotations, float).reshape(-1, 3, 3), targets, act, _tracks(cache, len(frames)), before)
+                        np.asarray(rotations, float).reshape(-1, 3, 3), targets, act, tracks, before,
+                        rows=np.repeat(cache.rows, len(frames), 0))
     for f, rf in zip(frames, result.frames):
         cache.frames[f] = rf
     return result.frames
@@ -91,8 +103,8 @@ def _targets(km, hand, reader, muscles, frames, rotations):
 def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=True) -> Optional[np.ndarray]:
     """The hand's DOF angles (23,) at ``frame`` rested on its colliders, or None where it has no
     collider that stays still or none is within reach (its kinematic pose then)."""
-    contact = colliders.static_contact(scene, obj, hand)
     slot = hand_key(obj, hand.side)
+    contact = colliders.static_contact(scene, obj, hand) if len(obj.relaxed_hand.colliders) else None
     if contact is None:
         SESSION.rests.pop(slot, None)
         return None
@@ -124,8 +136,21 @@ def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=
         else:
             cache.note = (f"Rested from frame {F} (the frames before could not be read); play from frame {start} "
                           "for the bake's rest.")
-    targets, act = _targets(km, hand, reader, muscles, [F], [rotation])
-    out = _solve(cache, km, [F], fps, [position], [rotation], targets, act, before)[-1]
+    # This frame, and where the F-curves alone give the arm the frames after it too, in one solve
+    # (read as the bake reads them; each is used only where the scene then gives its forearm).
+    frames, poses = [F], [(position, rotation)]
+    tried = cache.not_direct_at
+    if F < scene.frame_end and frame == F and (tried is None or not tried <= F < tried + AHEAD_FRAMES):
+        read = scene_reading.direct_reader(scene, obj, poser, (frame, position, rotation))
+        if read is not None:
+            frames = list(range(F, min(F + AHEAD_FRAMES, scene.frame_end + 1)))
+            poses = read(frames)
+            cache.not_direct_at = None
+        else:
+            cache.not_direct_at = F  # asked again a while later, not every frame
+    R = [r for _, r in poses]
+    targets, act = _targets(km, hand, reader, muscles, frames, R)
+    out = _solve(cache, km, frames, fps, [p for p, _ in poses], R, targets, act, before)[0]
     return None if out.state is None else out.q
 
 
@@ -157,4 +182,4 @@ def forget(obj=None) -> None:
         del SESSION.rests[key]
 
 
-__all__ = ["WALK_BACK_FRAMES", "forget", "note", "rested_angles"]
+__all__ = ["AHEAD_FRAMES", "WALK_BACK_FRAMES", "forget", "note", "rested_angles"]

@@ -103,25 +103,33 @@ class ColliderTrack:
 def signed_distance(collider: Collider, position: np.ndarray, rotation: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Signed distances (P,) of world ``points`` (P, 3) from a collider at a pose (negative
     inside): exact for the primitives, a hull's by its bounding planes (:func:`hull_planes`)."""
-    local = (np.asarray(points, dtype=float) - position) @ np.asarray(rotation, dtype=float)
+    return signed_distances(collider, np.asarray(position, float)[None], np.asarray(rotation, float)[None],
+                            np.asarray(points, float)[None])[0]
+
+
+def signed_distances(collider: Collider, positions: np.ndarray, rotations: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """:func:`signed_distance` at N poses at once: ``positions`` (N, 3), ``rotations`` (N, 3, 3),
+    world ``points`` (N, P, 3) -> (N, P)."""
+    local = np.einsum("npi,nij->npj", np.asarray(points, dtype=float) - np.asarray(positions, float)[:, None],
+                      np.asarray(rotations, dtype=float))
     kind, size = collider.kind, collider.size
     if kind == "plane":
-        return local[:, 2]
+        return local[..., 2]
     if kind == "sphere":
-        return np.linalg.norm(local, axis=1) - size[0]
+        return np.linalg.norm(local, axis=-1) - size[0]
     if kind == "capsule":
         r, half = size
         axis = np.zeros_like(local)
-        axis[:, 2] = np.clip(local[:, 2], -half, half)
-        return np.linalg.norm(local - axis, axis=1) - r
+        axis[..., 2] = np.clip(local[..., 2], -half, half)
+        return np.linalg.norm(local - axis, axis=-1) - r
     if kind == "box":
         d = np.abs(local) - np.array(size)
-        return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(np.max(d, axis=1), 0.0)
+        return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(np.max(d, axis=-1), 0.0)
     planes = collider.__dict__.get("_planes")
     if planes is None:
         planes = hull_planes(collider.points)
         object.__setattr__(collider, "_planes", planes)
-    return np.max(local @ planes[:, :3].T - planes[:, 3], axis=1)
+    return np.max(local @ planes[:, :3].T - planes[:, 3], axis=-1)
 
 
 def _directions(n_spiral=48):
@@ -148,4 +156,4 @@ def hull_planes(points: np.ndarray) -> np.ndarray:
     return np.concatenate([HULL_DIRECTIONS, np.max(v @ HULL_DIRECTIONS.T, axis=0)[:, None]], axis=1)
 
 
-__all__ = ["Collider", "ColliderTrack", "FRICTION", "HULL_DIRECTIONS", "KINDS", "hull_planes", "signed_distance"]
+__all__ = ["Collider", "ColliderTrack", "FRICTION", "HULL_DIRECTIONS", "KINDS", "hull_planes", "signed_distance", "signed_distances"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..hand.mjcf import body_layout
-from .colliders import signed_distance
+from .colliders import signed_distances
 
 STATIONS = 5  # points along each phalanx's axis, ends included
 
@@ -48,11 +48,8 @@ def bone_turns(hand, angles: np.ndarray, forearms: np.ndarray) -> np.ndarray:
 def deepest(track, points: np.ndarray) -> np.ndarray:
     """(N,) how far the deepest of ``points`` (N, P, 3) is inside the collider of ``track`` (a
     :class:`.ColliderTrack`) at each frame, metres (0 where none is inside)."""
-    depth = np.zeros(len(points))
-    for k in range(len(points)):
-        d = signed_distance(track.collider, track.positions[k], track.rotations[k], points[k])
-        depth[k] = max(0.0, -float(np.min(d)))
-    return depth
+    d = signed_distances(track.collider, track.positions, track.rotations, points)
+    return np.maximum(0.0, -d.min(axis=1))
 
 
 def wrist_inside(frames, wrists: np.ndarray, tracks) -> list:
@@ -62,8 +59,8 @@ def wrist_inside(frames, wrists: np.ndarray, tracks) -> list:
     out = []
     frames = list(frames)
     for track in tracks:
-        inside = np.array([float(signed_distance(track.collider, track.positions[k], track.rotations[k],
-                                                 np.asarray(wrists[k])[None])[0]) < 0.0 for k in range(len(frames))])
+        inside = signed_distances(track.collider, track.positions, track.rotations,
+                                  np.asarray(wrists, dtype=float)[:, None])[:, 0] < 0.0
         k = 0
         while k < len(frames):
             if inside[k]:

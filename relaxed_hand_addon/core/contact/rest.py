@@ -35,8 +35,8 @@ import numpy as np
 from ..errors import SimulationError
 from ..hand import mjcf
 from ..physics.dynamics import check_warnings
-from ..rotations import matrix_to_quat
-from .colliders import signed_distance
+from ..rotations import matrix_to_quat, quat_to_matrix
+from .colliders import signed_distances
 from .measure import bone_axis_points
 
 # A stretch in reach goes on after the colliders are out of reach until the hand's deflection is
@@ -55,6 +55,9 @@ REST_DAMPING_FACTOR = 4.0
 # table, a knee, an armrest and a thigh, but the limits' and contacts' time constants must follow
 # it (two steps at least): a joint held at its range's end by a table then goes 0.8 degree past it.
 REST_STEP_S = mjcf.TIMESTEP
+# A stretch that starts inside a collider (a shot's first frame) is set down on it over this long:
+# half the dynamic mode's (its hand swings, this one creeps; the frames after go on settling it).
+SET_DOWN_S = 0.25
 # Most frames one MuJoCo call advances (its per-step states are kept meanwhile).
 CHUNK_FRAMES = 48
 
@@ -108,11 +111,9 @@ def in_reach(hand, positions: np.ndarray, colliders, own: bool = False) -> np.nd
     n = len(positions)
     near = np.zeros(n, dtype=bool)
     reach = hand_reach(hand)
+    wrists = np.asarray(positions, dtype=float).reshape(n, 1, 3)
     for track in colliders:
-        for k in range(n):
-            if not near[k]:
-                d = signed_distance(track.collider, track.positions[k], track.rotations[k], positions[k][None])[0]
-                near[k] = d < reach
+        near |= signed_distances(track.collider, track.positions, track.rotations, wrists)[:, 0] < reach
     if not own:
         near[1:] |= near[:-1].copy()
     return near
@@ -173,17 +174,17 @@ class ContactRest:
         """The full state (qpos, qvel) as copies."""
         return self.sim.data.qpos.copy(), self.sim.data.qvel.copy()
 
-    def _balance(self, positions, rotations, targets, act):
+    def _balance(self, positions, quats, targets, act):
         """(N, 23) the joint torques that hold each frame's ``targets`` in equilibrium at its
-        forearm pose: MuJoCo's own gravity and passive forces there, with the muscles' controls
-        ``act`` (N, 46), so the rest is exactly the kinematic pose wherever nothing touches."""
+        forearm pose (``quats`` (N, 4) its orientations): MuJoCo's own gravity and passive forces
+        there, with the muscles' controls ``act`` (N, 46), so the rest is exactly the kinematic pose
+        wherever nothing touches."""
         m, d, sim = self.sim.model, self.sim.data, self.sim
         out = np.empty((len(targets), self.n_dof))
         far = np.zeros((self.nmocap - 1, 7))
         far[:, 2], far[:, 3] = 1e6, 1.0  # the colliders away: no contact in the balance
         mujoco.mj_resetData(m, d)
         d.mocap_pos[1:], d.mocap_quat[1:] = far[:, :3], far[:, 3:]
-        quats = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))
         for k in range(len(targets)):
             d.mocap_pos[0], d.mocap_quat[0] = positions[k], quats[k]
             d.qpos[sim.qadr] = targets[k]
@@ -206,11 +207,12 @@ class ContactRest:
         set down on the colliders first where it is inside one.  Returns ((N, 23) the angles at each
         frame, [(qpos, qvel)] the state at each)."""
         m, d, sim = self.sim.model, self.sim.data, self.sim
-        bias = self._balance(positions, rotations, targets, act)
+        quats = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))
+        bias = self._balance(positions, quats, targets, act)
         n = len(times)
         out = np.empty((n, self.n_dof))
         if start_state is None:
-            self._set_down(positions[0], rotations[0], targets[0], act[0], bias[0], collider_rows[0])
+            self._set_down(positions[0], quats[0], targets[0], act[0], bias[0], collider_rows[0])
         else:
             mujoco.mj_resetData(m, d)
             d.qpos[:], d.qvel[:] = start_state
@@ -227,7 +229,7 @@ class ContactRest:
                 while e + 1 < b and steps[e + 1 - a] == steps[k - a]:
                     e += 1
                 rows = slice(k - 1, e + 1)
-                controls.append(self._controls(times[rows], positions[rows], rotations[rows], targets[rows], act[rows],
+                controls.append(self._controls(times[rows], positions[rows], quats[rows], targets[rows], act[rows],
                                                bias[rows], collider_rows[rows], steps[k - a]))
                 ends += steps[k - a:e + 1 - a]
                 k = e + 1
@@ -237,21 +239,22 @@ class ContactRest:
             states += [(qpos[e].copy(), qvel[e].copy()) for e in last]
         return out, states
 
-    def _set_down(self, position, rotation, target, act, bias, colliders):
+    def _set_down(self, position, quat, target, act, bias, colliders):
         """Start at the kinematic pose ``target``; where it is inside a collider, bring the
-        colliders in from where they clear the hand over SETTLE_IN_S (the forearm held), as the
+        colliders in from where they clear the hand over SET_DOWN_S (the forearm held), as the
         dynamic mode sets a hand down: pushed out at once, a finger through a thin collider would
         come out on its far side."""
-        from ..physics.stepping import SETTLE_IN_S, clear_poses
+        from ..physics.stepping import clear_poses
 
+        rotation = quat_to_matrix(quat)
         self.place(position, rotation, target, colliders)
         away = clear_poses(self.sim.model, self.sim.data, position, colliders)
         if away is None:
             return
         self.place(position, rotation, target, away)
-        steps = max(1, int(round(SETTLE_IN_S / self.dt)))
+        steps = max(1, int(round(SET_DOWN_S / self.dt)))
         two = lambda a, b: np.stack([a, b])  # noqa: E731
-        self._run(self._controls(np.array([0.0, SETTLE_IN_S]), two(position, position), two(rotation, rotation),
+        self._run(self._controls(np.array([0.0, SET_DOWN_S]), two(position, position), two(quat, quat),
                                  two(target, target), two(act, act), two(bias, bias), two(away, colliders), steps))
 
     def _run(self, controls):
@@ -287,7 +290,7 @@ class ContactRest:
             raise SimulationError("The hand's rest on its colliders produced non-finite joint angles.")
         return qpos, qvel
 
-    def _controls(self, times, positions, rotations, targets, act, bias, collider_rows, steps):
+    def _controls(self, times, positions, quats, targets, act, bias, collider_rows, steps):
         """The per-step controls (K * steps, nu + 7 nmocap) of K consecutive frames of ``steps``
         steps each, from K + 1 rows of inputs (each frame from its row to the next; each step's
         inputs at its start): the forearm moved linearly (position, normalised quaternion), the
@@ -306,7 +309,7 @@ class ContactRest:
         out[..., :2 * nd] = a0[:, None] + s * (a1 - a0)[:, None]
         poses = np.empty((K + 1, nm, 7))
         poses[:, 0, :3] = positions
-        poses[:, 0, 3:] = matrix_to_quat(np.asarray(rotations, dtype=float).reshape(-1, 3, 3))
+        poses[:, 0, 3:] = quats
         poses[:, 1:] = collider_rows
         flips = np.where(np.einsum("kci,kci->kc", poses[1:, :, 3:], poses[:-1, :, 3:]) < 0, -1.0, 1.0)
         poses[1:, :, 3:] *= np.cumprod(flips, axis=0)[..., None]
@@ -347,7 +350,7 @@ def collider_rows(colliders, frames: Optional[np.ndarray] = None) -> np.ndarray:
 
 
 def rest_track(rest: ContactRest, times, positions, rotations, targets, act, colliders,
-               before: Optional[RestFrame] = None) -> RestResult:
+               before: Optional[RestFrame] = None, rows: Optional[np.ndarray] = None) -> RestResult:
     """The kinematic poses ``targets`` (N, 23) of a track (its ``times`` (N,), forearm
     ``positions`` (N, 3), ``rotations`` (N, 3, 3), muscles' controls ``act`` (N, 46)) rested on
     its ``colliders`` (:class:`.ColliderTrack` s) with ``rest``.  A frame is rested where a
@@ -355,14 +358,15 @@ def rest_track(rest: ContactRest, times, positions, rotations, targets, act, col
     let go of its deflection (more than LET_GO_RAD from its kinematic pose); each stretch starts
     from the kinematic pose at the frame before it (set down on the colliders at the track's first
     frame, or continued from ``before``, the frame before the track, when given: a window of a
-    longer track, as the live preview solves them).  The other frames are the targets themselves."""
+    longer track, as the live preview solves them).  The other frames are the targets themselves.
+    ``rows``: the colliders' poses as :func:`collider_rows` gives them, where the caller has them."""
     n = len(times)
     own = in_reach(rest.hand, positions, colliders, own=True)
     near = own.copy()
     near[1:] |= own[:-1]
     if before is not None and before.near:
         near[0] = True
-    rows = collider_rows(colliders)
+    rows = collider_rows(colliders) if rows is None else rows
     angles = np.array(targets, dtype=float, copy=True)
     rested = np.zeros(n, dtype=bool)
     frames: list = [None] * n
@@ -410,5 +414,5 @@ def rest_track(rest: ContactRest, times, positions, rotations, targets, act, col
     return RestResult(angles, rested, tuple(frames))
 
 
-__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "REST_STEP_S", "RestFrame", "RestResult",
+__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "REST_STEP_S", "RestFrame", "RestResult", "SET_DOWN_S",
            "collider_rows", "hand_reach", "in_reach", "rest_model", "rest_track"]
