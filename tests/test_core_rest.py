@@ -10,7 +10,7 @@ import pytest
 from relaxed_hand_addon.core import pipeline
 from relaxed_hand_addon.core.contact import Collider, ColliderTrack
 from relaxed_hand_addon.core.contact.colliders import signed_distance
-from relaxed_hand_addon.core.contact.measure import bone_axis_points, bone_turns, deepest
+from relaxed_hand_addon.core.contact.measure import bone_axis_points, bone_turns, deepest, self_penetration
 from relaxed_hand_addon.core.contact.rest import ContactRest, hand_reach, in_reach
 from relaxed_hand_addon.core.forearm import forearm_rotation
 from relaxed_hand_addon.core.steps import run_to_end
@@ -93,6 +93,7 @@ def test_the_hand_rests_on_what_it_is_brought_to(physio_right, physio_model, mod
     lo, hi = np.array(hand.ranges).T
     assert np.degrees(np.max(np.maximum(lo - q, q - hi))) <= 0.5
     assert bone_turns(hand, q, track.rotations).max() <= 5.0  # no jump as it comes to rest
+    assert self_penetration(hand, q).max() <= 0.001  # nor a fingertip pressed into another finger
 
 
 def test_frames_out_of_reach_are_the_lookup_exactly(physio_right, physio_model):

@@ -45,6 +45,52 @@ def bone_turns(hand, angles: np.ndarray, forearms: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(cosine)).max(axis=1)
 
 
+def _segment_distances(a0, a1, b0, b1):
+    """(...,) the shortest distances between segments a0-a1 and b0-b1 (..., 3) each (the closest
+    points clamped to both segments)."""
+    u, v, w = a1 - a0, b1 - b0, a0 - b0
+    a, b, c = (u * u).sum(-1), (u * v).sum(-1), (v * v).sum(-1)
+    d, e = (u * w).sum(-1), (v * w).sum(-1)
+    den = np.maximum(a * c - b * b, 1e-18)
+    s = np.clip((b * e - c * d) / den, 0.0, 1.0)
+    t = np.clip((b * s + e) / np.maximum(c, 1e-18), 0.0, 1.0)
+    s = np.clip((b * t - d) / np.maximum(a, 1e-18), 0.0, 1.0)  # s again for the clamped t
+    return np.linalg.norm(w + s[..., None] * u - t[..., None] * v, axis=-1)
+
+
+def self_penetration(hand, angles: np.ndarray, stations: int = 9) -> np.ndarray:
+    """(N,) metres: how far the deepest fingertip (each digit's last phalanx, its capsule) is inside
+    another digit's capsules or the palm at DOF angles (N, 23); 0 where none is.  The palm is
+    its box, measured at ``stations`` points along the fingertip's axis."""
+    layout = body_layout(hand.geometry)
+    digit = {i: b.name.split("_")[0] for i, b in enumerate(layout) if b.geom is not None and b.geom[0] == "capsule"}
+    tips = [i for i, b in enumerate(layout) if b.tip is not None]
+    palm = next(i for i, b in enumerate(layout) if b.geom is not None and b.geom[0] == "box")
+    Rb, pb = hand.tree.body_frames(np.atleast_2d(angles))
+
+    def ends(i):
+        return pb[:, i], pb[:, i] + Rb[:, i, :, 0] * layout[i].geom[1]
+
+    depth = np.zeros(len(Rb))
+    for t in tips:
+        t0, t1 = ends(t)
+        rt = layout[t].geom[2]
+        for o, name in digit.items():
+            if name == digit[t]:
+                continue
+            o0, o1 = ends(o)
+            depth = np.maximum(depth, rt + layout[o].geom[2] - _segment_distances(t0, t1, o0, o1))
+        # The palm's box in its own frame: the tip's axis points there, less the capsule's radius.
+        centre, half = (np.asarray(v, dtype=float) for v in layout[palm].geom[1:])
+        along = np.linspace(0.0, 1.0, stations)[None, :, None]
+        points = t0[:, None] + along * (t1 - t0)[:, None]
+        local = np.einsum("npi,nij->npj", points - pb[:, palm][:, None], Rb[:, palm]) - centre
+        d = np.abs(local) - half
+        box = np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(np.max(d, axis=-1), 0.0)
+        depth = np.maximum(depth, rt - box.min(axis=1))
+    return np.maximum(depth, 0.0)
+
+
 def deepest(track, points: np.ndarray) -> np.ndarray:
     """(N,) how far the deepest of ``points`` (N, P, 3) is inside the collider of ``track`` (a
     :class:`.ColliderTrack`) at each frame, metres (0 where none is inside)."""
@@ -74,4 +120,4 @@ def wrist_inside(frames, wrists: np.ndarray, tracks) -> list:
     return out
 
 
-__all__ = ["STATIONS", "bone_axis_points", "bone_turns", "deepest", "wrist_inside"]
+__all__ = ["STATIONS", "bone_axis_points", "bone_turns", "deepest", "self_penetration", "wrist_inside"]
