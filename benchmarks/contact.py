@@ -49,9 +49,9 @@ def kinematic_breakdown(hand, km, track, repeats=3):
     inner, recorded = [], []
     run = rest._run
 
-    def timed_run(controls):
+    def timed_run(controls, step=None):
         t = time.perf_counter()
-        out = run(controls)
+        out = run(controls, step)
         inner.append(time.perf_counter() - t)
         m = rest.sim.model
         nu, nm = m.nu, rest.nmocap

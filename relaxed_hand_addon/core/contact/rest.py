@@ -51,13 +51,17 @@ REACH_MARGIN_M = 0.05
 # through straight), the damping spreads the change over frames: the bone that turns most turns
 # 10 degrees a frame at 1x (lowered at 3 cm/s), 6.5 at 2x, 4.0 at 4x, still within a second.
 REST_DAMPING_FACTOR = 4.0
-# The rest's step: the dynamic mode's.  Twice as long costs two thirds as much and rests alike on a
-# table, a knee, an armrest and a thigh, but the limits' and contacts' time constants must follow
-# it (two steps at least): a joint held at its range's end by a table then goes 0.8 degree past it.
-REST_STEP_S = mjcf.TIMESTEP
-# A stretch that starts inside a collider (a shot's first frame) is set down on it over this long:
-# half the dynamic mode's (its hand swings, this one creeps; the frames after go on settling it).
-SET_DOWN_S = 0.25
+# The rest's step, three times the dynamic mode's (seven a frame at 24 fps): a hand this damped
+# needs no finer one, and the rests on a table, a knee, an armrest and a thigh are those of a 2 ms
+# step (the largest turn between frames 3.9 against 4.0 degrees) at 0.21 against 0.53 ms a frame.
+REST_STEP_S = 0.006
+# The most any part of the hand is carried a step by the forearm or a collider (metres): faster,
+# a frame takes more, shorter steps.
+REST_MOVE_M = 0.002
+# A stretch that starts inside a collider (a shot's first frame) is set down on it over this long,
+# as the dynamic mode's hand is (over 0.25 s a bone axis was still 0.6 mm inside a table at the
+# first frame).
+SET_DOWN_S = 0.5
 # Most frames one MuJoCo call advances (its per-step states are kept meanwhile).
 CHUNK_FRAMES = 48
 
@@ -67,7 +71,7 @@ class RestFrame:
     """One frame of a rest, what the next frame continues from: its time, forearm pose,
     kinematic pose (23,), muscles' controls (46,), colliders' poses (C, 7), whether a collider was
     within reach at this frame, and the rest's MuJoCo state (qpos, qvel) there, None where the frame was not
-    rested (its angles then are the kinematic pose)."""
+    rested; ``q`` the angles shown (the kinematic pose where not rested)."""
 
     time: float
     position: np.ndarray
@@ -141,9 +145,12 @@ class ContactRest:
         self.nmocap = 1 + len(self.colliders)
         self.dt = REST_STEP_S
         m = self.sim.model
+        # MuJoCo's discrete integrator: the constraint solve and the implicit damping in one metric
+        # (M + h D), so the contacts and limits hold against damping this heavy (with Euler's,
+        # solved in M alone, a joint held at its range's end by a table went 0.33 degree past it
+        # at a 2 ms step, and 0.8 at 4 ms; with this one 0.06 at 6 ms).
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
         m.opt.timestep = self.dt
-        m.jnt_solref[:, 0] = np.maximum(m.jnt_solref[:, 0], 2 * self.dt)
-        m.geom_solref[:, 0] = np.maximum(m.geom_solref[:, 0], 2 * self.dt)
         m, d = self.sim.model, self.sim.data
         # Each joint damped REST_DAMPING_RATIO times critically, about its passive stiffness and the
         # inertia it carries with the hand straight.
@@ -219,25 +226,46 @@ class ContactRest:
             mujoco.mj_forward(m, d)
         out[0] = d.qpos[sim.qadr]
         states = [self.state()]
+        steps, step = self._steps(times, positions, rotations, collider_rows)
         for a in range(1, n, CHUNK_FRAMES):
             b = min(n, a + CHUNK_FRAMES)
-            controls, ends = [], []
-            steps = [max(1, int(math.ceil((times[k] - times[k - 1]) / self.dt - 1e-9))) for k in range(a, b)]
             k = a
-            while k < b:  # frames of one step count at once (at a constant frame rate, all)
+            while k < b:  # frames of one step at once (at a constant frame rate and speed, all)
                 e = k
-                while e + 1 < b and steps[e + 1 - a] == steps[k - a]:
+                while e + 1 < b and steps[e + 1] == steps[k] and step[e + 1] == step[k]:
                     e += 1
                 rows = slice(k - 1, e + 1)
-                controls.append(self._controls(times[rows], positions[rows], quats[rows], targets[rows], act[rows],
-                                               bias[rows], collider_rows[rows], steps[k - a]))
-                ends += steps[k - a:e + 1 - a]
+                qpos, qvel = self._run(self._controls(times[rows], positions[rows], quats[rows], targets[rows], act[rows],
+                                                      bias[rows], collider_rows[rows], steps[k]), step[k])
+                last = np.arange(1, e - k + 2) * steps[k] - 1
+                out[k:e + 1] = qpos[last][:, sim.qadr]
+                states += [(qpos[j].copy(), qvel[j].copy()) for j in last]
                 k = e + 1
-            qpos, qvel = self._run(np.concatenate(controls))
-            last = np.cumsum(ends) - 1
-            out[a:b] = qpos[last][:, sim.qadr]
-            states += [(qpos[e].copy(), qvel[e].copy()) for e in last]
         return out, states
+
+    def _steps(self, times, positions, rotations, collider_rows):
+        """Per frame (row k from row k - 1; row 0 unused) the step count and the step: REST_STEP_S
+        steps, more and shorter where the forearm or a collider moves a part of the hand more than
+        REST_MOVE_M a step (an arm slammed onto a table: a teleported forearm pushes the hand
+        through in one step what a contact cannot push back)."""
+        times = np.asarray(times, dtype=float)
+        n = len(times)
+        span = np.maximum(np.diff(times), 1e-9)
+        reach = hand_reach(self.hand)
+        moves = np.linalg.norm(np.diff(np.asarray(positions, dtype=float).reshape(n, 3), axis=0), axis=1)
+        R = np.asarray(rotations, dtype=float).reshape(n, 3, 3)
+        turn = np.einsum("kij,kij->k", R[1:], R[:-1])
+        moves = moves + reach * np.arccos(np.clip(0.5 * (turn - 1.0), -1.0, 1.0))
+        rows = np.asarray(collider_rows, dtype=float)
+        if rows.size:
+            shift = np.linalg.norm(np.diff(rows[..., :3], axis=0), axis=-1).max(axis=1)
+            q = np.abs(np.einsum("kci,kci->kc", rows[1:, :, 3:], rows[:-1, :, 3:])).min(axis=1)
+            moves = moves + shift + reach * 2.0 * np.arccos(np.clip(q, -1.0, 1.0))
+        base = np.maximum(1, np.ceil(span / self.dt - 1e-9)).astype(int)
+        fast = np.ceil(moves / REST_MOVE_M - 1e-9).astype(int)
+        steps = np.concatenate([[1], np.maximum(base, fast)])
+        step = np.concatenate([[self.dt], np.where(fast > base, span / np.maximum(fast, 1), self.dt)])
+        return steps.tolist(), step.tolist()
 
     def _set_down(self, position, quat, target, act, bias, colliders):
         """Start at the kinematic pose ``target``; where it is inside a collider, bring the
@@ -257,10 +285,11 @@ class ContactRest:
         self._run(self._controls(np.array([0.0, SET_DOWN_S]), two(position, position), two(quat, quat),
                                  two(target, target), two(act, act), two(bias, bias), two(away, colliders), steps))
 
-    def _run(self, controls):
-        """(qpos (n, nq), qvel (n, nv)) after each of the n steps of ``controls``; the data holds
-        the last."""
+    def _run(self, controls, step=None):
+        """(qpos (n, nq), qvel (n, nv)) after each of the n steps of ``controls`` (each ``step``
+        long, default REST_STEP_S); the data holds the last."""
         m, d, sim = self.sim.model, self.sim.data, self.sim
+        m.opt.timestep = self.dt if step is None else step
         n = len(controls)
         if sim._k_lim is not None:  # the paper's penalty limits: torques read per step
             qpos, qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
@@ -367,6 +396,7 @@ def rest_track(rest: ContactRest, times, positions, rotations, targets, act, col
     if before is not None and before.near:
         near[0] = True
     rows = collider_rows(colliders) if rows is None else rows
+    lo, hi = np.asarray(rest.hand.ranges, dtype=float).T
     angles = np.array(targets, dtype=float, copy=True)
     rested = np.zeros(n, dtype=bool)
     frames: list = [None] * n
@@ -408,11 +438,13 @@ def rest_track(rest: ContactRest, times, positions, rotations, targets, act, col
             if j > k and not near[j] and not holding(prev):
                 e = j - 1
                 break
-            angles[j], rested[j] = q[j - k], True
-            frames[j] = prev = frame(j, q[j - k].copy(), states[j - k])
+            # A static rest is inside the joints' ranges: what the heavily damped run overshoots for a
+            # frame (an arm slammed down at metres a second) is not shown.
+            angles[j], rested[j] = np.clip(q[j - k], lo, hi), True
+            frames[j] = prev = frame(j, angles[j].copy(), states[j - k])
         k = e + 1
     return RestResult(angles, rested, tuple(frames))
 
 
-__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "REST_STEP_S", "RestFrame", "RestResult", "SET_DOWN_S",
+__all__ = ["CHUNK_FRAMES", "ContactRest", "LET_GO_RAD", "REACH_MARGIN_M", "REST_DAMPING_FACTOR", "REST_MOVE_M", "REST_STEP_S", "RestFrame", "RestResult", "SET_DOWN_S",
            "collider_rows", "hand_reach", "in_reach", "rest_model", "rest_track"]

@@ -37,6 +37,8 @@ def finer_substeps(substeps, overshoot):
     real_characters.py: 2.0-2.5 times per halving), so the count that should bring it within
     LIMIT_OVERSHOOT_RAD, at least twice the last and at most MAX_SUBSTEPS.  Going there at once
     skips the runs at the counts between, which a violent segment would fail anyway."""
+    if not math.isfinite(overshoot):
+        return MAX_SUBSTEPS  # a diverged run
     ratio = max(float(overshoot) / LIMIT_OVERSHOOT_RAD, 2.0)
     return int(min(MAX_SUBSTEPS, substeps * 2 ** math.ceil(math.log2(ratio) - 1e-9)))
 
@@ -433,13 +435,19 @@ class HandSimulator:
         if damping is not None:
             drive.sim.set_damping(damping)
         qpos_all, qvel_all = drive.run_states(np.concatenate(list(controls)), timestep=step)
+        lengths = np.array([len(c) for c in controls])
+        ends = np.cumsum(lengths)
+        if drive.substeps < MAX_SUBSTEPS and drive.sim.data.warning.number.any():
+            # Diverged (MuJoCo reset the run): as a joint flung past its range, the run's first
+            # segment again at the finest step, and the rest from there (an arm slammed onto a
+            # table at 4 m/s does this at 2 ms).
+            return [(qpos_all[e - 1], qvel_all[e - 1], qpos_all[e - 1, drive.sim.qadr], math.inf, None)
+                    for e in ends.tolist()]
         check_warnings(drive.sim.data)
         q_all = qpos_all[:, drive.sim.qadr]
         if not np.all(np.isfinite(q_all)):
             raise SimulationError("The live simulation produced non-finite joint angles.")
         lo, hi = self.ranges.T
-        lengths = np.array([len(c) for c in controls])
-        ends = np.cumsum(lengths)
         overs = np.maximum.reduceat(row_overshoots(q_all, lo, hi), ends - lengths).tolist()
         out = [(qpos_all[e - 1].copy(), qvel_all[e - 1].copy(), q_all[e - 1].copy(), o, None)
                for e, o in zip(ends.tolist(), overs)]
