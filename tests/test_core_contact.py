@@ -70,3 +70,14 @@ def test_colliders_out_of_reach_change_nothing(physio_right, physio_model):
     a = simulate(hand, km, track)
     b = simulate(hand, km, pipeline.Track(track.frames, track.times, track.positions, track.rotations))
     assert np.degrees(np.max(np.abs(a - b))) < 1e-6
+
+
+def test_an_arm_dropped_onto_the_table_in_one_frame_does_not_explode(physio_right, physio_model):
+    """17 cm in one frame (4 m/s): the run that diverges at the base step is redone finer."""
+    hand, km = physio_right, physio_model
+    track = shot(np.concatenate([np.full(6, 0.20), np.full(13, 0.03)]))
+    q = simulate(hand, km, track)
+    assert np.all(np.isfinite(q))
+    lo, hi = np.array(hand.ranges).T
+    assert np.degrees(np.max(np.maximum(lo - q, q - hi))) <= 0.5
+    assert deepest(track.colliders[0], bone_axis_points(hand, q, track.positions, track.rotations)).max() == 0.0
