@@ -281,7 +281,7 @@ def bake(armature: Armature, hands: Hands = "both", mode: str = "kinematic", *, 
     Hands without a usable model are built first (:func:`build`; ``result.built`` says which).
     ``mode``: "kinematic" or "dynamic"; ``frames``: (first, last), inclusive, default the scene's
     range; ``preroll``: dynamic only, frames (24, "24f") or seconds ("1.0s") holding the first
-    pose.  A dynamic bake rests the hands on the armature's colliders (:func:`set_colliders`).
+    pose.  Both modes rest the hands on the armature's colliders (:func:`set_colliders`).
     ``progress(fraction)`` is called as the work goes; ``model_cache`` as for :func:`build`.
     """
     import bpy
@@ -326,8 +326,8 @@ def set_colliders(armature: Armature, objects: Sequence) -> list:
     """Make ``objects`` (objects or names; meshes or empties) what the armature's hands rest on
     (stored in the file with the hands; an empty list removes them); returns their names.  Each
     collides as its *Shape* says (Auto: a mesh's convex hull, a flat mesh as a thin box, an
-    empty's display shape).  Dynamic bakes rest the hands on them, the live dynamic preview on
-    those that do not move; the kinematic mode does not see them yet."""
+    empty's display shape).  The bakes, kinematic and dynamic, rest the hands on them, the live
+    modes on those that do not move."""
     from .blender.common import colliders
 
     return colliders.set_colliders(armature_object(armature), list(objects))

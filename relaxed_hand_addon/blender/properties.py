@@ -173,7 +173,7 @@ COLLIDER_SHAPES = (
 
 
 class RelaxedHandCollider(bpy.types.PropertyGroup):
-    """A scene object the armature's hands rest on (the dynamic mode)."""
+    """A scene object the armature's hands rest on (in both modes, bakes and live)."""
 
     object: PointerProperty(type=bpy.types.Object, name="Object",
                             description="The object the hands rest on; it follows its animation")
