@@ -34,6 +34,26 @@ def finger_points(obj, hand):
                     + [list(ev.matrix_world @ ev.pose.bones[n].tail) for n in names])
 
 
+def skin_points(obj, hand):
+    """(V, 3) world positions, as evaluated now, of the skin's vertices weighted to the hand's
+    bones (its palm and digits) by half or more."""
+    mapping = built_hands.built_hand(obj, hand)[1].mapping
+    names = {mapping.hand, *[b for chain in mapping.digits.values() for b in chain],
+             *[c.name for c in obj.data.bones[mapping.hand].children]}
+    out = []
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for mesh in bpy.data.objects:
+        if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object == obj for m in mesh.modifiers):
+            continue
+        groups = {g.index for g in mesh.vertex_groups if g.name in names}
+        chosen = [i for i, v in enumerate(mesh.data.vertices) if any(g.group in groups and g.weight >= 0.5 for g in v.groups)]
+        ev = mesh.evaluated_get(depsgraph)
+        data = ev.to_mesh()
+        out += [list(mesh.matrix_world @ data.vertices[i].co) for i in chosen]
+        ev.to_mesh_clear()
+    return np.array(out)
+
+
 def table_scene(built_file, heights):
     """The right forearm palm down, its wrist at ``heights`` (per frame, m) over a table top (a
     scaled cube, its own object) made the armature's collider; returns (obj, table top height)."""
@@ -79,6 +99,10 @@ def test_a_bake_rests_the_hand_on_the_table(built_file, mode):
         lowest.append(finger_points(obj, hand)[:, 2].min() - top)
     assert min(lowest) >= -1e-4  # no bone through the top at any frame
     assert lowest[0] > 0.05 and lowest[-1] < 0.03  # clear of it at first, resting on it at the end
+    # The skin does not sink into the table at rest: the hand's shapes are sized from it (its
+    # cage's corners 12 mm from the bones, where the model's capsules are 5-9 mm thick).
+    skin = skin_points(obj, hand)
+    assert len(skin) > 50 and skin[:, 2].min() - top > -0.5e-3
     api.restore(obj)
     # Without the table the same bake goes through it.
     api.set_colliders(obj, [])

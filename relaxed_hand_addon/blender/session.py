@@ -51,6 +51,7 @@ class Session:
     tensed: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames solved under tension
     colliders: dict = field(default_factory=dict)  # HandKey -> the static colliders it rests on (key, shapes, poses)
     rests: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames rested on them
+    skins: dict = field(default_factory=dict)  # HandKey -> (what it was made from, the hand's shapes from its skin)
 
     def clear(self) -> None:
         """Forget everything (file load, unregister); background runs are waited for first."""
@@ -63,6 +64,7 @@ class Session:
         self.tensed.clear()
         self.colliders.clear()
         self.rests.clear()
+        self.skins.clear()
 
     def close_simulations(self, armature_uid: Optional[int] = None, side: Optional[str] = None) -> None:
         """Forget the simulation caches of one hand, one armature (its ``session_uid``) or all."""

@@ -15,7 +15,7 @@ import numpy as np
 from mathutils import Quaternion
 
 from ..common import pose_writing
-from ..common import colliders, scene_reading, tension
+from ..common import colliders, scene_reading, skin, tension
 from ..session import SESSION, hand_key
 from ..common.handlers import frame_handlers_paused
 from ..common.anim_compat import assign_action, object_fcurves, remove_fcurve, write_keys, new_fcurve
@@ -169,8 +169,10 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
         tracks, states = yield from rescaled(scene_reading.read_tracks_steps(scene, obj, hands, start, end), lambda f: 0.6 * f)
         tensed = _read_tension(obj, tracks, states)
         dynamic = mode == "dynamic"
-        for track, (hand, *_) in zip(tracks, states):
+        for track, (hand, _, rig_hand, _) in zip(tracks, states):
             track.colliders = tuple(colliders.collider_tracks(scene, obj, range(start, end + 1), hand))
+            if track.colliders:
+                track.skin = skin.contact_shapes(obj, rig_hand, hand_key(obj, hand.side))
         plans = [plan_track(track, fps) if dynamic else None for track in tracks]
         cached = {i: q for i, q in ((i, _from_live_cache(obj, states[i][0], track, start, end, preroll, plans[i].cuts))
                                     for i, track in enumerate(tracks)) if q is not None} if dynamic else {}

@@ -149,11 +149,14 @@ def _tracks(scene, entries, frames, poses):
     return out
 
 
-def static_contact(scene, obj, hand):
-    """(key, colliders, (positions (C, 3), rotations (C, 3, 3))) of the colliders ``hand`` rests
-    on that do not move (what the live preview rests it on), or None where it has none; made once
-    per distinct key (objects, shapes, meshes, scales and poses) and kept in the session."""
+def static_contact(scene, obj, hand, rig_hand=None):
+    """(key, colliders, (positions (C, 3), rotations (C, 3, 3)), skin) of the colliders ``hand``
+    rests on that do not move (what the live preview rests it on), or None where it has none; made
+    once per distinct key (objects, shapes, meshes, scales and poses) and kept in the session.
+    ``skin``: the hand's collision shapes from its skin (read with the colliders, from
+    ``rig_hand``, the built hand's measured rig), or None."""
     from ..session import SESSION, hand_key
+    from .skin import contact_shapes
 
     slot = hand_key(obj, hand.side)
     entries = [c for c in _entries(obj, hand) if not _animated(c.object)]
@@ -164,11 +167,12 @@ def static_contact(scene, obj, hand):
                  len(e.object.data.vertices) if e.object.type == "MESH" else 0,
                  tuple(round(v, 9) for row in e.object.matrix_world for v in row)) for e in entries)
     held = SESSION.colliders.get(slot)
-    if held is not None and held[0] == key:
+    if held is not None and held[0][:-1] == key:
         return held
     tracks = _tracks(scene, entries, [scene.frame_current], {})
-    made = (key, [t.collider for t in tracks],
-            (np.array([t.positions[0] for t in tracks]), np.array([t.rotations[0] for t in tracks])))
+    shapes = contact_shapes(obj, rig_hand, slot) if rig_hand is not None else None
+    made = (key + ((None if shapes is None else shapes.key()),), [t.collider for t in tracks],
+            (np.array([t.positions[0] for t in tracks]), np.array([t.rotations[0] for t in tracks])), shapes)
     SESSION.colliders[slot] = made
     return made
 

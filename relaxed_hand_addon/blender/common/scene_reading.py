@@ -288,7 +288,8 @@ class SceneTrack:
     direct: object = None  # the checked direct reader (DirectPose) when "direct"
     tension: np.ndarray = None  # (K,23) per-DOF tensions at the whole frames, or None (relaxed)
     keys: np.ndarray = None  # (K,23) the keyed pose they hold
-    colliders: tuple = ()  # core ColliderTracks at the whole frames (dynamic bakes)
+    colliders: tuple = ()  # core ColliderTracks at the whole frames
+    skin: object = None  # the hand's collision shapes from its skin (core ContactShapes), or None
 
     @functools.cached_property
     def key_track(self):
@@ -296,7 +297,7 @@ class SceneTrack:
         bake's planning, the live cache's check and the solve all read it)."""
         at = whole_frames(self.frames)
         return CoreTrack(self.key_frames, self.times[at], self.positions[at], self.rotations[at], self.tension,
-                         self.keys, self.colliders)
+                         self.keys, self.colliders, self.skin)
 
 
 def read_subframes(scene, obj, states, wanted, start, direct=None):

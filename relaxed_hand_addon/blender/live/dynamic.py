@@ -123,7 +123,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     fps = scene.render.fps / scene.render.fps_base
     reader = tension.reader_for(obj, index, hand, poser)
     muscles = reader.active(hand)
-    contact = colliders.static_contact(scene, obj, hand)
+    contact = colliders.static_contact(scene, obj, hand, built.rig)
     cache = simulation_cache.cache_for(obj, hand, km, fps, muscles=muscles, contact=contact)
     cache.contact_poses = contact[2] if contact is not None else None
     resting = cache.contact_poses

@@ -108,7 +108,7 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
     rested = None
     if state is None and scene is not None:
         rested = resting.rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame,
-                                       can_read=can_read and not rendering)
+                                       can_read=can_read and not rendering, rig=built.rig)
         q = rested if rested is not None else q
     # A prepared pose is the lookup's: not a frame rested on a collider.
     prepared = (not rendering and rested is None

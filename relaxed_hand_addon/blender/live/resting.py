@@ -53,7 +53,7 @@ def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
     key = (hand.model_id, contact[0], fps, muscles)
     cache = SESSION.rests.get(slot)
     if cache is None or cache.key != key:
-        cache = RestCache(key, ContactRest(km.hand, contact[1]), tuple(contact[1]), contact[2])
+        cache = RestCache(key, ContactRest(km.hand, contact[1], skin=contact[3]), tuple(contact[1]), contact[2])
         SESSION.rests[slot] = cache
     return cache
 
@@ -100,11 +100,12 @@ def _targets(km, hand, reader, muscles, frames, rotations):
     return q, activation(km.hand, t, keys, km.lookup_many(*orientation(R)))
 
 
-def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=True) -> Optional[np.ndarray]:
+def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=True, rig=None) -> Optional[np.ndarray]:
     """The hand's DOF angles (23,) at ``frame`` rested on its colliders, or None where it has no
-    collider that stays still or none is within reach (its kinematic pose then)."""
+    collider that stays still or none is within reach (its kinematic pose then).  ``rig``: the
+    built hand's measured rig (its collision shapes are then sized from its skin)."""
     slot = hand_key(obj, hand.side)
-    contact = colliders.static_contact(scene, obj, hand) if len(obj.relaxed_hand.colliders) else None
+    contact = colliders.static_contact(scene, obj, hand, rig) if len(obj.relaxed_hand.colliders) else None
     if contact is None:
         SESSION.rests.pop(slot, None)
         return None

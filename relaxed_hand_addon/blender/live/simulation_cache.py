@@ -202,7 +202,7 @@ def collect(cache, wait=True, keep=None):
 def cache_for(obj, hand, km, fps, muscles=False, contact=None):
     """The hand's cache (a new, empty one when the model, the frame rate, whether the hand is
     simulated with its muscles (under tension) or the colliders it rests on changed).
-    ``contact``: (key, colliders, poses) of the static colliders, or None."""
+    ``contact``: (key, colliders, poses, skin) of the static colliders, or None."""
     key = hand_key(obj, hand.side)
     cache = SESSION.simulations.get(key)
     contact_key = contact[0] if contact is not None else None
@@ -210,7 +210,8 @@ def cache_for(obj, hand, km, fps, muscles=False, contact=None):
             or cache.sim.muscles != muscles or cache.contact_key != contact_key):
         if cache is not None:
             cache.close()  # no run outlives its cache
-        sim = HandSimulator(km.hand, km.lookup, muscles=muscles, colliders=contact[1] if contact is not None else ())
+        sim = HandSimulator(km.hand, km.lookup, muscles=muscles, colliders=contact[1] if contact is not None else (),
+                            skin=contact[3] if contact is not None else None)
         cache = SimulationCache(hand.model_id, float(fps), sim, ahead_margin=AHEAD_MARGIN + AHEAD_STAGGER.get(hand.side, 0),
                                 contact_key=contact_key)
         if key in SESSION.simulations:

@@ -132,15 +132,17 @@ class ContactRest:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, colliders):
-        """``colliders``: the :class:`.Collider` s, in the order of a track's collider tracks."""
+    def __init__(self, hand, colliders, skin=None):
+        """``colliders``: the :class:`.Collider` s, in the order of a track's collider tracks;
+        ``skin``: the hand's collision shapes from its skin (:class:`.shapes.ContactShapes`)."""
         from ..physics.dynamics import HandSim
 
         if not colliders:
             raise ValueError("A contact rest needs at least one collider.")
         self.hand = hand
         self.colliders = tuple(colliders)
-        self.sim = HandSim(hand, forearm="mocap", model=rest_model(hand, self.colliders))
+        self.skin = skin
+        self.sim = HandSim(hand, forearm="mocap", model=rest_model(hand, self.colliders, skin))
         self.n_dof = len(hand.ranges)
         self.nmocap = 1 + len(self.colliders)
         self.dt = REST_STEP_S
@@ -350,18 +352,18 @@ class ContactRest:
         return out.reshape(K * steps, -1)
 
 
-def rest_model(hand, colliders) -> "mujoco.MjModel":
+def rest_model(hand, colliders, skin=None) -> "mujoco.MjModel":
     """The compiled rest model of a hand with these colliders, compiled once per hand and collider
     shapes (cached on the hand; :class:`..physics.dynamics.HandSim` copies it)."""
     models = hand.__dict__.get("_rest_models")
     if models is None:
         models = {}
         object.__setattr__(hand, "_rest_models", models)
-    key = tuple(c.key() for c in colliders)
+    key = (tuple(c.key() for c in colliders), None if skin is None else skin.key())
     if key not in models:
         if len(models) >= 8:
             models.pop(next(iter(models)))
-        models[key] = mjcf.compile_model(hand.mjcf("mocap", muscles=True, colliders=colliders))
+        models[key] = mjcf.compile_model(hand.mjcf("mocap", muscles=True, colliders=colliders, skin=skin))
     return models[key]
 
 

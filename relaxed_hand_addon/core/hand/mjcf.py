@@ -144,7 +144,7 @@ def body_layout(g):
 
 
 def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", forearm="fixed", ranges=None,
-               springs=None, muscles=None, colliders=()):
+               springs=None, muscles=None, colliders=(), skin=None):
     """MJCF text of the hand.
 
     ``forearm="fixed"``: the forearm is the world frame (statics, tuning: gravity
@@ -160,6 +160,9 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     ``colliders``: :class:`..contact.Collider` s for a free forearm, each a mocap body after the
     drive's target (mocap 1, 2, ...) that the hand's capsules and palm collide with (contact on,
     the hand's geoms colliding with the colliders only, as stiff as the joints' limits).
+    ``skin``: with colliders, the hand's collision shapes sized from its skin
+    (:class:`..contact.shapes.ContactShapes`): massless geoms of their own that collide instead
+    of the model's (whose masses and inertias stay).
     """
     validate(geometry)
     if (muscles is not None or colliders) and forearm not in ("free", "mocap"):
@@ -198,15 +201,27 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
     for i, b in enumerate(bodies):
         children.setdefault(b.parent, []).append(i)
 
+    sized = skin is not None and bool(colliders)
+    # With the skin's shapes the model's geoms only weigh; the skin's collide, weightless.
+    weigh = ' contype="0"' if sized else ""
+
     def geom(b):
         if b.geom is None:
             return []
         kind, *size = b.geom
         if kind == "capsule":
             length, radius = size
-            return [f'<geom name="{b.name}" class="segment" fromto="0 0 0 {length:.9g} 0 0" size="{radius:.9g}"/>']
+            lines = [f'<geom name="{b.name}" class="segment"{weigh} fromto="0 0 0 {length:.9g} 0 0" size="{radius:.9g}"/>']
+            if sized:
+                lines.append(f'<geom name="{b.name}_skin" class="skin" fromto="0 0 0 {length:.9g} 0 0" '
+                             f'size="{skin.radius(b.name, radius):.9g}"/>')
+            return lines
         centre, half = size
-        return [f'<geom name="{b.name}" class="segment" type="box" pos="{_fmt(centre)}" size="{_fmt(half)}"/>']
+        lines = [f'<geom name="{b.name}" class="segment"{weigh} type="box" pos="{_fmt(centre)}" size="{_fmt(half)}"/>']
+        if sized:
+            palm = half if skin.palm_half is None else (half[0], *skin.palm_half)
+            lines.append(f'<geom name="{b.name}_skin" class="skin" type="box" pos="{_fmt(centre)}" size="{_fmt(palm)}"/>')
+        return lines
 
     def body(i, extra=()):
         b = bodies[i]
@@ -270,6 +285,8 @@ def build_mjcf(geometry, set_points, stiffness, damping, limit_mode="mujoco", fo
             f'<geom type="capsule" density="{g.density:.9g}" contype="{1 if colliders else 0}" conaffinity="0" '
             'rgba="0.85 0.7 0.6 1"/>',
             "</default>",
+            *(['<default class="skin">', '<geom type="capsule" density="0" contype="1" conaffinity="0" group="3" '
+               'rgba="0.85 0.7 0.6 0.3"/>', "</default>"] if sized else []),
             "</default>",
             *(["<asset>", *assets, "</asset>"] if assets else []),
             "<worldbody>",

@@ -233,13 +233,15 @@ class ForearmDrive:
                        | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     STATE_SPEC = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 
-    def __init__(self, hand, substeps=1, model=None, shared=None, muscles=False, colliders=()):
+    def __init__(self, hand, substeps=1, model=None, shared=None, muscles=False, colliders=(), skin=None):
         """``shared``: a drive of the same hand whose MuJoCo model, data and rollout runner this
         one uses at its own step (every run sets the step and the limits' time constant), so a
         finer drive costs no model copy and continues from whatever state the data holds.
         ``muscles``: the model with the hand's active muscles (:mod:`.muscles`); ``colliders``:
         with these :class:`..contact.Collider` s as mocap bodies (a model of its own, compiled
-        here).  Their controls follow the drive's in every control row (see :meth:`with_inputs`)."""
+        here), and ``skin`` the hand's collision shapes (:class:`..contact.shapes.ContactShapes`,
+        None: the model's).  Their controls follow the drive's in every control row (see
+        :meth:`with_inputs`)."""
         self.substeps = substeps
         self.muscles = shared.muscles if shared is not None else bool(muscles)
         self.colliders = shared.colliders if shared is not None else tuple(colliders)
@@ -251,7 +253,8 @@ class ForearmDrive:
         else:
             if model is None:
                 model = (hand.compiled("free", muscles=self.muscles) if not self.colliders else
-                         mjcf.compile_model(hand.mjcf("free", muscles=self.muscles, colliders=self.colliders)))
+                         mjcf.compile_model(hand.mjcf("free", muscles=self.muscles, colliders=self.colliders,
+                                                      skin=skin)))
             self.sim = HandSim(hand, forearm="free", model=model)
             self._base_solref = self.sim.model.jnt_solref[:, 0].copy()
             self._nstate = mujoco.mj_stateSize(self.sim.model, self.STATE_SPEC)

@@ -175,7 +175,7 @@ def _segments(state, points):
 class HandSimulator:
     """Advances a tuned hand's driven simulation frame by frame; holds MuJoCo models only."""
 
-    def __init__(self, hand, guess=None, muscles=False, colliders=()):
+    def __init__(self, hand, guess=None, muscles=False, colliders=(), skin=None):
         """``guess(inclination, rotation)``: a relaxed pose near the static equilibrium (a
         :class:`KinematicModel`'s lookup) that a (re)start solves it from, where the hand has
         one rest pose per orientation (the physiological model): a few Newton steps instead of
@@ -184,10 +184,12 @@ class HandSimulator:
         ``muscles``: simulate the hand with its active muscles (:mod:`.muscles`); the points
         advanced through then carry each its muscles' activation, whose set points start from
         ``guess``'s relaxed poses (needed then, whatever the passive model).  ``colliders``:
-        :class:`..contact.Collider` s the hand rests on; the points carry their poses."""
+        :class:`..contact.Collider` s the hand rests on; the points carry their poses.  ``skin``:
+        the hand's collision shapes from its skin (:class:`..contact.shapes.ContactShapes`)."""
         self.hand = hand
         self.muscles = bool(muscles)
         self.colliders = tuple(colliders)
+        self.skin = skin
         if self.muscles and guess is None:
             raise ValueError("A hand simulated with its muscles needs its relaxed poses (guess).")
         self.relaxed = guess  # the muscles' set points start from the relaxed pose
@@ -200,7 +202,7 @@ class HandSimulator:
         if substeps not in self._drives:
             # A finer drive is the same model and data at a shorter step.
             self._drives[substeps] = ForearmDrive(self.hand, substeps, shared=None if substeps == 1 else self._drive(1),
-                                                  muscles=self.muscles, colliders=self.colliders)
+                                                  muscles=self.muscles, colliders=self.colliders, skin=self.skin)
         return self._drives[substeps]
 
     def start(self, time, position, rotation, q=None, tension=None, colliders=None):

@@ -52,7 +52,7 @@ def kinematic_track_angles(model, track: Track, rest=None) -> np.ndarray:
     from ..physics.muscles import activation
 
     if rest is None:
-        rest = ContactRest(model.hand, [c.collider for c in track.colliders])
+        rest = ContactRest(model.hand, [c.collider for c in track.colliders], skin=track.skin)
     if track.tension is not None:
         relaxed = model.lookup_many(*orientation(np.asarray(track.rotations, dtype=float)))
         act = activation(model.hand, track.tension, track.keys, relaxed)
@@ -132,7 +132,8 @@ def simulate_track_steps(hand, track: Track, between: Optional[dict] = None, *, 
     when not given; its sub-frames then go unread); ``guess`` as :class:`HandSimulator`'s."""
     if plan is None:
         plan = plan_frames(track.frames, track.positions, track.rotations, fps=fps)
-    sim = HandSimulator(hand, guess, muscles=track.tension is not None, colliders=[c.collider for c in track.colliders])
+    sim = HandSimulator(hand, guess, muscles=track.tension is not None, colliders=[c.collider for c in track.colliders],
+                        skin=track.skin)
     states = yield from simulate_plan_steps(sim, plan, track, between, preroll=preroll)
     return np.array([s.q for s in states]).reshape(len(track), len(hand.ranges))
 

@@ -25,7 +25,9 @@ class Track:
     the forearm frame in world space (columns: distal, lateral = dorsal x distal, dorsal; Z up).
     ``tension`` (N, 23) per-DOF tensions 0..1 and ``keys`` (N, 23) the keyed pose they hold
     (:mod:`..physics.muscles`), or None: the relaxed hand.  ``colliders``: the
-    :class:`..contact.ColliderTrack` s of what the hand may rest on, their poses at these frames.
+    :class:`..contact.ColliderTrack` s of what the hand may rest on, their poses at these frames;
+    ``skin``: the hand's collision shapes from its skin (:class:`..contact.shapes.ContactShapes`),
+    or None (the model's).
     """
 
     frames: np.ndarray
@@ -35,6 +37,7 @@ class Track:
     tension: np.ndarray = None
     keys: np.ndarray = None
     colliders: tuple = ()
+    skin: object = None
 
     def __post_init__(self):
         n = len(self.frames)

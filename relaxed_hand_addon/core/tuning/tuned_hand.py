@@ -89,10 +89,11 @@ class TunedHand:
         return (self.set_points, self.stiffness, self.ranges, self.limit_mode, self.limit_stiffness), \
             {"springs": self.springs}
 
-    def mjcf(self, forearm="fixed", muscles=False, colliders=()):
+    def mjcf(self, forearm="fixed", muscles=False, colliders=(), skin=None):
         """MJCF text of this hand (``forearm`` 'fixed', 'free' or 'mocap'; ``muscles``: with the
         active muscles of :mod:`..physics.muscles`, ``colliders``: with these
-        :class:`..contact.Collider` s as mocap bodies, both for a free or mocap forearm)."""
+        :class:`..contact.Collider` s as mocap bodies, both for a free or mocap forearm; ``skin``:
+        the hand's collision shapes from its skin, :class:`..contact.shapes.ContactShapes`)."""
         held = None
         if muscles:
             from ..physics.muscles import hold_muscles
@@ -100,7 +101,7 @@ class TunedHand:
             held = hold_muscles(self).stiffness
         return mjcf.build_mjcf(
             self.geometry, self.set_points, self.stiffness, self.damping, self.limit_mode, forearm, self.ranges,
-            springs=self.springs, muscles=held, colliders=colliders,
+            springs=self.springs, muscles=held, colliders=colliders, skin=skin,
         )
 
     def compiled(self, forearm="fixed", muscles=False):
