@@ -242,6 +242,44 @@ def test_the_live_kinematic_preview_rests_on_the_table_as_the_bake_does(built_fi
     assert finger_points(obj, hand)[:, 2].min() - (top - 0.05) >= -1e-4
 
 
+def test_the_live_kinematic_preview_follows_a_moving_collider_as_the_bake_does(built_file):
+    """A table raised under a still hand by its own keys: the live kinematic hand, played and
+    jumped to, rests on it at every frame as the kinematic bake does."""
+    heights = np.full(40, 0.12)
+    obj, top = table_scene(built_file, heights)
+    table = bpy.data.objects["Table"]
+    scene = bpy.context.scene
+    start_z = table.location.z
+    for f, rise in ((1, 0.0), (10, 0.0), (30, 0.08), (40, 0.08)):
+        table.location.z = start_z + rise
+        table.keyframe_insert("location", index=2, frame=f)
+    hand = right(obj)
+    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
+
+    def pose():
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        return {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
+
+    def apart(a, b):
+        return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in names)
+
+    api.bake(obj, "right", "kinematic")
+    baked = {}
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        baked[f] = pose()
+    api.restore(obj)
+    assert apart(baked[1], baked[40]) > 5.0  # the risen table lifts the fingers
+    api.live(obj, "right", True, mode="kinematic")
+    scene.frame_set(35)  # jumped to: the frames before rested first, the table read at each
+    assert apart(pose(), baked[35]) < 1e-3
+    worst = 0.0
+    for f in range(1, len(heights) + 1):
+        scene.frame_set(f)
+        worst = max(worst, apart(pose(), baked[f]))
+    assert worst < 1e-3
+
+
 def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):
     """The animator's forearm puts the wrist inside the table over some frames: the bake and the
     live preview say so, in one sentence naming the frames and the collider, and pose the hand

@@ -49,7 +49,7 @@ class Session:
     snapshots: dict = field(default_factory=dict)  # a toggle-on snapshot's text -> its parsed poses
     tension: dict = field(default_factory=dict)  # HandKey -> (what it was made for, its TensionReader)
     tensed: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames solved under tension
-    colliders: dict = field(default_factory=dict)  # HandKey -> the static colliders it rests on (key, shapes, poses)
+    colliders: dict = field(default_factory=dict)  # HandKey -> the static colliders it rests on; (HandKey, "live") -> the live kinematic hand's shapes
     rests: dict = field(default_factory=dict)  # HandKey -> the live kinematic hand's frames rested on them
     skins: dict = field(default_factory=dict)  # HandKey -> (what it was made from, the hand's shapes from its skin)
 

@@ -177,6 +177,47 @@ def static_contact(scene, obj, hand, rig_hand=None):
     return made
 
 
+def live_contact(scene, obj, hand, rig_hand=None, depsgraph=None):
+    """The colliders ``hand`` rests on, moving ones too, for a live frame: (key, colliders, poses
+    now ((C, 3) positions, (C, 3, 3) rotations, read from the evaluated scene), skin, moving),
+    or None where it has none.  ``key`` names what the shapes were made from (objects, shapes,
+    meshes; a still object's pose too), ``moving`` whether any can move from frame to frame; the
+    shapes and the skin (see :func:`static_contact`) are made once per key and kept in the session."""
+    from ..session import SESSION, hand_key
+    from .skin import contact_shapes
+
+    slot = hand_key(obj, hand.side)
+    entries = _entries(obj, hand)
+    if not entries:
+        SESSION.colliders.pop((slot, "live"), None)
+        return None
+    animated = [_animated(e.object) for e in entries]
+    key = tuple((e.object.name, e.shape, getattr(e.object.data, "name", ""),
+                 len(e.object.data.vertices) if e.object.type == "MESH" else 0,
+                 None if a else tuple(round(v, 9) for row in e.object.matrix_world for v in row))
+                for e, a in zip(entries, animated))
+    held = SESSION.colliders.get((slot, "live"))
+    if held is None or held[0] != key:
+        unit = _unit(scene)
+        depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
+        shapes = [_shape(e, e.object.evaluated_get(depsgraph), unit) for e in entries]
+        skin = contact_shapes(obj, rig_hand, slot) if rig_hand is not None else None
+        held = (key, shapes, skin)
+        SESSION.colliders[(slot, "live")] = held
+    _, shapes, skin = held
+    depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
+    unit = _unit(scene)
+    P, R = np.empty((len(entries), 3)), np.empty((len(entries), 3, 3))
+    for i, (entry, (_, (frame, centre))) in enumerate(zip(entries, shapes)):
+        parts = _split(entry.object.evaluated_get(depsgraph).matrix_world)
+        if parts is None:
+            raise RelaxedHandError(f"The collider {entry.object.name!r} has a zero or non-finite scale; give it a size.")
+        rot, _, loc = parts
+        R[i], P[i] = rot @ frame, loc * unit + rot @ centre
+    full = key + ((None if skin is None else skin.key()),)
+    return full, [c for c, _ in shapes], (P, R), skin, any(animated)
+
+
 def set_colliders(obj, objects) -> list:
     """Make ``objects`` (objects or names) the armature's colliders, each with the shape Auto
     (kept for an object that was one already); returns their names."""

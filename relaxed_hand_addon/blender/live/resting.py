@@ -6,10 +6,11 @@ always is (the handler's lookup, or the tensed pose).  A frame in reach continue
 the cached frame before it (with the frames after it, up to AHEAD_FRAMES, where the F-curves
 alone give the arm: played on, they are cached already); where that frame is not cached (a jump, the first frame shown), the
 frames from up to WALK_BACK_FRAMES before (from the scene's start where it is that near, which is
-what the bake does) are read and rested first, so the frame shows what the bake gives.  The
-colliders are those that do not move (as the live dynamic preview's); a frame is taken from the
-cache only where the scene gives the forearm it was solved for, and the cache is dropped when the
-colliders, the model, the frame rate or the action change.
+what the bake does) are read and rested first, so the frame shows what the bake gives.  Colliders
+that move (their own keys, a parent: body colliders) are read at each frame from the evaluated
+scene (at the frames before too, where the scene may be moved; no frames ahead then).  A frame is
+taken from the cache only where the scene gives the forearm and the colliders it was solved for,
+and the cache is dropped when the colliders, the model, the frame rate or the action change.
 """
 
 from __future__ import annotations
@@ -39,10 +40,8 @@ class RestCache:
     key: tuple
     rest: object  # core.contact.rest.ContactRest
     shapes: tuple  # the colliders (core.contact.Collider)
-    poses: tuple  # their world poses: (positions (C, 3), rotations (C, 3, 3))
     frames: dict = field(default_factory=dict)
     note: str = ""
-    rows: np.ndarray = None  # the colliders' poses as the rest takes them, (1, C, 7)
     not_direct_at: int = None  # the frame where the F-curves alone did not give the arm
 
 
@@ -53,33 +52,28 @@ def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
     key = (hand.model_id, contact[0], fps, muscles)
     cache = SESSION.rests.get(slot)
     if cache is None or cache.key != key:
-        cache = RestCache(key, ContactRest(km.hand, contact[1], skin=contact[3]), tuple(contact[1]), contact[2])
+        cache = RestCache(key, ContactRest(km.hand, contact[1], skin=contact[3]), tuple(contact[1]))
         SESSION.rests[slot] = cache
     return cache
 
 
-def _tracks(cache, n):
+def _tracks(cache, positions, rotations):
+    """The colliders as ColliderTracks over frames: ``positions`` (N, C, 3), ``rotations`` (N, C,
+    3, 3)."""
     from ...core.contact import ColliderTrack
 
-    positions, rotations = cache.poses
-    return tuple(ColliderTrack(c, np.repeat(positions[i][None], n, 0), np.repeat(rotations[i][None], n, 0))
-                 for i, c in enumerate(cache.shapes))
+    return tuple(ColliderTrack(c, positions[:, i], rotations[:, i]) for i, c in enumerate(cache.shapes))
 
 
-def _solve(cache, km, frames, fps, positions, rotations, targets, act, before):
+def _solve(cache, frames, fps, positions, rotations, targets, act, before, colliders):
     """Rest ``frames`` (consecutive) from ``before`` (the frame before's RestFrame, or None: a
-    fresh start) and cache them; returns their RestFrames."""
+    fresh start) on the colliders at their poses ``colliders`` ((N, C, 3), (N, C, 3, 3)) and cache
+    them; returns their RestFrames."""
     from ...core.contact.rest import rest_track
 
-    from ...core.contact.rest import collider_rows
-
     times = np.asarray(frames, dtype=float) / fps
-    tracks = _tracks(cache, len(frames))
-    if cache.rows is None:
-        cache.rows = collider_rows(_tracks(cache, 1))
     result = rest_track(cache.rest, times, np.asarray(positions, float).reshape(-1, 3),
-                        np.asarray(rotations, float).reshape(-1, 3, 3), targets, act, tracks, before,
-                        rows=np.repeat(cache.rows, len(frames), 0))
+                        np.asarray(rotations, float).reshape(-1, 3, 3), targets, act, _tracks(cache, *colliders), before)
     for f, rf in zip(frames, result.frames):
         cache.frames[f] = rf
     return result.frames
@@ -101,11 +95,13 @@ def _targets(km, hand, reader, muscles, frames, rotations):
 
 
 def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=True, rig=None) -> Optional[np.ndarray]:
-    """The hand's DOF angles (23,) at ``frame`` rested on its colliders, or None where it has no
-    collider that stays still or none is within reach (its kinematic pose then).  ``rig``: the
-    built hand's measured rig (its collision shapes are then sized from its skin)."""
+    """The hand's DOF angles (23,) at ``frame`` rested on its colliders, or None where it has none
+    or none is within reach (its kinematic pose then).  ``rig``: the built hand's measured rig (its
+    collision shapes are then sized from its skin)."""
+    from ...core.contact.rest import collider_rows
+
     slot = hand_key(obj, hand.side)
-    contact = colliders.static_contact(scene, obj, hand, rig) if len(obj.relaxed_hand.colliders) else None
+    contact = colliders.live_contact(scene, obj, hand, rig) if len(obj.relaxed_hand.colliders) else None
     if contact is None:
         SESSION.rests.pop(slot, None)
         return None
@@ -113,11 +109,14 @@ def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=
     reader = tension.reader_for(obj, index, hand, poser)
     muscles = reader.active(hand)
     cache = _cache(obj, hand, km, contact, fps, muscles)
+    moving = contact[4]
+    now = (contact[2][0][None], contact[2][1][None])  # the colliders' poses at this frame, (1, C, .)
     F = int(math.floor(frame + 1e-6))
     position, rotation = scene_reading.forearm_pose(scene, obj_eval, poser)
     position, rotation = np.asarray(position, float), np.asarray(rotation, float)
+    rows = collider_rows(_tracks(cache, *now))[0]
     hit = cache.frames.get(F)
-    if hit is not None and _same(hit, position, rotation):
+    if hit is not None and _same(hit, position, rotation, rows):
         return None if hit.state is None else hit.q
     # Solved otherwise now: what was cached after it came from another history.
     for f in [f for f in cache.frames if f >= F]:
@@ -128,20 +127,23 @@ def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=
         first = max(start, F - WALK_BACK_FRAMES)
         frames = list(range(first, F))
         poses = _read(scene, obj, poser, frames, F, (frame, position, rotation), can_read)
-        if poses is not None:
+        around = _collider_poses(scene, obj, hand, frames, now, moving, can_read)
+        if poses is not None and around is not None:
             R = [r for _, r in poses]
             targets, act = _targets(km, hand, reader, muscles, frames, R)
-            before = _solve(cache, km, frames, fps, [p for p, _ in poses], R, targets, act, None)[-1]
+            before = _solve(cache, frames, fps, [p for p, _ in poses], R, targets, act, None, around)[-1]
             cache.note = (f"Rested frames {first}-{F - 1} on the colliders to reach frame {F}" +
                           (" from the scene's start." if first == start else "."))
         else:
             cache.note = (f"Rested from frame {F} (the frames before could not be read); play from frame {start} "
                           "for the bake's rest.")
-    # This frame, and where the F-curves alone give the arm the frames after it too, in one solve
-    # (read as the bake reads them; each is used only where the scene then gives its forearm).
+    # This frame, and where the F-curves alone give the arm (and no collider moves) the frames
+    # after it too, in one solve (read as the bake reads them; each is used only where the scene
+    # then gives its forearm and colliders).
     frames, poses = [F], [(position, rotation)]
     tried = cache.not_direct_at
-    if F < scene.frame_end and frame == F and (tried is None or not tried <= F < tried + AHEAD_FRAMES):
+    if (not moving and F < scene.frame_end and frame == F
+            and (tried is None or not tried <= F < tried + AHEAD_FRAMES)):
         read = scene_reading.direct_reader(scene, obj, poser, (frame, position, rotation))
         if read is not None:
             frames = list(range(F, min(F + AHEAD_FRAMES, scene.frame_end + 1)))
@@ -151,13 +153,31 @@ def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=
             cache.not_direct_at = F  # asked again a while later, not every frame
     R = [r for _, r in poses]
     targets, act = _targets(km, hand, reader, muscles, frames, R)
-    out = _solve(cache, km, frames, fps, [p for p, _ in poses], R, targets, act, before)[0]
+    n = len(frames)
+    out = _solve(cache, frames, fps, [p for p, _ in poses], R, targets, act, before,
+                 (np.repeat(now[0], n, 0), np.repeat(now[1], n, 0)))[0]
     return None if out.state is None else out.q
 
 
-def _same(rf, position, rotation) -> bool:
+def _collider_poses(scene, obj, hand, frames, now, moving, can_read):
+    """The colliders' poses ((N, C, 3), (N, C, 3, 3)) at ``frames``: those of this frame where none
+    moves, else read from the evaluated scene where it may be moved, else None."""
+    n = len(frames)
+    if not moving:
+        return np.repeat(now[0], n, 0), np.repeat(now[1], n, 0)
+    if not can_read:
+        return None
+    tracks = colliders.collider_tracks(scene, obj, frames, hand)
+    return (np.stack([t.positions for t in tracks], axis=1), np.stack([t.rotations for t in tracks], axis=1))
+
+
+def _same(rf, position, rotation, rows) -> bool:
+    """Whether a cached frame was solved for this forearm and these colliders' poses (C, 7)."""
+    quats = np.minimum(np.abs(rf.rows[:, 3:] - rows[:, 3:]), np.abs(rf.rows[:, 3:] + rows[:, 3:]))  # q ~ -q
     return (float(np.max(np.abs(rf.position - position))) <= POSE_TOLERANCE
-            and float(np.max(np.abs(rf.rotation - rotation))) <= POSE_TOLERANCE)
+            and float(np.max(np.abs(rf.rotation - rotation))) <= POSE_TOLERANCE
+            and float(np.max(np.abs(rf.rows[:, :3] - rows[:, :3]))) <= POSE_TOLERANCE
+            and float(np.max(quats)) <= POSE_TOLERANCE)
 
 
 def _read(scene, obj, poser, frames, F, at, can_read):
