@@ -242,9 +242,10 @@ def test_the_live_kinematic_preview_rests_on_the_table_as_the_bake_does(built_fi
     assert finger_points(obj, hand)[:, 2].min() - (top - 0.05) >= -1e-4
 
 
-def test_the_live_kinematic_preview_follows_a_moving_collider_as_the_bake_does(built_file):
-    """A table raised under a still hand by its own keys: the live kinematic hand, played and
-    jumped to, rests on it at every frame as the kinematic bake does."""
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_the_live_preview_follows_a_moving_collider_as_the_bake_does(built_file, mode):
+    """A table raised under a still hand by its own keys: the live hand, played and jumped to,
+    rests on it at every frame as the bake does."""
     heights = np.full(40, 0.12)
     obj, top = table_scene(built_file, heights)
     table = bpy.data.objects["Table"]
@@ -263,15 +264,15 @@ def test_the_live_kinematic_preview_follows_a_moving_collider_as_the_bake_does(b
     def apart(a, b):
         return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in names)
 
-    api.bake(obj, "right", "kinematic")
+    api.bake(obj, "right", mode)
     baked = {}
     for f in range(1, len(heights) + 1):
         scene.frame_set(f)
         baked[f] = pose()
     api.restore(obj)
     assert apart(baked[1], baked[40]) > 5.0  # the risen table lifts the fingers
-    api.live(obj, "right", True, mode="kinematic")
-    scene.frame_set(35)  # jumped to: the frames before rested first, the table read at each
+    api.live(obj, "right", True, mode=mode)
+    scene.frame_set(35)  # jumped to: the frames before solved first, the table read at each
     assert apart(pose(), baked[35]) < 1e-3
     worst = 0.0
     for f in range(1, len(heights) + 1):

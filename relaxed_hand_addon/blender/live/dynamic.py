@@ -25,12 +25,13 @@ def hand_bones(obj) -> set:
             for name in mapping_from_props(hand).bones()[1:]}
 
 
-def _window(cache, first, poses, read, end, after=None, tensed=None):
+def _window(cache, first, poses, read, end, after=None, tensed=None, contact=None):
     """The frame pipeline's plan for simulating the frames ``first``, ``first`` + 1, ... (their
     forearm ``poses``) on from the cached frame before ``first``: (plan, track, sub-frame
     readings).  ``after`` is the pose after the last frame when the caller has it, else it is
     read if a cut there must see it (none past the scene's ``end``); ``read(frames)`` gives
-    poses (None: the scene cannot be moved, and nothing is read at sub-frames)."""
+    poses (None: the scene cannot be moved, and nothing is read at sub-frames); ``contact``: the
+    colliders' ColliderTracks over these frames (default: the cache's still ones)."""
     from ...core.pipeline import Track, plan_frames
 
     frames = list(range(first, first + len(poses)))
@@ -45,7 +46,7 @@ def _window(cache, first, poses, read, end, after=None, tensed=None):
     between = plan.between(read(wanted), cache.time) if wanted else {}
     t, k = tensed(frames) if tensed is not None else (None, None)
     return plan, Track(np.array(frames), np.array([cache.time(f) for f in frames]), P, R, t, k,
-                       _resting_on(cache, len(frames))), between
+                       _resting_on(cache, len(frames)) if contact is None else contact), between
 
 
 def _resting_on(cache, n):
@@ -59,13 +60,34 @@ def _resting_on(cache, n):
                  for i, c in enumerate(cache.sim.colliders))
 
 
-def _step_frames(cache, first, poses, read, end, after=None, tensed=None):
+def _colliders_match(cached, now) -> bool:
+    """Whether the colliders' poses a state was simulated at ((C, 7), position and quaternion) are
+    those of ``now`` ((C, 3) positions, (C, 3, 3) rotations)."""
+    from ...core.rotations import matrix_to_quat
+
+    if cached is None or now is None:
+        return cached is None and now is None
+    quats = matrix_to_quat(np.asarray(now[1], dtype=float))
+    turn = np.minimum(np.abs(cached[:, 3:] - quats), np.abs(cached[:, 3:] + quats))  # q ~ -q
+    return (float(np.max(np.abs(cached[:, :3] - now[0]))) <= simulation_cache.POSE_TOLERANCE_M
+            and float(np.max(turn)) <= simulation_cache.POSE_TOLERANCE_RAD)
+
+
+def _later(track, k):
+    """A ColliderTrack from its ``k``-th frame on."""
+    from ...core.contact import ColliderTrack
+
+    return ColliderTrack(track.collider, track.positions[k:], track.rotations[k:])
+
+
+def _step_frames(cache, first, poses, read, end, after=None, tensed=None, contact=None):
     """Simulate the frames ``first``, ``first`` + 1, ... (their forearm ``poses``) from the cached
     frame before ``first`` as the frame pipeline plans them (:func:`_window`); a cut restarts the
-    simulation there from the relaxed pose, as the bake does.  Stores and returns the states."""
+    simulation there from the relaxed pose, as the bake does.  ``contact``: the colliders over these
+    frames where they move (default: the cache's still ones).  Stores and returns the states."""
     from ...core.pipeline import simulate_plan
 
-    plan, track, between = _window(cache, first, poses, read, end, after, tensed)
+    plan, track, between = _window(cache, first, poses, read, end, after, tensed, contact)
     states = simulate_plan(cache.sim, plan, track, between, state=cache.states[first - 1])
     for k, (f, state) in enumerate(zip(plan.frames, states)):
         cache.record(f, state, *track.pose(k), plan.run_start[f])
@@ -123,10 +145,13 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
     fps = scene.render.fps / scene.render.fps_base
     reader = tension.reader_for(obj, index, hand, poser)
     muscles = reader.active(hand)
-    contact = colliders.static_contact(scene, obj, hand, built.rig)
+    contact = colliders.live_contact(scene, obj, hand, built.rig) if len(obj.relaxed_hand.colliders) else None
     cache = simulation_cache.cache_for(obj, hand, km, fps, muscles=muscles, contact=contact)
     cache.contact_poses = contact[2] if contact is not None else None
-    resting = cache.contact_poses
+    resting = cache.contact_poses  # the colliders' poses at this frame
+    # Colliders that move are read at each frame (and at the frames before a jump, from the scene):
+    # the frame is simulated alone then, nothing ahead.
+    moving = contact is not None and contact[4]
 
     def tensed(frames):
         """(per-DOF tensions, keyed poses) at ``frames`` when the hand may be tensed, else None."""
@@ -177,10 +202,13 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         if not cache.matches(F, position, rotation):
             cache.invalidate_from(F)
             cache.note = f"The arm moves otherwise at frame {F} than when it was simulated: simulating again from there."
+        elif moving and not _colliders_match(state.colliders, resting):
+            cache.invalidate_from(F)
+            cache.note = f"A collider moves otherwise at frame {F} than when it was simulated: simulating again from there."
         elif cache.run_start[F] == F and F - 1 in cache.states and F not in cache.cuts:
             cache.invalidate_from(F)  # a restart made for a jump, now reached by playing up to it: continue instead
         else:
-            if can_read and not rendering:
+            if can_read and not rendering and not moving:
                 _simulate_ahead(cache, F, read_direct, end, poses_for_run=poses_for_run, tensed=tensed)
             return state
     simulation_cache.collect(cache, keep=keep)  # what a run ahead has done counts before this thread simulates
@@ -197,12 +225,17 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         if F - first <= simulation_cache.NEAR_FRAMES or rendering:
             frames = list(range(first, F))
             poses = read(frames)
+            tracks = tuple(colliders.collider_tracks(scene, obj, frames, hand)) if moving else None
             if first - 1 not in cache.states:
+                at_first = None if tracks is None else (np.array([t.positions[0] for t in tracks]),
+                                                         np.array([t.rotations[0] for t in tracks]))
                 cache.record(first, cache.sim.start(cache.time(first), *poses[0], tension=tensed_at(first),
-                                                    colliders=resting), *poses[0], first)
+                                                    colliders=resting if tracks is None else at_first), *poses[0], first)
                 frames, poses = frames[1:], poses[1:]
+                tracks = None if tracks is None else tuple(_later(t, 1) for t in tracks)
             if frames:
-                _step_frames(cache, frames[0], poses, read, end, after=(position, rotation), tensed=tensed)
+                _step_frames(cache, frames[0], poses, read, end, after=(position, rotation), tensed=tensed,
+                             contact=tracks)
             cache.note = (f"Simulated frames {first}-{F - 1} to reach frame {F}" +
                           (f" (a jump ahead from frame {K})." if first != start else " from the scene's start."))
             position, rotation = scene_reading.forearm_pose(scene, obj.evaluated_get(depsgraph), poser)
@@ -214,7 +247,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         # pose is read from them too, as the bake reads it: the depsgraph's agrees to single
         # precision only, and where the runs split would then show.
         last = max(F, min(F + simulation_cache.READ_AHEAD_FRAMES - 1, end))
-        wanted = list(range(F, min(last + 1, end) + 1)) if can_read else []
+        wanted = list(range(F, min(last + 1, end) + 1)) if can_read and not moving else []
         ahead = read_direct(wanted) if wanted else None
         if ahead is not None:
             poses = ahead[: last - F + 1]
@@ -226,7 +259,7 @@ def dynamic_state(scene: "bpy.types.Scene", obj: "bpy.types.Object", hand, built
         if F != start:
             cache.note = (f"Started at frame {F} from the relaxed pose (too far from a simulated frame to "
                           f"resimulate); play from frame {start} for the bake's motion.")
-        if can_read and not rendering:
+        if can_read and not rendering and not moving:
             # The next few frames in the background at once: played on right away, the next
             # frame finds them done (or nearly), instead of simulating them in the handler.
             _simulate_ahead(cache, F, read_direct, end, count=simulation_cache.READ_AHEAD_FRAMES,
