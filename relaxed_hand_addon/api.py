@@ -326,8 +326,7 @@ def set_colliders(armature: Armature, objects: Sequence) -> list:
     """Make ``objects`` (objects or names; meshes or empties) what the armature's hands rest on
     (stored in the file with the hands; an empty list removes them); returns their names.  Each
     collides as its *Shape* says (Auto: a mesh's convex hull, a flat mesh as a thin box, an
-    empty's display shape).  The bakes, kinematic and dynamic, and the live kinematic hand rest
-    the hands on them, the live dynamic preview on those that do not move."""
+    empty's display shape).  Both modes rest the hands on them, baked and live."""
     from .blender.common import colliders
 
     return colliders.set_colliders(armature_object(armature), list(objects))

@@ -204,7 +204,7 @@ class VIEW3D_PT_relaxed_hand_contact(_ArmatureSubPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         obj = _armature(context)
-        layout.label(text="What the hands rest on (bakes, live kinematic; live dynamic: still ones)", icon="INFO")
+        layout.label(text="What the hands rest on, in every mode", icon="INFO")
         for i, entry in enumerate(obj.relaxed_hand.colliders):
             row = layout.row(align=True)
             row.prop(entry, "object", text="")
