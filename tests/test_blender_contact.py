@@ -296,11 +296,17 @@ def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):
         assert np.all(np.isfinite(finger_points(obj, right(obj))))
     api.restore(obj)
     api.live(obj, "right", True, mode="dynamic")
-    from relaxed_hand_addon.blender.live import simulation_cache
+    from relaxed_hand_addon.blender.live import resting, simulation_cache
 
     for f in range(1, 16):
         scene.frame_set(f)
     assert "puts the wrist inside 'Table' at frame 11" in simulation_cache.existing(obj, right(obj)).note
+    # The live kinematic hand says it too, and poses the hand without a NaN.
+    api.live(obj, "right", True, mode="kinematic")
+    for f in range(1, 31):
+        scene.frame_set(f)
+        assert np.all(np.isfinite(finger_points(obj, right(obj))))
+    assert "puts the wrist inside 'Table' at frame 15" in resting.note(obj, right(obj))  # the first it showed
 
 
 def test_body_colliders_are_capsules_on_the_characters_bones(built_file):

@@ -43,6 +43,7 @@ class RestCache:
     frames: dict = field(default_factory=dict)
     note: str = ""
     not_direct_at: int = None  # the frame where the F-curves alone did not give the arm
+    inside: str = ""  # said once a session: where the forearm put the wrist inside a collider
 
 
 def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
@@ -115,6 +116,13 @@ def rested_angles(scene, obj, obj_eval, index, hand, km, poser, frame, can_read=
     position, rotation = scene_reading.forearm_pose(scene, obj_eval, poser)
     position, rotation = np.asarray(position, float), np.asarray(rotation, float)
     rows = collider_rows(_tracks(cache, *now))[0]
+    if not cache.inside:
+        from ...core.contact.measure import wrist_inside
+
+        inside = wrist_inside([F], position[None], _tracks(cache, *now))
+        if inside:
+            cache.inside = (f"The forearm puts the wrist inside {inside[0][0]!r} at frame {F}: nothing can keep the "
+                            "hand out of it there; move the arm or the collider.")
     hit = cache.frames.get(F)
     if hit is not None and _same(hit, position, rotation, rows):
         return None if hit.state is None else hit.q
@@ -192,9 +200,10 @@ def _read(scene, obj, poser, frames, F, at, can_read):
 
 
 def note(obj, hand) -> str:
-    """What the hand's live rest last said (a walk back, a start), or ""."""
+    """What the hand's live rest says: where the forearm put the wrist inside a collider (once a
+    session), and what it did last (a walk back, a start); or ""."""
     cache = SESSION.rests.get(hand_key(obj, hand.side))
-    return cache.note if cache is not None else ""
+    return " ".join(t for t in (cache.inside, cache.note) if t) if cache is not None else ""
 
 
 def forget(obj=None) -> None:
