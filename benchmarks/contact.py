@@ -6,17 +6,21 @@ integration) and what runs around them in Python (the balance, the controls, the
 Collision detection is timed by running MuJoCo's collision pass alone over the run's own states;
 a step's other work is the run's MuJoCo time less that."""
 
+import os
 import statistics
+import sys
 import time
 
 import mujoco
 import numpy as np
 
-from relaxed_hand_addon import core
-from relaxed_hand_addon.core import pipeline
-from relaxed_hand_addon.core.contact import Collider, ColliderTrack
-from relaxed_hand_addon.core.contact.rest import ContactRest
-from relaxed_hand_addon.core.steps import run_to_end
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from relaxed_hand_addon import core  # noqa: E402
+from relaxed_hand_addon.core import pipeline  # noqa: E402
+from relaxed_hand_addon.core.contact import Collider, ColliderTrack  # noqa: E402
+from relaxed_hand_addon.core.contact.rest import ContactRest  # noqa: E402
+from relaxed_hand_addon.core.steps import run_to_end  # noqa: E402
 
 FPS = 24.0
 FRAMES = 240

@@ -207,6 +207,9 @@ def main():
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "core": core_benchmarks(sweep=not args.no_sweep),
     }
+    from contact import contact_benchmarks
+
+    result["contact"] = contact_benchmarks()
     try:
         import bpy  # noqa: F401
 
