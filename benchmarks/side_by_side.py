@@ -124,25 +124,37 @@ def _figures(path, frames, playback_frames, repeats, dynamic_live=True):
                 h.live_mode = "KINEMATIC"
                 h.live_mode = "DYNAMIC"
             h.enabled = enabled
-        scene.frame_set(1)
-        t = time.perf_counter()
-        for f in range(1, playback_frames + 1):
-            scene.frame_set(f)
-        return (time.perf_counter() - t) / playback_frames * 1e3
+        return _played(scene, playback_frames)
 
     modes = (("KINEMATIC", "live_kinematic_ms_per_hand_per_frame"), ("DYNAMIC", "live_dynamic_ms_per_hand_per_frame"))
     for mode, key in modes if dynamic_live else modes[:1]:
-        offs, ons = [playback(False, mode)], []
-        for _ in range(2 * repeats + 1):
-            ons.append(playback(True, mode))
-            offs.append(playback(False, mode))
-        shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
-        out[key] = shares[len(shares) // 2] / len(hands)
+        share, offs = _handler_share(lambda on: playback(on, mode), repeats)
+        out[key] = share / len(hands)
         out[key.replace("_ms_per_hand_per_frame", "_handler_off_ms_per_frame")] = statistics.median(offs)
     if dynamic_live and hasattr(obj.relaxed_hand, "colliders"):  # a tree with contact: on a fresh file
         scene, obj = scene_obj()
         out.update(_contact(scene, obj, baking, frames, playback_frames, repeats))
     return out
+
+
+def _played(scene, frames):
+    """ms a frame to play the scene's frames 1..``frames`` from frame 1."""
+    scene.frame_set(1)
+    t = time.perf_counter()
+    for f in range(1, frames + 1):
+        scene.frame_set(f)
+    return (time.perf_counter() - t) / frames * 1e3
+
+
+def _handler_share(playback, repeats):
+    """(the median of the live hands' share of a frame: each playback with them on, less the mean
+    of the handler-off runs either side of it; those handler-off times): ``playback(on)`` ms a frame."""
+    offs, ons = [playback(False)], []
+    for _ in range(2 * repeats + 1):
+        ons.append(playback(True))
+        offs.append(playback(False))
+    shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
+    return shares[len(shares) // 2], offs
 
 
 def _contact(scene, obj, baking, frames, playback_frames, repeats):
@@ -208,18 +220,9 @@ def _contact(scene, obj, baking, frames, playback_frames, repeats):
         def playback(enabled):
             resting.forget()  # every frame rested as it is shown, none from an earlier run
             hand.enabled = enabled
-            scene.frame_set(1)
-            t = time.perf_counter()
-            for f in range(1, playback_frames + 1):
-                scene.frame_set(f)
-            return (time.perf_counter() - t) / playback_frames * 1e3
+            return _played(scene, playback_frames)
 
-        offs, ons = [playback(False)], []
-        for _ in range(2 * repeats + 1):
-            ons.append(playback(True))
-            offs.append(playback(False))
-        shares = sorted(on - 0.5 * (a + b) for on, a, b in zip(ons, offs[:-1], offs[1:]))
-        out["contact_live_kinematic_ms_per_hand_per_frame"] = shares[len(shares) // 2]
+        out["contact_live_kinematic_ms_per_hand_per_frame"] = _handler_share(playback, repeats)[0]
     return out
 
 

@@ -34,6 +34,18 @@ def finger_points(obj, hand):
                     + [list(ev.matrix_world @ ev.pose.bones[n].tail) for n in names])
 
 
+def digit_pose(obj, hand):
+    """{bone: armature-space rotation as evaluated now} of the hand's finger and thumb bones."""
+    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    return {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
+
+
+def apart(a, b):
+    """The most any bone of two :func:`digit_pose` s turns between them, degrees."""
+    return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in a)
+
+
 def skin_points(obj, hand):
     """(V, 3) world positions, as evaluated now, of the skin's vertices weighted to the hand's
     bones (its palm and digits) by half or more."""
@@ -174,21 +186,17 @@ def test_the_live_dynamic_preview_rests_on_a_static_collider_as_the_bake_does(bu
     obj, top = table_scene(built_file, heights)
     scene = bpy.context.scene
     hand = right(obj)
-    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
     api.bake(obj, "right", "dynamic")
     baked = {}
     for f in range(1, len(heights) + 1):
         scene.frame_set(f)
-        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        baked[f] = {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
+        baked[f] = digit_pose(obj, hand)
     api.restore(obj)
     assert api.live(obj, "right", True, mode="dynamic") == ["right"]
     worst, lowest = 0.0, []
     for f in range(1, len(heights) + 1):
         scene.frame_set(f)
-        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        worst = max(worst, max(math.degrees(ev.pose.bones[n].matrix.to_quaternion().rotation_difference(baked[f][n]).angle)
-                               for n in names))
+        worst = max(worst, apart(digit_pose(obj, hand), baked[f]))
         lowest.append(finger_points(obj, hand)[:, 2].min() - top)
     assert worst < 1e-3 and min(lowest) >= -1e-4
     # Moving the (static) table makes a new cache: the frames simulated on it are stale.
@@ -206,14 +214,9 @@ def test_the_live_kinematic_preview_rests_on_the_table_as_the_bake_does(built_fi
     obj, top = table_scene(built_file, heights)
     scene = bpy.context.scene
     hand = right(obj)
-    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
 
     def pose():
-        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        return {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
-
-    def apart(a, b):
-        return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in names)
+        return digit_pose(obj, hand)
 
     api.bake(obj, "right", "kinematic")
     baked = {}
@@ -255,14 +258,9 @@ def test_the_live_preview_follows_a_moving_collider_as_the_bake_does(built_file,
         table.location.z = start_z + rise
         table.keyframe_insert("location", index=2, frame=f)
     hand = right(obj)
-    names = [n for chain in built_hands.built_hand(obj, hand)[1].mapping.digits.values() for n in chain]
 
     def pose():
-        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        return {n: ev.pose.bones[n].matrix.to_quaternion() for n in names}
-
-    def apart(a, b):
-        return max(math.degrees(a[n].rotation_difference(b[n]).angle) for n in names)
+        return digit_pose(obj, hand)
 
     api.bake(obj, "right", mode)
     baked = {}
