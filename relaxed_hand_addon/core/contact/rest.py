@@ -12,10 +12,8 @@ from frame to frame, and held still the hand comes to the static rest.  Continuo
 hand coming down presses gradually into its rest, and where the static rest itself has no
 continuous path the change is spread over frames, never a jump.
 
-The rest is frictionless (a static rest has no friction to speak of, and this one is better
-without): with the dynamic mode's friction a hand pressed onto a table curls its fingers under
-and creeps open for seconds (the thumb's last joint 72 degrees flexed, 43 four seconds later);
-frictionless it lies flat and is still within a second.
+The rest is frictionless: with friction a hand pressed onto a table curls its fingers under and
+creeps open for seconds; frictionless it lies flat and is still (docs/contact.md has the figures).
 
 Frames where no collider is within reach of the hand (the wrist farther from every collider
 than the hand is long) are the kinematic pose itself, exactly, at no cost; a stretch of frames in
@@ -45,22 +43,16 @@ LET_GO_RAD = math.radians(0.01)
 # How far beyond the hand's own length a collider counts as within reach (metres): the hand's
 # capsules' radius, the lookup's curl and a frame's motion at a brisk speed.
 REACH_MARGIN_M = 0.05
-# The rest's damping: the hand's own (what Table 1's relaxation times fit) times this, and at
-# least critical about each joint's passive stiffness and the inertia it carries.  Where the
-# static rest has no continuous path (the thumb, hanging under a palm set down on a table, snaps
-# through straight), the damping spreads the change over frames: the bone that turns most turns
-# 10 degrees a frame at 1x (lowered at 3 cm/s), 6.5 at 2x, 4.0 at 4x, still within a second.
+# The rest's damping over the hand's own (at least critical per joint): where the static rest has
+# no continuous path (a thumb snapping through straight) it spreads the change over frames.
 REST_DAMPING_FACTOR = 4.0
-# The rest's step, three times the dynamic mode's (seven a frame at 24 fps): a hand this damped
-# needs no finer one, and the rests on a table, a knee, an armrest and a thigh are those of a 2 ms
-# step (the largest turn between frames 3.9 against 4.0 degrees) at 0.21 against 0.53 ms a frame.
+# The rest's step, three times the dynamic mode's: a hand this damped rests as it does at 2 ms.
 REST_STEP_S = 0.006
 # The most any part of the hand is carried a step by the forearm or a collider (metres): faster,
 # a frame takes more, shorter steps.
 REST_MOVE_M = 0.002
 # A stretch that starts inside a collider (a shot's first frame) is set down on it over this long,
-# as the dynamic mode's hand is (over 0.25 s a bone axis was still 0.6 mm inside a table at the
-# first frame).
+# as the dynamic mode's hand is (shorter, it is still inside at the first frame).
 SET_DOWN_S = 0.5
 # Most frames one MuJoCo call advances (its per-step states are kept meanwhile).
 CHUNK_FRAMES = 48
@@ -147,10 +139,8 @@ class ContactRest:
         self.nmocap = 1 + len(self.colliders)
         self.dt = REST_STEP_S
         m = self.sim.model
-        # MuJoCo's discrete integrator: the constraint solve and the implicit damping in one metric
-        # (M + h D), so the contacts and limits hold against damping this heavy (with Euler's,
-        # solved in M alone, a joint held at its range's end by a table went 0.33 degree past it
-        # at a 2 ms step, and 0.8 at 4 ms; with this one 0.06 at 6 ms).
+        # MuJoCo's discrete integrator solves the constraints and the implicit damping in one metric
+        # (M + h D): contacts and limits hold against damping this heavy (Euler's solves them in M).
         m.opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
         m.opt.timestep = self.dt
         m, d = self.sim.model, self.sim.data
