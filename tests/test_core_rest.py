@@ -183,3 +183,27 @@ def test_windows_continued_from_the_frame_before_are_the_whole_rest(physio_right
         before = part.frames[-1]
     assert np.degrees(np.abs(np.concatenate(pieces) - whole.angles)).max() < 1e-3
     assert collider_rows(track.colliders).shape == (len(track), 1, 7)
+
+
+@pytest.fixture(scope="module")
+def left_model(physio_left):
+    from relaxed_hand_addon import core
+
+    return core.sample(physio_left)
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_a_left_hand_rests_on_a_hull_and_on_a_floor(physio_left, left_model, mode):
+    """The other hand, a mesh's convex hull (a table given as its vertices) and an endless plane."""
+    hand, km = physio_left, left_model
+    table = scenarios(hand, km)["table"]
+    cube = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.02, 0.02)])
+    lo, hi = np.array(hand.ranges).T
+    for collider, position in ((Collider("hull", "hull", points=cube), [0.2, 0, TOP - 0.02]),
+                               (Collider("floor", "plane"), [0.0, 0.0, TOP])):
+        track = _track(table.positions, table.rotations[0], collider, position)
+        q = _solve(mode, hand, km, track)
+        points = bone_axis_points(hand, q, track.positions, track.rotations)
+        assert np.all(np.isfinite(q)) and deepest(track.colliders[0], points).max() == 0.0
+        assert 0.0 < _distances(track, points)[-1] < 0.03
+        assert np.degrees(np.max(np.maximum(lo - q, q - hi))) <= 0.5
