@@ -68,7 +68,7 @@ def _colliders_match(cached, now) -> bool:
     if cached is None or now is None:
         return cached is None and now is None
     quats = matrix_to_quat(np.asarray(now[1], dtype=float))
-    turn = np.minimum(np.abs(cached[:, 3:] - quats), np.abs(cached[:, 3:] + quats))  # q ~ -q
+    turn = np.minimum(np.abs(cached[:, 3:] - quats).max(axis=1), np.abs(cached[:, 3:] + quats).max(axis=1))  # q ~ -q
     return (float(np.max(np.abs(cached[:, :3] - now[0]))) <= simulation_cache.POSE_TOLERANCE_M
             and float(np.max(turn)) <= simulation_cache.POSE_TOLERANCE_RAD)
 

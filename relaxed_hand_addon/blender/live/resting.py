@@ -181,11 +181,12 @@ def _collider_poses(scene, obj, hand, frames, now, moving, can_read):
 
 def _same(rf, position, rotation, rows) -> bool:
     """Whether a cached frame was solved for this forearm and these colliders' poses (C, 7)."""
-    quats = np.minimum(np.abs(rf.rows[:, 3:] - rows[:, 3:]), np.abs(rf.rows[:, 3:] + rows[:, 3:]))  # q ~ -q
+    a, b = rf.rows[:, 3:], rows[:, 3:]
+    turn = np.minimum(np.abs(a - b).max(axis=1), np.abs(a + b).max(axis=1))  # q and -q are one turn
     return (float(np.max(np.abs(rf.position - position))) <= POSE_TOLERANCE
             and float(np.max(np.abs(rf.rotation - rotation))) <= POSE_TOLERANCE
             and float(np.max(np.abs(rf.rows[:, :3] - rows[:, :3]))) <= POSE_TOLERANCE
-            and float(np.max(quats)) <= POSE_TOLERANCE)
+            and float(np.max(turn)) <= POSE_TOLERANCE)
 
 
 def _read(scene, obj, poser, frames, F, at, can_read):
