@@ -125,6 +125,21 @@ def test_a_bake_rests_the_hand_on_the_table(built_file, mode):
     api.restore(obj)
 
 
+def test_auto_collides_a_cube_as_a_box_and_a_ball_as_its_hull(built_file):
+    from relaxed_hand_addon.blender.common.colliders import collider_tracks
+
+    obj = reopen(built_file)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, -1.0))
+    cube = bpy.context.object
+    cube.scale = (2.0, 1.0, 0.05)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.1, location=(0.0, 0.0, -2.0))
+    activate(obj)
+    api.set_colliders(obj, [cube, bpy.data.objects["Sphere"]])
+    kinds = {t.collider.name: (t.collider.kind, t.collider.size) for t in collider_tracks(bpy.context.scene, obj, [1])}
+    assert kinds["Cube"][0] == "box" and kinds["Cube"][1] == pytest.approx((1.0, 0.5, 0.025))
+    assert kinds["Sphere"][0] == "hull"
+
+
 def test_set_colliders_refuses_cleanly(built_file):
     obj = reopen(built_file)
     with pytest.raises(RelaxedHandError, match="no object 'Nothing'"):

@@ -29,7 +29,8 @@ def _split(matrix):
 
 def _shape(entry, obj_eval, unit):
     """(core Collider, its frame in the object's frame: (rotation (3,3), centre (3,)), scale-free),
-    from the evaluated object at its current scale."""
+    from the evaluated object at its current scale.  Auto: a mesh that is its bounding box (a cube)
+    or flat collides as a box, any other as its convex hull."""
     name, shape = obj_eval.name, entry.shape
     parts = _split(obj_eval.matrix_world)
     if parts is None:
@@ -65,9 +66,17 @@ def _shape(entry, obj_eval, unit):
         if np.linalg.det(frame) < 0:
             frame[:, 0] *= -1.0
         return Collider(name, "capsule", (max(r, 1e-4), max(float(half[axis]) - r, 1e-4))), (frame, centre)
-    if shape == "BOX" or (shape == "AUTO" and flat.any()):
+    if shape == "BOX" or (shape == "AUTO" and (flat.any() or _is_box(points, lo, hi))):
         return Collider(name, "box", tuple(np.where(flat, FLAT_HALF_THICKNESS_M, half))), (eye, centre)
     return Collider(name, "hull", points=points), (eye, zero)
+
+
+def _is_box(points, lo, hi) -> bool:
+    """Whether a mesh's convex hull is its bounding box (every corner of the box is one of its
+    vertices): Auto collides it as the box, the same shape at a primitive's cost."""
+    tol = 1e-6 * max(float(np.max(hi - lo)), 1e-12)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return all(float(np.min(np.max(np.abs(points - c), axis=1))) <= tol for c in corners)
 
 
 def _animated(obj) -> bool:
