@@ -190,13 +190,14 @@ def bake_steps(scene, obj, hands=None, mode="kinematic", frames=None, preroll=0.
             if wanted.get(i):
                 subframes[hand.side] = len(wanted[i])
         t_sim = time.perf_counter()
-        # The hands' solves are independent (core only, no Blender data): a dynamic bake runs
-        # them at once, one thread each (MuJoCo's steps leave Python's lock free).
+        # The hands' solves are independent (core only, no Blender data): a dynamic bake, or one
+        # resting on colliders, runs them at once, one thread each (MuJoCo's steps leave Python's
+        # lock free).
         todo = [i for i in range(len(tracks)) if i not in cached]
         solved = yield from rescaled(
             together([solve_steps(tracks[i], states[i][1], mode, preroll, plans[i], between.get(i), fps)
                       for i in todo],
-                     workers=None if mode == "dynamic" else 1),
+                     workers=None if mode == "dynamic" or any(t.colliders for t in tracks) else 1),
             lambda done: 0.7 + 0.2 * done)
         solved = {**dict(zip(todo, solved)), **cached}
         per_hand = []
