@@ -284,14 +284,34 @@ def test_the_live_preview_follows_a_moving_collider_as_the_bake_does(built_file,
         baked[f] = pose()
     api.restore(obj)
     assert apart(baked[1], baked[40]) > 5.0  # the risen table lifts the fingers
+    scene.frame_set(1)
     api.live(obj, "right", True, mode=mode)
     scene.frame_set(35)  # jumped to: the frames before solved first, the table read at each
     assert apart(pose(), baked[35]) < 1e-3
+    if mode == "kinematic":
+        from relaxed_hand_addon.blender.live import resting
+
+        said = resting.note(obj, hand)
+        assert "to reach frame 35" in said
+        for f in range(36, 41):  # played on: each from the one before (the walk back moved the
+            scene.frame_set(f)   # scene, which is no edit: nothing rested is dropped)
+        assert resting.note(obj, hand) == said
     worst = 0.0
     for f in range(1, len(heights) + 1):
         scene.frame_set(f)
         worst = max(worst, apart(pose(), baked[f]))
     assert worst < 1e-3
+    if mode == "kinematic":
+        # An edit of the table's keys drops what was rested on it.
+        from relaxed_hand_addon.blender.live import resting
+        from relaxed_hand_addon.blender.session import SESSION, hand_key
+
+        from relaxed_hand_addon.blender.common.anim_compat import action_fcurves
+
+        assert SESSION.rests[hand_key(obj, hand.side)].frames
+        action_fcurves(table.animation_data.action)[0].keyframe_points[-1].co.y += 0.01
+        resting.check(scene)
+        assert not SESSION.rests[hand_key(obj, hand.side)].frames
 
 
 def test_a_wrist_put_inside_a_collider_is_said_once(built_file, capsys):

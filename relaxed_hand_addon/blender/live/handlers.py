@@ -115,8 +115,9 @@ def apply_hand(obj, obj_eval, index, hand, keyed, frame, scene=None, depsgraph=N
                 and prepared_poses.verified(obj, obj_eval, hand, poser, frame, state, weight))
     if not prepared:
         _pose_hand(obj, obj_eval, hand, km, poser, keyed, weight, q)
-    if can_read and not rendering and scene is not None and state is None:
-        # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state).
+    if can_read and not rendering and scene is not None and state is None and rested is None:
+        # A dynamic hand's poses are prepared by its runs ahead (see dynamic_state); a hand resting
+        # on a collider is posed after the frame's evaluation (its pose depends on the frame before).
         prepared_poses.prepare_ahead(scene, obj, obj_eval, index, hand, km, poser, frame)
 
 
@@ -243,7 +244,7 @@ def depsgraph_update_post(scene, depsgraph):
             if isinstance(u.id.original, bpy.types.Action):
                 tension.forget()
                 tensed.forget()
-                resting.forget()
+                resting.check(scene)
                 break
     armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     cached = [o for o in armatures if simulation_cache.caches_of(o)]

@@ -44,6 +44,7 @@ class RestCache:
     note: str = ""
     not_direct_at: int = None  # the frame where the F-curves alone did not give the arm
     inside: str = ""  # said once a session: where the forearm put the wrist inside a collider
+    animation: tuple = None  # what the frames were read from (see :func:`check`)
 
 
 def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
@@ -53,9 +54,56 @@ def _cache(obj, hand, km, contact, fps, muscles) -> RestCache:
     key = (hand.model_id, contact[0], fps, muscles)
     cache = SESSION.rests.get(slot)
     if cache is None or cache.key != key:
-        cache = RestCache(key, ContactRest(km.hand, contact[1], skin=contact[3]), tuple(contact[1]))
+        cache = RestCache(key, ContactRest(km.hand, contact[1], skin=contact[3]), tuple(contact[1]),
+                          animation=_fingerprint(obj))
         SESSION.rests[slot] = cache
     return cache
+
+
+def _fingerprint(obj) -> tuple:
+    """(the armature's animation fingerprint, its colliders' own keys): what a rested frame was
+    read from, besides the frame itself."""
+    from .dynamic import hand_bones
+    from .simulation_cache import animation_fingerprint
+
+    def keys(o):
+        out = []
+        while o is not None:
+            ad = o.animation_data
+            if ad is not None and ad.action is not None:
+                from ..common.anim_compat import action_fcurves
+
+                out += [(fc.data_path, fc.array_index, tuple(tuple(k.co) for k in fc.keyframe_points))
+                        for fc in action_fcurves(ad.action)]
+            o = o.parent if o.parent is not obj else None  # the armature's own: its fingerprint
+        return tuple(out)
+
+    return (animation_fingerprint(obj, hand_bones(obj)),
+            tuple(keys(c.object) for c in obj.relaxed_hand.colliders if c.object is not None))
+
+
+def check(scene) -> None:
+    """After an action changed: drop each live rest's frames from the first frame the change can
+    reach (all of them where a collider's keys or anything but the armature's keys changed).  The
+    scene's own frame changes (a walk back moves it) change nothing, and keep every frame."""
+    from .simulation_cache import first_changed_frame
+
+    for obj in [o for o in scene.objects if o.type == "ARMATURE"]:
+        caches = [c for k, c in SESSION.rests.items() if k[0] == obj.session_uid]
+        if not caches:
+            continue
+        new = _fingerprint(obj)
+        for cache in caches:
+            old = cache.animation
+            cache.animation = new
+            if old is None or old[1] != new[1]:
+                first = -math.inf
+            else:
+                first = first_changed_frame(old[0], new[0])
+            if first is None:
+                continue
+            for f in [f for f in cache.frames if f >= first]:
+                del cache.frames[f]
 
 
 def _tracks(cache, positions, rotations):
@@ -213,4 +261,4 @@ def forget(obj=None) -> None:
         del SESSION.rests[key]
 
 
-__all__ = ["AHEAD_FRAMES", "WALK_BACK_FRAMES", "forget", "note", "rested_angles"]
+__all__ = ["AHEAD_FRAMES", "WALK_BACK_FRAMES", "check", "forget", "note", "rested_angles"]
