@@ -52,6 +52,16 @@ class ModalProgress:
         context.workspace.status_text_set(None)
 
 
+class ArmatureEditOperator:
+    """An operator that edits the active, editable armature's settings (undoable)."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return polled_armature(cls, context, must_edit=True)
+
+
 class OneHandOperator:
     """An operator on one hand (``hand_index``) of the active, editable armature."""
 
@@ -74,4 +84,4 @@ class OneHandOperator:
 
 
 
-__all__ = ["ModalProgress", "OneHandOperator", "armature", "editable", "polled_armature", "sentence"]
+__all__ = ["ArmatureEditOperator", "ModalProgress", "OneHandOperator", "armature", "editable", "polled_armature", "sentence"]

@@ -3,21 +3,15 @@
 import bpy
 from bpy.props import IntProperty
 
-from ..common.operator_base import armature, polled_armature
+from ..common.operator_base import ArmatureEditOperator, armature
 
 
-class RELAXEDHAND_OT_add_collider(bpy.types.Operator):
+class RELAXEDHAND_OT_add_collider(ArmatureEditOperator, bpy.types.Operator):
     """Add the selected meshes and empties as colliders of the active armature (with nothing
     selected, an empty slot to pick an object into)"""
 
     bl_idname = "relaxed_hand.add_collider"
     bl_label = "Add Collider"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return polled_armature(cls, context, must_edit=True)
-
     def execute(self, context):
         obj = armature(context)
         have = {c.object for c in obj.relaxed_hand.colliders if c.object is not None}
@@ -29,18 +23,12 @@ class RELAXEDHAND_OT_add_collider(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RELAXEDHAND_OT_remove_collider(bpy.types.Operator):
+class RELAXEDHAND_OT_remove_collider(ArmatureEditOperator, bpy.types.Operator):
     """Remove this collider from the armature's list (the object itself stays)"""
 
     bl_idname = "relaxed_hand.remove_collider"
     bl_label = "Remove Collider"
-    bl_options = {"REGISTER", "UNDO"}
-
     index: IntProperty(default=-1, options={"HIDDEN", "SKIP_SAVE"})
-
-    @classmethod
-    def poll(cls, context):
-        return polled_armature(cls, context, must_edit=True)
 
     def execute(self, context):
         colliders = armature(context).relaxed_hand.colliders
@@ -51,18 +39,12 @@ class RELAXEDHAND_OT_remove_collider(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RELAXEDHAND_OT_add_body_colliders(bpy.types.Operator):
+class RELAXEDHAND_OT_add_body_colliders(ArmatureEditOperator, bpy.types.Operator):
     """Add capsules on the character's thighs, hips, torso, head and other arm, parented to their
     bones and sized from the skinned mesh (or the bones' proportions), as colliders"""
 
     bl_idname = "relaxed_hand.add_body_colliders"
     bl_label = "Add Body Colliders"
-    bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return polled_armature(cls, context, must_edit=True)
-
     def execute(self, context):
         from ...core.errors import RelaxedHandError
         from .body import add_body_colliders
